@@ -1,0 +1,53 @@
+cmake_minimum_required(VERSION 3.25)
+project(ars VERSION 0.1.0 DESCRIPTION "Autonomous Race Stack algorithms library" LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(ArsHelpers)
+
+# Tests, benchmarks and examples are for ars's own developers; a parent project that pulls ars in
+# with add_subdirectory or FetchContent gets only the libraries unless it asks.
+set(ARS_TOP_LEVEL ${PROJECT_IS_TOP_LEVEL})
+option(ARS_BUILD_TESTS "Build the unit tests" ${ARS_TOP_LEVEL})
+option(ARS_BUILD_BENCHMARKS "Build the Google Benchmark programs" ${ARS_TOP_LEVEL})
+option(ARS_BUILD_EXAMPLES "Build the examples and the ars-sim tool" ${ARS_TOP_LEVEL})
+option(ARS_WARNINGS_AS_ERRORS "Treat compiler warnings as errors" OFF)
+option(ARS_WITH_YAML "Build ars::io (YAML parameter and scenario files, needs yaml-cpp)" ON)
+option(ARS_WITH_CERES "Enable ceres::Jet checks in the tests (needs Ceres)" ON)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+
+# ---- ars::core: header-only, Eigen only -------------------------------------------------------
+add_library(ars_core INTERFACE)
+add_library(ars::core ALIAS ars_core)
+set_target_properties(ars_core PROPERTIES EXPORT_NAME core)
+target_include_directories(ars_core INTERFACE
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(ars_core INTERFACE Eigen3::Eigen)
+target_compile_features(ars_core INTERFACE cxx_std_20)
+ars_export_component(core TARGETS ars_core)
+
+# ---- optional compiled components (src/) -----------------------------------------------------
+add_subdirectory(src)
+
+if(ARS_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+if(ARS_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(ARS_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()
+
+# ---- packaging --------------------------------------------------------------------------------
+install(DIRECTORY include/ars DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+ars_install_package()

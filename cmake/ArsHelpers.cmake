@@ -1,0 +1,60 @@
+# Helpers shared by the ars build: warnings, components and the package export.
+
+set(ARS_COMPONENTS "" CACHE INTERNAL "components built in this tree")
+
+# Warnings for every target of the project itself (never forced on consumers).
+function(ars_set_warnings target)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
+      -Wno-sign-conversion -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual)
+    if(ARS_WARNINGS_AS_ERRORS)
+      target_compile_options(${target} PRIVATE -Werror)
+    endif()
+  endif()
+endfunction()
+
+# Registers a component: its targets go into their own export set, so that
+# find_package(ars COMPONENTS name) loads exactly what was built and installed.
+function(ars_export_component name)
+  cmake_parse_arguments(ARG "" "" "TARGETS;DEPENDENCIES" ${ARGN})
+  install(TARGETS ${ARG_TARGETS} EXPORT ars-${name}-targets
+    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+    LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+    RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR}
+    INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(EXPORT ars-${name}-targets NAMESPACE ars::
+    DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ars)
+  set(ARS_COMPONENTS ${ARS_COMPONENTS} ${name} CACHE INTERNAL "components built in this tree")
+  set(ARS_COMPONENT_DEPS_${name} "${ARG_DEPENDENCIES}" CACHE INTERNAL "find_dependency lines")
+endfunction()
+
+function(ars_install_package)
+  set(ARS_COMPONENT_DEPENDENCY_BLOCK "")
+  foreach(c IN LISTS ARS_COMPONENTS)
+    string(APPEND ARS_COMPONENT_DEPENDENCY_BLOCK "set(_ars_deps_${c} \"${ARS_COMPONENT_DEPS_${c}}\")\n")
+  endforeach()
+  set(ARS_INSTALLED_COMPONENTS "${ARS_COMPONENTS}")
+  configure_package_config_file(${PROJECT_SOURCE_DIR}/cmake/arsConfig.cmake.in
+    ${PROJECT_BINARY_DIR}/arsConfig.cmake
+    INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ars)
+  # The core is header-only, but compiled components make the installed tree architecture
+  # dependent, so ARCH_INDEPENDENT is only claimed when none was built.
+  set(_arch "")
+  if(ARS_COMPONENTS STREQUAL "core")
+    set(_arch ARCH_INDEPENDENT)
+  endif()
+  write_basic_package_version_file(${PROJECT_BINARY_DIR}/arsConfigVersion.cmake
+    VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion ${_arch})
+  install(FILES ${PROJECT_BINARY_DIR}/arsConfig.cmake ${PROJECT_BINARY_DIR}/arsConfigVersion.cmake
+    DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ars)
+endfunction()
+
+# One Catch2 test program, registered test case by test case with CTest.
+function(ars_add_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE ars::core ars_test_main)
+  ars_set_warnings(${name})
+  target_compile_definitions(${name} PRIVATE
+    ARS_SHARED_DATA_DIR="${ARS_SHARED_DATA_DIR}")
+  catch_discover_tests(${name} TEST_PREFIX "${name}:" PROPERTIES SKIP_RETURN_CODE 4)
+endfunction()
