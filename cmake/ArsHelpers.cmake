@@ -55,6 +55,6 @@ function(ars_add_test name)
   target_link_libraries(${name} PRIVATE ars::core ars_test_main)
   ars_set_warnings(${name})
   target_compile_definitions(${name} PRIVATE
-    ARS_SHARED_DATA_DIR="${ARS_SHARED_DATA_DIR}")
+    ARS_SHARED_DATA_DIR="${ARS_SHARED_DATA_DIR}" ARS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   catch_discover_tests(${name} TEST_PREFIX "${name}:" PROPERTIES SKIP_RETURN_CODE 4)
 endfunction()

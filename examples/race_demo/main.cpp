@@ -1,0 +1,59 @@
+// ars-race-demo: the closed-loop race demo. By default two laps of LVMS with a pure-pursuit and
+// PID driver on the centreline, a summary table, and plots in out/.
+//   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--seed N] [--out DIR] [--json]
+#include <iostream>
+
+#include "cli.hpp"
+#include "scenario_runner.hpp"
+
+int main(int argc, char** argv) {
+  using namespace ars::apps;
+  try {
+    ars::sim::Scenario sc = find_scenario("demo_lvms");
+    std::string out = "out";
+    bool json = false;
+    Args args(argc, argv);
+    while (!args.empty()) {
+      const std::string a = args.next();
+      if (a == "--track") {
+        sc.track = args.value(a);
+      } else if (a == "--laps") {
+        const auto n = args.integer(a);
+        if (n < 1 || n > 100) throw std::invalid_argument("--laps must be in 1..100");
+        sc.laps = static_cast<int>(n);
+      } else if (a == "--vmax") {
+        sc.vmax_kph = args.number(a);
+        if (sc.vmax_kph < 10 || sc.vmax_kph > 400) throw std::invalid_argument("--vmax must be in 10..400 km/h");
+      } else if (a == "--seed") {
+        const auto seed = args.integer(a);
+        if (seed < 0) throw std::invalid_argument("--seed must be >= 0");
+        sc.seed = static_cast<std::uint64_t>(seed);
+      } else if (a == "--out") {
+        out = args.value(a);
+      } else if (a == "--json") {
+        json = true;
+      } else if (a == "-h" || a == "--help") {
+        std::cout << "usage: ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--seed N] [--out DIR] [--json]\n";
+        return 0;
+      } else {
+        throw std::invalid_argument("unknown option '" + a + "'");
+      }
+    }
+    sc.t_max = std::max(sc.t_max, 120.0 * sc.laps);
+    const RunResult r = run_scenario(sc);
+    if (json) {
+      std::cout << to_json(r.summary) << "\n";
+    } else {
+      std::cout << to_table(r.summary);
+    }
+    std::cout << std::flush;
+    const auto files = write_outputs(r, out);
+    std::cerr << "plots and log written to " << std::filesystem::absolute(out).string() << "/:";
+    for (const auto& f : files) std::cerr << " " << f.filename().string();
+    std::cerr << "\n";
+    return r.summary.status == "completed" ? 0 : 1;
+  } catch (const std::exception& e) {
+    std::cerr << "ars-race-demo: " << e.what() << "\n";
+    return 2;
+  }
+}

@@ -1,0 +1,133 @@
+#pragma once
+/// @file longitudinal.hpp
+/// Longitudinal speed control of ARS1 (paper, sec. ARS1): a throttle PID and a brake PID chosen by
+/// the speed error e_v = v_target - v, throttle when e_v > 0, brake when e_v < -kappa_db v_target,
+/// coasting in the deadband between. Model feed-forward covers drag and the target acceleration;
+/// conditional integration keeps the integrators from winding up while saturated.
+#include <algorithm>
+#include <cmath>
+
+#include "ars/model/params.hpp"
+
+namespace ars::control {
+
+struct PidGains {
+  double kp = 0.0, ki = 0.0, kd = 0.0;
+  double i_limit = 1.0;  ///< |integral contribution| cap, in output units
+};
+
+struct LongitudinalSettings {
+  PidGains throttle{0.12, 0.05, 0.0, 0.3};     ///< output: pedal [0, 1] per (m/s)
+  PidGains brake{6.0e5, 1.0e5, 0.0, 2.0e6};    ///< output: pressure [Pa] per (m/s)
+  double deadband = 0.02;                      ///< kappa_db [-]
+  double v_max = 1e9;                          ///< race-control speed cap [m/s]
+  bool feed_forward = true;
+};
+
+struct LongitudinalCommand {
+  double throttle = 0.0;  ///< [0, 1]
+  double brake = 0.0;     ///< [Pa]
+  enum class Mode { Throttle, Coast, Brake } mode = Mode::Coast;
+};
+
+class LongitudinalController {
+ public:
+  LongitudinalController(const model::VehicleParams& p, const LongitudinalSettings& s = {}) : p_(p), s_(s) {}
+
+  void set_speed_cap(double v_max) { s_.v_max = v_max; }
+  void reset() { i_thr_ = i_brk_ = 0.0; }
+
+  /// v_raceline, a_raceline: the profile's speed [m/s] and acceleration [m/s^2] here; v: speed;
+  /// rpm and overall_ratio: engine speed [rpm] and gear*final drive for the throttle feed-forward.
+  [[nodiscard]] LongitudinalCommand step(double v_raceline, double a_raceline, double v, double rpm,
+                                         double overall_ratio, double dt) {
+    const double v_target = std::min(v_raceline, s_.v_max);
+    const double e = v_target - v;
+    const double a_ff = v_raceline > s_.v_max ? 0.0 : a_raceline;
+    // Force the tyres must deliver for a_ff against drag and rolling resistance [N].
+    const double F_ff = p_.mass * a_ff + 0.5 * p_.rho_air * p_.cd_a * v * v +
+                        p_.c_rr * (p_.mass * kGravity + 0.5 * p_.rho_air * (p_.cl_a_front + p_.cl_a_rear) * v * v);
+    LongitudinalCommand c;
+    if (e > 0.0) {
+      c.mode = LongitudinalCommand::Mode::Throttle;
+      i_brk_ = 0.0;
+      double ff = 0.0;
+      if (s_.feed_forward && overall_ratio > 0.0 && F_ff > 0.0) {
+        const double T_max = p_.powertrain.torque_map(rpm);
+        ff = F_ff * p_.wheel_radius / (overall_ratio * p_.powertrain.efficiency * std::max(T_max, 1.0));
+      }
+      const double pre = ff + s_.throttle.kp * e + i_thr_;
+      // Conditional integration: only while the output is not pushing further into saturation.
+      if (!((pre >= 1.0 && e > 0) || (pre <= 0.0 && e < 0))) {
+        i_thr_ = std::clamp(i_thr_ + s_.throttle.ki * e * dt, -s_.throttle.i_limit, s_.throttle.i_limit);
+      }
+      c.throttle = std::clamp(ff + s_.throttle.kp * e + i_thr_, 0.0, 1.0);
+    } else if (e < -s_.deadband * v_target) {
+      c.mode = LongitudinalCommand::Mode::Brake;
+      i_thr_ = 0.0;
+      double ff = 0.0;
+      if (s_.feed_forward && F_ff < 0.0) ff = -F_ff * p_.wheel_radius / p_.brakes.torque_per_pa;
+      const double pre = ff - s_.brake.kp * e + i_brk_;
+      if (!(pre >= p_.brakes.pressure_max && e < 0)) {
+        i_brk_ = std::clamp(i_brk_ - s_.brake.ki * e * dt, 0.0, s_.brake.i_limit);
+      }
+      c.brake = std::clamp(ff - s_.brake.kp * e + i_brk_, 0.0, p_.brakes.pressure_max);
+    } else {
+      c.mode = LongitudinalCommand::Mode::Coast;
+    }
+    return c;
+  }
+
+ private:
+  model::VehicleParams p_;
+  LongitudinalSettings s_;
+  double i_thr_ = 0.0;
+  double i_brk_ = 0.0;
+};
+
+struct GearSettings {
+  double upshift_rpm = 7000.0;    ///< [rpm]
+  double downshift_rpm = 4200.0;  ///< shift down when the lower gear would sit below upshift - margin [rpm]
+  double min_shift_interval = 0.4;  ///< [s]
+};
+
+/// Sequential gear selection on engine RPM with hysteresis (paper, ARS1: "gear shifting is
+/// regulated based on engine RPM").
+class GearSelector {
+ public:
+  explicit GearSelector(const model::VehicleParams& p, const GearSettings& s = {}) : p_(p), s_(s) {}
+
+  /// omega_rear: rear wheel speed [rad/s]. Returns the gear to use from now on.
+  [[nodiscard]] int step(int gear, double omega_rear, double dt) {
+    since_shift_ += dt;
+    if (gear < 1) gear = 1;
+    if (since_shift_ < s_.min_shift_interval) return gear;
+    const double rpm = rpm_in(gear, omega_rear);
+    if (rpm > s_.upshift_rpm && gear < model::Powertrain::kNumGears) {
+      since_shift_ = 0.0;
+      return gear + 1;
+    }
+    if (gear > 1 && rpm < s_.downshift_rpm && rpm_in(gear - 1, omega_rear) < s_.upshift_rpm - 500.0) {
+      since_shift_ = 0.0;
+      return gear - 1;
+    }
+    return gear;
+  }
+
+  /// The highest gear keeping the engine below the upshift point at this wheel speed.
+  [[nodiscard]] int best_gear(double omega_rear) const {
+    for (int g = 1; g < model::Powertrain::kNumGears; ++g)
+      if (rpm_in(g, omega_rear) < s_.upshift_rpm && rpm_in(g + 1, omega_rear) < s_.downshift_rpm) return g;
+    return model::Powertrain::kNumGears;
+  }
+
+ private:
+  double rpm_in(int gear, double omega_rear) const {
+    return omega_rear * p_.powertrain.gear_ratios[gear - 1] * p_.powertrain.final_drive * 60.0 / (2.0 * kPi);
+  }
+  model::VehicleParams p_;
+  GearSettings s_;
+  double since_shift_ = 1e9;
+};
+
+}  // namespace ars::control

@@ -1,0 +1,45 @@
+#pragma once
+/// Minimal command-line helpers for the ars tools: every bad argument is an error naming it.
+#include <cmath>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace ars::apps {
+
+class Args {
+ public:
+  Args(int argc, char** argv) : v_(argv + 1, argv + argc) {}
+  [[nodiscard]] bool empty() const { return i_ >= v_.size(); }
+  [[nodiscard]] const std::string& peek() const { return v_.at(i_); }
+  std::string next() { return v_.at(i_++); }
+  /// The value after an option such as --laps; throws naming the option when it is missing.
+  std::string value(const std::string& opt) {
+    if (empty()) throw std::invalid_argument("option " + opt + " needs a value");
+    return next();
+  }
+  double number(const std::string& opt) {
+    const std::string s = value(opt);
+    std::size_t pos = 0;
+    double d = 0.0;
+    try {
+      d = std::stod(s, &pos);
+    } catch (const std::exception&) {
+      pos = 0;
+    }
+    if (pos != s.size() || !std::isfinite(d)) throw std::invalid_argument("option " + opt + ": '" + s + "' is not a number");
+    return d;
+  }
+  std::int64_t integer(const std::string& opt) {
+    const double d = number(opt);
+    if (d != static_cast<double>(static_cast<std::int64_t>(d))) throw std::invalid_argument("option " + opt + " needs an integer");
+    return static_cast<std::int64_t>(d);
+  }
+
+ private:
+  std::vector<std::string> v_;
+  std::size_t i_ = 0;
+};
+
+}  // namespace ars::apps

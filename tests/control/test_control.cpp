@@ -1,0 +1,111 @@
+// Pure Pursuit geometry, the ARS1 longitudinal switching law and gear hysteresis.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "ars/control/longitudinal.hpp"
+#include "ars/control/pure_pursuit.hpp"
+#include "ars/track/track.hpp"
+
+using namespace ars;
+
+namespace {
+track::Track circle(double R, int n = 400) {
+  std::vector<track::Station> st;
+  for (int i = 0; i < n; ++i) {
+    const double a = 2 * kPi * i / n;
+    st.push_back({R * std::cos(a), R * std::sin(a), 5.0, 5.0, 0.0});
+  }
+  return track::Track(st, "circle");
+}
+}  // namespace
+
+TEST_CASE("pure pursuit on a circle steers the Ackermann angle atan(L/R)", "[control][pure_pursuit]") {
+  // On a circle of radius R, a target on the circle at chord L_fw sits at alpha = asin(L_fw/2R),
+  // so delta = atan(2 L sin(alpha) / L_fw) = atan(L / R) whatever the look-ahead.
+  const double R = 150.0;
+  const track::Track c = circle(R);
+  control::PurePursuitSettings s;
+  s.wheelbase = 2.97;
+  s.delta_max = 1.0;
+  const control::PurePursuit pp(s);
+  for (double v : {5.0, 30.0, 70.0}) {
+    const double s_rear = 100.0;
+    const Eigen::Vector2d p = c.position(s_rear);
+    const double psi = c.heading(s_rear);
+    const auto r = pp.step(c, p, psi, v, s_rear);
+    // Spline interpolation of the 400-gon bounds the geometric error near 1e-5 rad.
+    CHECK(r.delta == Approx(std::atan(s.wheelbase / R)).margin(2e-5));
+    CHECK(std::abs(r.lookahead - (s.lookahead_min + s.lookahead_gain * v)) < 1e-12);
+  }
+}
+
+TEST_CASE("pure pursuit steers back toward the path and saturates at its limit", "[control][pure_pursuit]") {
+  const track::Track c = circle(300.0);
+  const control::PurePursuit pp{};
+  const double s0 = 50.0;
+  const Eigen::Vector2d n = c.to_cartesian(s0, 1.0) - c.position(s0);  // unit left normal
+  // Left of the line -> steer right (negative), right of it -> steer left.
+  CHECK(pp.step(c, c.position(s0) + 2.0 * n, c.heading(s0), 30.0, s0).delta < 0.0);
+  CHECK(pp.step(c, c.position(s0) - 2.0 * n, c.heading(s0), 30.0, s0).delta > 0.0);
+  // Facing 90 degrees away from the path: atan(2L/L_fw) ~ 0.41 rad is clamped to delta_max.
+  const auto r = pp.step(c, c.position(s0), c.heading(s0) + 1.6, 10.0, s0);
+  CHECK(std::abs(r.delta) == Approx(pp.settings().delta_max));
+}
+
+TEST_CASE("longitudinal law: throttle above target, deadband coast, brake below", "[control][longitudinal]") {
+  const model::VehicleParams p = model::av24();
+  control::LongitudinalSettings s;
+  s.deadband = 0.05;
+  s.feed_forward = false;  // the switching law alone (paper, ARS1)
+  control::LongitudinalController c(p, s);
+  using M = control::LongitudinalCommand::Mode;
+  const double vt = 50.0;
+  CHECK(c.step(vt, 0, 45.0, 5000, 4.0, 0.01).mode == M::Throttle);
+  c.reset();
+  // e_v = -2 > -kappa_db v_target = -2.5: inside the deadband, neither pedal.
+  const auto coast = c.step(vt, 0, 52.0, 5000, 4.0, 0.01);
+  CHECK(coast.mode == M::Coast);
+  CHECK(coast.throttle == 0.0);
+  CHECK(coast.brake == 0.0);
+  // e_v = -3 < -2.5: brake, with a pressure that grows with the error and never exceeds the max.
+  const auto b1 = c.step(vt, 0, 53.0, 5000, 4.0, 0.01);
+  c.reset();
+  const auto b2 = c.step(vt, 0, 80.0, 5000, 4.0, 0.01);
+  CHECK(b1.mode == M::Brake);
+  CHECK(b2.brake > b1.brake);
+  CHECK(b2.brake <= p.brakes.pressure_max);
+  CHECK(b1.throttle == 0.0);
+  // The race-control cap wins over the raceline speed.
+  c.set_speed_cap(30.0);
+  c.reset();
+  CHECK(c.step(vt, 0, 40.0, 5000, 4.0, 0.01).mode == M::Brake);
+}
+
+TEST_CASE("throttle integrator does not wind up while saturated", "[control][longitudinal]") {
+  const model::VehicleParams p = model::av24();
+  control::LongitudinalController c(p);
+  // 20 s far below target: the output saturates at 1 and the integrator must stop growing.
+  for (int i = 0; i < 2000; ++i) (void)c.step(60.0, 0.0, 10.0, 5000, 4.0, 0.01);
+  // Once at the target the output must leave saturation at once, not after unwinding.
+  const auto at = c.step(60.0, 0.0, 60.0, 5000, 4.0, 0.01);
+  CHECK(at.throttle < 0.7);
+}
+
+TEST_CASE("gear selection upshifts on rpm with hysteresis and a shift interval", "[control][gears]") {
+  const model::VehicleParams p = model::av24();
+  control::GearSelector g(p);
+  const double k = p.powertrain.final_drive * 60.0 / (2 * kPi);
+  const auto omega_at = [&](int gear, double rpm) { return rpm / (p.powertrain.gear_ratios[gear - 1] * k); };
+  CHECK(g.step(3, omega_at(3, 7100), 0.01) == 4);      // above 7000 rpm: up
+  CHECK(g.step(4, omega_at(4, 7100), 0.01) == 4);      // within 0.4 s of the last shift: hold
+  for (int i = 0; i < 50; ++i) (void)g.step(4, omega_at(4, 6000), 0.01);
+  CHECK(g.step(4, omega_at(4, 6000), 0.01) == 4);      // between the thresholds: hold
+  CHECK(g.step(4, omega_at(4, 4000), 0.01) == 3);      // below 4200 rpm: down
+  // best_gear keeps the engine below the upshift point.
+  for (double v : {20.0, 40.0, 60.0, 80.0}) {
+    const double w = v / p.wheel_radius;
+    const int bg = g.best_gear(w);
+    CHECK(w * p.powertrain.gear_ratios[bg - 1] * k < 7000.0 + 1e-9 * (bg == 6));
+  }
+}

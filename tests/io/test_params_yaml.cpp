@@ -1,0 +1,91 @@
+// YAML vehicle parameter and scenario files (ars::io).
+#include <catch2/catch.hpp>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "ars/io/params_yaml.hpp"
+
+using namespace ars;
+
+TEST_CASE("vehicle parameters round-trip through YAML exactly", "[io][yaml]") {
+  model::VehicleParams p = model::av24();
+  p.name = "test car";
+  p.mass = 801.25;
+  p.powertrain.gear_ratios[3] = 1.2345678901234567;
+  p.tyre_lat_rear.E = -0.125;
+  const auto file = std::filesystem::temp_directory_path() / "ars_test_vehicle.yaml";
+  io::save_vehicle_params(p, file);
+  const model::VehicleParams q = io::load_vehicle_params(file);
+  std::filesystem::remove(file);
+  CHECK(q.name == p.name);
+  CHECK(q.mass == p.mass);  // %.17g round-trips doubles bit-exactly
+  CHECK(q.powertrain.gear_ratios[3] == p.powertrain.gear_ratios[3]);
+  CHECK(q.tyre_lat_rear.E == p.tyre_lat_rear.E);
+  CHECK(q.tyre_lat_front.Fz0 == p.tyre_lat_front.Fz0);
+  CHECK(q.powertrain.torque_map.y == p.powertrain.torque_map.y);
+  // A second save is byte-identical: every field went through.
+  CHECK(io::format_vehicle_params(q) == io::format_vehicle_params(p));
+}
+
+TEST_CASE("vehicle YAML errors name the key", "[io][yaml][bad_input]") {
+  const std::string good = io::format_vehicle_params(model::av24());
+  SECTION("unknown key") {
+    CHECK_THROWS_WITH(io::parse_vehicle_params(good + "masss: 3\n", "car.yaml"),
+                      Catch::Contains("car.yaml") && Catch::Contains("unknown key 'masss'"));
+  }
+  SECTION("missing key") {
+    std::string s = good;
+    const auto pos = s.find("\nIz:");
+    REQUIRE(pos != std::string::npos);
+    s.erase(pos + 1, s.find('\n', pos + 1) - pos);
+    CHECK_THROWS_WITH(io::parse_vehicle_params(s), Catch::Contains("missing key 'Iz'"));
+  }
+  SECTION("not a number") {
+    std::string s = good;
+    const auto pos = s.find("\nmass:");
+    s.replace(pos + 1, s.find('\n', pos + 1) - pos - 1, "mass: heavy");
+    CHECK_THROWS_WITH(io::parse_vehicle_params(s), Catch::Contains("'mass' is not a number"));
+  }
+  SECTION("physically invalid") {
+    std::string s = good;
+    const auto pos = s.find("\nmass:");
+    s.replace(pos + 1, s.find('\n', pos + 1) - pos - 1, "mass: -5");
+    CHECK_THROWS_WITH(io::parse_vehicle_params(s), Catch::Contains("mass must be > 0"));
+  }
+  SECTION("syntax") {
+    CHECK_THROWS_WITH(io::parse_vehicle_params("mass: [1, 2\n"), Catch::Contains("YAML syntax error"));
+  }
+}
+
+TEST_CASE("scenario YAML: defaults, opponents and errors naming the key", "[io][yaml][scenario]") {
+  const sim::Scenario s = io::parse_scenario(R"(
+name: my_test
+track: ims
+laps: 3
+vmax_kph: 180
+seed: 17
+opponents:
+  - {s0: 120, lateral_offset: 3.5, speed_scale: 0.8}
+)");
+  CHECK(s.name == "my_test");
+  CHECK(s.track == "ims");
+  CHECK(s.laps == 3);
+  CHECK(s.vmax_kph == 180.0);
+  CHECK(s.seed == 17u);
+  CHECK(s.dt == sim::Scenario{}.dt);  // an absent key keeps its default
+  REQUIRE(s.opponents.size() == 1);
+  CHECK(s.opponents[0].lateral_offset == 3.5);
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\nlapz: 2\n", "sc.yaml"), Catch::Contains("sc.yaml") && Catch::Contains("unknown key 'lapz'") && Catch::Contains("line 2"));
+  CHECK_THROWS_WITH(io::parse_scenario("track: ims\n"), Catch::Contains("missing key 'name'"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\nlaps: 2.5\n"), Catch::Contains("'laps' must be an integer"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\nopponents:\n  - {s0: 1, speedscale: 2}\n"), Catch::Contains("unknown key 'opponents.0.speedscale'"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\ndt: -1\n"), Catch::Contains("'dt' must be > 0"));
+}
+
+TEST_CASE("the shipped example scenario file parses", "[io][yaml][scenario]") {
+  const sim::Scenario s = io::load_scenario(std::filesystem::path(ARS_SOURCE_DIR) / "examples/scenarios/ims_follow.yaml");
+  CHECK(s.name == "ims_follow");
+  CHECK(s.track == "ims");
+  CHECK(s.opponents.size() == 1);
+}
