@@ -6,6 +6,9 @@ function(ars_add_benchmark name)
   ars_set_warnings(${name})
 endfunction()
 
-ars_add_benchmark(bench_model bench_model.cpp)
-ars_add_benchmark(bench_track bench_track.cpp)
-ars_add_benchmark(bench_sim bench_sim.cpp)
+# One program per primitive (bench_<name>.cpp) plus the end-to-end runs.
+file(GLOB _benches CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
+foreach(src IN LISTS _benches)
+  get_filename_component(name ${src} NAME_WE)
+  ars_add_benchmark(${name} ${src})
+endforeach()

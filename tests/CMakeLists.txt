@@ -13,7 +13,7 @@ if(ARS_WITH_CERES)
 endif()
 
 # One program per module: every .cpp in tests/<module>/ belongs to test_<module>.
-foreach(module core model track sim control planning plot io)
+foreach(module core model track sim control planning plot io optim perception estimation)
   if(module STREQUAL "io" AND NOT TARGET ars_io)
     message(STATUS "ars: no ars::io (yaml-cpp), its tests are not built")
     continue()

@@ -1,6 +1,6 @@
 // ars-race-demo: the closed-loop race demo. By default two laps of LVMS with a pure-pursuit and
 // PID driver on the centreline, a summary table, and plots in out/.
-//   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--seed N] [--out DIR] [--json]
+//   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N] [--out DIR] [--json]
 #include <iostream>
 
 #include "cli.hpp"
@@ -24,6 +24,9 @@ int main(int argc, char** argv) {
       } else if (a == "--vmax") {
         sc.vmax_kph = args.number(a);
         if (sc.vmax_kph < 10 || sc.vmax_kph > 400) throw std::invalid_argument("--vmax must be in 10..400 km/h");
+      } else if (a == "--mu") {
+        sc.mu = args.number(a);
+        if (sc.mu <= 0.1 || sc.mu > 1.5) throw std::invalid_argument("--mu must be in (0.1, 1.5]");
       } else if (a == "--seed") {
         const auto seed = args.integer(a);
         if (seed < 0) throw std::invalid_argument("--seed must be >= 0");
@@ -33,7 +36,7 @@ int main(int argc, char** argv) {
       } else if (a == "--json") {
         json = true;
       } else if (a == "-h" || a == "--help") {
-        std::cout << "usage: ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--seed N] [--out DIR] [--json]\n";
+        std::cout << "usage: ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N] [--out DIR] [--json]\n";
         return 0;
       } else {
         throw std::invalid_argument("unknown option '" + a + "'");
@@ -41,12 +44,7 @@ int main(int argc, char** argv) {
     }
     sc.t_max = std::max(sc.t_max, 120.0 * sc.laps);
     const RunResult r = run_scenario(sc);
-    if (json) {
-      std::cout << to_json(r.summary) << "\n";
-    } else {
-      std::cout << to_table(r.summary);
-    }
-    std::cout << std::flush;
+    print_summary(r.summary, json);
     const auto files = write_outputs(r, out);
     std::cerr << "plots and log written to " << std::filesystem::absolute(out).string() << "/:";
     for (const auto& f : files) std::cerr << " " << f.filename().string();

@@ -8,7 +8,7 @@ vehicle: av24         # preset name or a YAML vehicle file (see ars::io::save_ve
 laps: 2
 vmax_kph: 205         # race-control speed cap
 start_speed_kph: 120
-mu: 0.72              # friction ratio the speed profile plans with (tyre peak ~0.8)
+mu: 0.6               # friction ratio the speed profile plans with (rear tyre peak 0.77)
 seed: 3
 dt: 0.001             # physics step [s]
 control_rate_hz: 100

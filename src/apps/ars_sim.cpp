@@ -48,12 +48,7 @@ int main(int argc, char** argv) {
       }
     }
     const RunResult r = run_scenario(sc);
-    if (json) {
-      std::cout << to_json(r.summary) << "\n";
-    } else {
-      std::cout << to_table(r.summary);
-    }
-    std::cout << std::flush;
+    print_summary(r.summary, json);
     if (!out.empty()) {
       for (const auto& f : write_outputs(r, out)) std::cerr << "wrote " << f.string() << "\n";
     }

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 
 #include "ars/sim/race_driver.hpp"
@@ -44,12 +45,7 @@ const std::vector<sim::Scenario>& builtin_scenarios() {
     std::vector<sim::Scenario> v;
     v.push_back(make("demo_lvms", "The race demo: two laps of LVMS, pure pursuit and PID on the centreline", "lvms", 2, 250.0));
     v.push_back(make("ims_time_trial", "Two laps of IMS at up to 205 km/h, as ARS1's time trials (paper)", "ims", 2, 205.0));
-    {
-      // Pure pursuit lags through the S-bends at speed, so it plans with more margin here.
-      sim::Scenario s = make("road_lap", "Two laps of the embedded road course at up to 195 km/h", "road", 2, 195.0);
-      s.mu = 0.62;
-      v.push_back(s);
-    }
+    v.push_back(make("road_lap", "Two laps of the embedded road course at up to 195 km/h", "road", 2, 195.0));
     {
       sim::Scenario s = make("lvms_follow", "LVMS with a slower opponent on a parallel line (contact and limits counted)", "lvms", 2, 230.0);
       sim::OpponentSpec o;
@@ -193,6 +189,10 @@ std::string to_table(const Summary& s) {
   return o.str();
 }
 
+void print_summary(const Summary& s, bool json) {
+  std::cout << (json ? to_json(s) + "\n" : to_table(s)) << std::flush;
+}
+
 std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::filesystem::path& dir) {
   std::filesystem::create_directories(dir);
   std::vector<std::filesystem::path> files;
@@ -220,31 +220,20 @@ std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::
     f.colored_line(x, y, v, "speed [km/h]");
     f.save_svg(add(dir / "track_speed.svg"));
   }
-  {
+  const auto scatter = [&](const char* title, const char* xl, const char* yl, const std::vector<double>& px,
+                           const std::vector<double>& py, const char* label, bool equal, const char* file) {
     plot::Figure f;
-    f.title = "Speed along the lap";
-    f.xlabel = "s [m]";
-    f.ylabel = "speed [km/h]";
-    f.scatter(s, v, "speed", "", 1.0);
-    f.save_svg(add(dir / "speed_vs_s.svg"));
-  }
-  {
-    plot::Figure f;
-    f.title = "Cross-track error vs speed";
-    f.xlabel = "speed [km/h]";
-    f.ylabel = "cross-track error [m]";
-    f.scatter(v, d, "pure pursuit", "", 1.2);
-    f.save_svg(add(dir / "cte_vs_speed.svg"));
-  }
-  {
-    plot::Figure f;
-    f.title = "g-g diagram";
-    f.xlabel = "a_y [m/s^2]";
-    f.ylabel = "a_x [m/s^2]";
-    f.equal_aspect = true;
-    f.scatter(ay, ax, "driven", "", 1.2);
-    f.save_svg(add(dir / "gg.svg"));
-  }
+    f.title = title;
+    f.xlabel = xl;
+    f.ylabel = yl;
+    f.equal_aspect = equal;
+    f.scatter(px, py, label, "", 1.2);
+    f.save_svg(add(dir / file));
+  };
+  scatter("Speed along the lap", "s [m]", "speed [km/h]", s, v, "speed", false, "speed_vs_s.svg");
+  scatter("Cross-track error vs speed", "speed [km/h]", "cross-track error [m]", v, d, "pure pursuit", false,
+          "cte_vs_speed.svg");
+  scatter("g-g diagram", "a_y [m/s^2]", "a_x [m/s^2]", ay, ax, "driven", true, "gg.svg");
   return files;
 }
 

@@ -45,6 +45,8 @@ struct RunResult {
 [[nodiscard]] std::string to_json(const Summary& s);
 /// A human-readable table.
 [[nodiscard]] std::string to_table(const Summary& s);
+/// Prints the summary to stdout: one JSON object, or the table.
+void print_summary(const Summary& s, bool json);
 /// Writes log.csv, summary.json and the SVG plots into dir; returns the written files.
 std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::filesystem::path& dir);
 

@@ -5,7 +5,9 @@
 
 #include "ars/core/rng.hpp"
 #include "ars/sim/race_driver.hpp"
+#include "ars/track/csv.hpp"
 #include "ars/track/embedded.hpp"
+#include "test_support.hpp"
 
 using namespace ars;
 using S = model::DynState;
@@ -202,4 +204,30 @@ TEST_CASE("simulator settings are validated", "[sim][bad_input]") {
   sim::SimSettings fast;
   fast.control_rate_hz = 5000.0;  // faster than the 1 kHz physics
   CHECK_THROWS_WITH(sim::Simulator(setup.track, setup.model, fast), Catch::Contains("control period"));
+}
+
+TEST_CASE("closed loop on real circuits from the racetrack database completes a clean lap", "[sim][closed_loop][data]") {
+  ARS_REQUIRE_DATA("tracks/Monza.csv");
+  for (const char* name : {"IMS.csv", "Monza.csv"}) {
+    const track::Track t = track::load_track_csv(ars::test::shared_data_dir() / "tracks" / name);
+    const model::DynamicSingleTrack m(model::av24());
+    planning::SpeedProfileSettings ps;
+    ps.mu = 0.6;
+    ps.v_max = 250.0 / 3.6;
+    const planning::SpeedProfile prof = sim::centreline_speed_profile(t, m.params(), ps);
+    sim::SimSettings ss;
+    ss.laps = 1;
+    ss.t_max = 400.0;
+    sim::Simulator s(t, m, ss);
+    const double s0 = t.length() - 1.0;
+    const Eigen::Vector2d p = t.position(s0);
+    s.set_ego(m.rolling_state(p.x(), p.y(), t.heading(s0), 30.0), 2);
+    sim::RaceDriver<track::Track> driver(t, prof, m.params());
+    INFO(name);
+    CHECK(s.run(driver) == sim::RunStatus::Completed);
+    CHECK(s.events().track_limit_violations == 0);
+    // The lap cannot beat the planned profile's lap time by more than the profile's own slack.
+    REQUIRE(s.events().lap_times.size() == 1);
+    CHECK(s.events().lap_times[0] > 0.97 * prof.lap_time);
+  }
 }

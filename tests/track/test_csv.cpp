@@ -1,11 +1,10 @@
 // Track file readers: both formats, every malformed-line error, and the shared circuit data.
+#include <catch2/catch.hpp>
 #include <cmath>
 #include <filesystem>
 #include <sstream>
 #include <string>
 #include <vector>
-
-#include <catch2/catch.hpp>
 
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
@@ -49,7 +48,8 @@ int error_line(const std::string& text) {
 }  // namespace
 
 TEST_CASE("racetrack-database CSV parses with comments and blank lines and CRLF", "[track]") {
-  const std::string text = "# x_m,y_m,w_tr_right_m,w_tr_left_m\n\n" + racetrack_rows() + "\n# end\n";
+  const std::string text =
+      "# x_m,y_m,w_tr_right_m,w_tr_left_m\n\n" + racetrack_rows() + "\n# end\n";
   const Track t = read(text, "circ");
   CHECK(t.name() == "circ");
   REQUIRE(t.stations().size() == 12);
@@ -75,19 +75,19 @@ TEST_CASE("malformed lines throw ParseError naming the line", "[track]") {
   using Catch::Matchers::Contains;
   const std::string head = "# x_m,y_m,w_tr_right_m,w_tr_left_m\n" + racetrack_rows();  // lines 1-13
   // each bad line is line 14
-  CHECK(error_line(head + "1,2,3\n") == 14);                 // too few columns
-  CHECK(error_line(head + "1,2,3,4,5,6\n") == 14);           // too many
-  CHECK(error_line(head + "1,2,3,4,0.1\n") == 14);           // 5 columns after 4-column lines
-  CHECK(error_line(head + "1,abc,3,4\n") == 14);             // not a number
-  CHECK(error_line(head + "1,2.5x,3,4\n") == 14);            // trailing junk
-  CHECK(error_line(head + "1,,3,4\n") == 14);                // empty field
-  CHECK(error_line(head + "nan,2,3,4\n") == 14);             // non-finite
+  CHECK(error_line(head + "1,2,3\n") == 14);        // too few columns
+  CHECK(error_line(head + "1,2,3,4,5,6\n") == 14);  // too many
+  CHECK(error_line(head + "1,2,3,4,0.1\n") == 14);  // 5 columns after 4-column lines
+  CHECK(error_line(head + "1,abc,3,4\n") == 14);    // not a number
+  CHECK(error_line(head + "1,2.5x,3,4\n") == 14);   // trailing junk
+  CHECK(error_line(head + "1,,3,4\n") == 14);       // empty field
+  CHECK(error_line(head + "nan,2,3,4\n") == 14);    // non-finite
   CHECK(error_line(head + "1,inf,3,4\n") == 14);
-  CHECK(error_line(head + "1,2,-3,4\n") == 14);              // negative width
-  CHECK(error_line(head + "1,2,3,0\n") == 14);               // zero width
-  CHECK(error_line("1;2\n") == 1);                           // ';' without a header line
-  CHECK(error_line("1 2 3 4\n") == 1);                       // no separator at all
-  CHECK(error_line("# only a comment\n\n") == 2);            // no stations
+  CHECK(error_line(head + "1,2,-3,4\n") == 14);    // negative width
+  CHECK(error_line(head + "1,2,3,0\n") == 14);     // zero width
+  CHECK(error_line("1;2\n") == 1);                 // ';' without a header line
+  CHECK(error_line("1 2 3 4\n") == 1);             // no separator at all
+  CHECK(error_line("# only a comment\n\n") == 2);  // no stations
   // the message carries source and line, and says what is wrong
   CHECK_THROWS_WITH(read(head + "1,abc,3,4\n"),
                     Contains("mem.csv:14") && Contains("abc") && Contains("y_m"));
@@ -122,7 +122,8 @@ TEST_CASE("ltpl CSV is read by column name with banking", "[track]") {
 TEST_CASE("load_track_csv names the track after the file and reports missing files", "[track]") {
   using Catch::Matchers::Contains;
   CHECK_THROWS_AS(ars::track::load_track_csv("/nonexistent/x.csv"), ars::InputError);
-  CHECK_THROWS_WITH(ars::track::load_track_csv("/nonexistent/x.csv"), Contains("/nonexistent/x.csv"));
+  CHECK_THROWS_WITH(ars::track::load_track_csv("/nonexistent/x.csv"),
+                    Contains("/nonexistent/x.csv"));
 }
 
 TEST_CASE("IMS.csv and the generated ims agree in length", "[track][data]") {
@@ -153,8 +154,8 @@ TEST_CASE("the ltpl LVMS file loads with banking and a 1.5 mi length", "[track][
 TEST_CASE("every shared circuit file loads", "[track][data]") {
   ARS_REQUIRE_DATA("tracks/IMS.csv");
   std::vector<std::filesystem::path> files;
-  for (const auto& dir : {ars::test::shared_data_dir() / "tracks",
-                          ars::test::shared_data_dir() / "tracks/ltpl"})
+  for (const auto& dir :
+       {ars::test::shared_data_dir() / "tracks", ars::test::shared_data_dir() / "tracks/ltpl"})
     for (const auto& e : std::filesystem::directory_iterator(dir))
       if (e.path().extension() == ".csv") files.push_back(e.path());
   CHECK(files.size() >= 25);

@@ -1,10 +1,9 @@
 // Generated tracks against their public dimensions, and the loop builder they come from.
 #include <algorithm>
+#include <catch2/catch.hpp>
 #include <cmath>
 #include <string>
 #include <vector>
-
-#include <catch2/catch.hpp>
 
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
@@ -220,9 +219,9 @@ TEST_CASE("build_loop closes a layout and rejects impossible ones", "[track]") {
   const RoadSection sec{5.0, 0.0};
   // a stadium: two 100 m straights, two 180 degree turns of radius 40 m; one straight free, set
   // deliberately wrong, must come back to 100 m (the other closes it by symmetry)
-  const std::vector<Piece> stadium{straight(170.0, sec, true), spiral(20.0), arc(40.0, kPi, sec),
-                                   spiral(20.0), straight(100.0, sec), spiral(20.0),
-                                   arc(40.0, kPi, sec), spiral(20.0)};
+  const std::vector<Piece> stadium{
+      straight(170.0, sec, true), spiral(20.0), arc(40.0, kPi, sec), spiral(20.0),
+      straight(100.0, sec),       spiral(20.0), arc(40.0, kPi, sec), spiral(20.0)};
   const Track t(build_loop(stadium));
   // The piece convention gives the length in closed form: each arc is shortened by half of
   // each adjacent spiral's turn, i.e. by 20 m of arc per corner, so

@@ -1,11 +1,10 @@
 // Frenet projection and the on-track test, against to_cartesian and a brute-force
 // crossing-number test.
+#include <catch2/catch.hpp>
 #include <cmath>
 #include <random>
 #include <string>
 #include <vector>
-
-#include <catch2/catch.hpp>
 
 #include "ars/core/scalar.hpp"
 #include "ars/track/csv.hpp"
@@ -87,8 +86,8 @@ void check_contains(const Track& t, int n, unsigned seed) {
       const double s = unit(rng) * t.length();
       p = t.to_cartesian(s, (unit(rng) - 0.5) * 2.4 * (t.width_left(s) + t.width_right(s)));
     }
-    const bool expect = inside_brute_force(t.outer_boundary(), p) &&
-                        !inside_brute_force(t.inner_boundary(), p);
+    const bool expect =
+        inside_brute_force(t.outer_boundary(), p) && !inside_brute_force(t.inner_boundary(), p);
     INFO("p = " << p.transpose());
     CHECK(t.contains(p) == expect);
     on_track += expect ? 1 : 0;
@@ -174,11 +173,10 @@ TEST_CASE("contains equals a brute-force crossing-number test", "[track]") {
     check_contains(ars::track::embedded(name), 2000, seed++);
 }
 
-TEST_CASE("contains equals a brute-force crossing-number test on a real circuit",
-          "[track][data]") {
+TEST_CASE("contains equals a brute-force crossing-number test on a real circuit", "[track][data]") {
   ARS_REQUIRE_DATA("tracks/Spa.csv");
-  check_contains(ars::track::load_track_csv(ars::test::shared_data_dir() / "tracks/Spa.csv"),
-                 2000, 99u);
+  check_contains(ars::track::load_track_csv(ars::test::shared_data_dir() / "tracks/Spa.csv"), 2000,
+                 99u);
 }
 
 TEST_CASE("contains is true on the road and false off it", "[track]") {

@@ -1,11 +1,10 @@
 // Centreline spline and Track construction, checked against closed-form geometry.
 #include <algorithm>
+#include <catch2/catch.hpp>
 #include <cmath>
 #include <limits>
 #include <string>
 #include <vector>
-
-#include <catch2/catch.hpp>
 
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
@@ -167,7 +166,8 @@ TEST_CASE("PeriodicSpline2d interpolates its points and is C2 across the seam", 
   std::vector<Eigen::Vector2d> pts{{0, 0}, {4, -1}, {7, 2}, {5, 6}, {1, 5}};
   std::vector<double> knots{0.0, 1.0, 2.5, 3.0, 4.2};
   const ars::track::PeriodicSpline2d sp(pts, knots, 5.0);
-  for (std::size_t i = 0; i < pts.size(); ++i) CHECK((sp.position(knots[i]) - pts[i]).norm() < 1e-12);
+  for (std::size_t i = 0; i < pts.size(); ++i)
+    CHECK((sp.position(knots[i]) - pts[i]).norm() < 1e-12);
   // continuity of value, first and second derivative at every knot including t = period
   for (double t : {1.0, 2.5, 3.0, 4.2, 5.0}) {
     const auto a = sp.eval(t - 1e-9);

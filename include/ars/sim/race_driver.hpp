@@ -14,6 +14,7 @@ struct RaceDriverSettings {
   control::LongitudinalSettings longitudinal{};
   control::GearSettings gears{};
   double control_dt = 0.01;  ///< [s]
+  double preview = 0.5;      ///< speed-target preview [s]
   /// Traction control: the throttle is scaled down linearly once the rear slip kappa_r passes
   /// tc_slip, reaching zero at twice that. Well below the Magic Formula peak (~0.1): under
   /// combined slip every bit of rear kappa costs lateral grip, and corner exits spin first.
@@ -44,12 +45,15 @@ class RaceDriver {
     if (gear_ == 0) gear_ = gears_.best_gear(o.x[DynState::omega_r]);
     c.gear = gear_ = gears_.step(gear_, o.x[DynState::omega_r], s_.control_dt);
     const double L = path_.length();
-    // Aim the speed target a little ahead: the actuators lag and braking points must not be late.
-    const double s_ahead = o.frenet.s + v * 0.3;
+    // The speed target is the profile's minimum over the next `preview` seconds: the actuators
+    // lag, and a braking point seen late cannot be made up.
+    const double s_ahead = o.frenet.s + v * s_.preview;
+    double v_target = profile_.speed_at(s_ahead, L);
+    for (int i = 0; i < 4; ++i)
+      v_target = std::min(v_target, profile_.speed_at(o.frenet.s + v * s_.preview * i / 4.0, L));
     const double ratio = p_.powertrain.gear_ratios[c.gear - 1] * p_.powertrain.final_drive;
     const control::LongitudinalCommand lc =
-        lon_.step(profile_.speed_at(s_ahead, L), profile_.accel_at(s_ahead, L), v,
-                  o.out.engine_rpm, ratio, s_.control_dt);
+        lon_.step(v_target, profile_.accel_at(s_ahead, L), v, o.out.engine_rpm, ratio, s_.control_dt);
     const double kr = o.out.kappa_r;
     const double tc = std::clamp(2.0 - kr / s_.tc_slip, 0.0, 1.0);
     c.throttle = lc.throttle * tc;

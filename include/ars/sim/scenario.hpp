@@ -18,7 +18,9 @@ struct Scenario {
   int laps = 2;
   double vmax_kph = 250.0;          ///< race-control speed cap [km/h]
   double start_speed_kph = 100.0;   ///< rolling start on the line [km/h]
-  double mu = 0.72;                 ///< friction ratio the speed profile plans with [-] (AV-24 tyres peak at 0.77-0.82)
+  /// Friction ratio the speed profile plans with [-]. The AV-24 rear tyre peaks at 0.77; pure
+  /// pursuit's lag through corners needs the remaining margin on flat road courses.
+  double mu = 0.6;
   double ax_max = 8.0;              ///< profile acceleration limit [m/s^2]
   double ax_min = -12.0;            ///< profile braking limit [m/s^2]
   double t_max = 600.0;             ///< [s]

@@ -109,7 +109,8 @@ inline Station parse_station(CsvLines& lines, const std::vector<std::string_view
   for (std::size_t k = 0; k < v.size(); ++k)
     if (map.index[k]) v[k] = lines.number(fields[*map.index[k]], map.names[k]);
   for (std::size_t k : {2u, 3u})
-    if (!(v[k] > 0.0)) lines.fail("column '" + std::string(map.names[k]) + "': width must be positive");
+    if (!(v[k] > 0.0))
+      lines.fail("column '" + std::string(map.names[k]) + "': width must be positive");
   return {v[0], v[1], v[2], v[3], v[4]};
 }
 
@@ -139,8 +140,8 @@ inline Track read_track_csv(std::istream& in, const std::string& source_name,
   std::string_view line;
   if (!lines.next(line)) lines.fail("no stations");
   const char sep = line.find(';') != std::string_view::npos ? ';' : ',';
-  detail::ColumnMap map{{"x_m", "y_m", "w_tr_right_m", "w_tr_left_m", "bank_rad"},
-                        {0, 1, 2, 3, std::nullopt}, 4};
+  detail::ColumnMap map{
+      {"x_m", "y_m", "w_tr_right_m", "w_tr_left_m", "bank_rad"}, {0, 1, 2, 3, std::nullopt}, 4};
   if (sep == ';') {
     map = detail::ltpl_columns(lines);
   } else {

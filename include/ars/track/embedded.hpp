@@ -3,6 +3,7 @@
 /// Tracks generated in code from public dimensions, so that tests, examples and the simulator
 /// run without data files, and the builder they use: a closed loop of straights, circular arcs
 /// and spirals (clothoids: curvature linear in s), closed exactly by solving for free straights.
+#include <Eigen/Core>
 #include <algorithm>
 #include <array>
 #include <cctype>
@@ -12,8 +13,6 @@
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
@@ -69,7 +68,9 @@ struct LoopSegment {
   bool free;
 };
 
-inline double heading_change(const LoopSegment& seg) { return 0.5 * (seg.k0 + seg.k1) * seg.length; }
+inline double heading_change(const LoopSegment& seg) {
+  return 0.5 * (seg.k0 + seg.k1) * seg.length;
+}
 
 inline std::vector<LoopSegment> resolve(const std::vector<Piece>& pieces) {
   const std::size_t n = pieces.size();
@@ -104,8 +105,8 @@ inline std::vector<LoopSegment> resolve(const std::vector<Piece>& pieces) {
         if (pieces[prev].kind == Piece::Kind::kSpiral || pieces[next].kind == Piece::Kind::kSpiral)
           throw InputError(at + "two spirals in a row");
         if (!(p.length > 0.0)) throw InputError(at + "spiral length must be positive");
-        segs.push_back({p.length, curv(prev), curv(next), pieces[prev].section,
-                        pieces[next].section, false});
+        segs.push_back(
+            {p.length, curv(prev), curv(next), pieces[prev].section, pieces[next].section, false});
         break;
     }
   }
@@ -148,7 +149,7 @@ inline Eigen::Vector2d walk(const std::vector<LoopSegment>& segs, double heading
 /// Sets the free straights so that the loop ends where it starts. Their headings do not depend
 /// on their lengths, so the end point is linear in them: one free straight takes the gap's
 /// component along it (the layout must close across it by symmetry), two solve a 2x2 system.
-inline void close_loop(std::vector<LoopSegment>& segs, double heading0) {
+inline void close_loop(std::vector<LoopSegment>& segs, double heading0, double step) {
   std::vector<std::size_t> free;
   std::vector<Eigen::Vector2d> dirs;
   double heading = heading0;
@@ -160,7 +161,7 @@ inline void close_loop(std::vector<LoopSegment>& segs, double heading0) {
     heading += heading_change(segs[i]);
   }
   if (free.size() > 2) throw InputError("track layout: at most two free straights");
-  const Eigen::Vector2d gap = walk(segs, heading0, 1e9, nullptr);
+  const Eigen::Vector2d gap = walk(segs, heading0, step, nullptr);
   if (free.size() == 1) {
     segs[free[0]].length -= gap.dot(dirs[0]);
   } else if (free.size() == 2) {
@@ -169,8 +170,7 @@ inline void close_loop(std::vector<LoopSegment>& segs, double heading0) {
       return u.x() * v.y() - u.y() * v.x();
     };
     const double det = cross(dirs[0], dirs[1]);
-    if (std::abs(det) < 1e-6)
-      throw InputError("track layout: the two free straights are parallel");
+    if (std::abs(det) < 1e-6) throw InputError("track layout: the two free straights are parallel");
     segs[free[0]].length += cross(-gap, dirs[1]) / det;
     segs[free[1]].length += cross(dirs[0], -gap) / det;
   }
@@ -186,16 +186,17 @@ inline void close_loop(std::vector<LoopSegment>& segs, double heading0) {
 /// corners do not add up to one full turn or the loop cannot be closed.
 [[nodiscard]] inline std::vector<Station> build_loop(const std::vector<Piece>& pieces,
                                                      const LoopOptions& options = {}) {
+  if (!(options.station_step > 0.0)) throw InputError("track layout: station_step must be > 0");
   std::vector<detail::LoopSegment> segs = detail::resolve(pieces);
   double turn = 0.0;
   for (const auto& seg : segs) turn += detail::heading_change(seg);
   if (std::abs(std::abs(turn) - 2.0 * kPi) > 1e-9)
     throw InputError("track layout: corners turn " + std::to_string(turn) +
                      " rad in all, not one full turn (2 pi)");
-  detail::close_loop(segs, options.start_heading);
+  detail::close_loop(segs, options.start_heading, options.station_step);
   std::vector<Station> stations;
-  const Eigen::Vector2d gap = detail::walk(segs, options.start_heading, options.station_step,
-                                           &stations);
+  const Eigen::Vector2d gap =
+      detail::walk(segs, options.start_heading, options.station_step, &stations);
   double length = 0.0;
   for (const auto& seg : segs) length += seg.length;
   if (gap.norm() > 1e-6 * length)
@@ -237,28 +238,38 @@ inline constexpr double kDeg = kPi / 180.0;
     pieces.push_back(spiral(kSpiral));
     pieces.push_back(arc(radius, 0.5 * kPi, turn_section));
     pieces.push_back(spiral(kSpiral));
-    pieces.push_back(straight(corner == 3 ? 0.5 * front : (corner % 2 == 0 ? chute : front),
-                              straight_section));
+    pieces.push_back(
+        straight(corner == 3 ? 0.5 * front : (corner % 2 == 0 ? chute : front), straight_section));
   }
   return Track(build_loop(pieces), "ims");
 }
 
 /// Las Vegas Motor Speedway oval: a 1.5 mi D, counter-clockwise, s = 0 mid front stretch.
 /// Public figures (Wikipedia "Las Vegas Motor Speedway"): 1.5 mi; turns banked 20 degrees,
-/// straights 9 degrees. Layout proportions (curved front stretch of ~640 m radius turning
+/// straights 9 degrees (TUM's ltpl file has 9 on the front stretch but 6 on the back; the
+/// published figure is kept). Layout proportions (curved front stretch of ~640 m radius turning
 /// ~67 degrees, ~232 m turn radius, spirals of 150 m into and 200 m out of the turns) follow
 /// TUM's ltpl LVMS reference line (sim_vehicle_dynamics, LGPL-3.0); the back straight closes the
-/// loop, then the whole is scaled to 1.5 mi. Width 55 ft (~16.8 m).
+/// loop, then the whole is scaled to 1.5 mi (by 1.036). Width 55 ft (16.8 m); the ltpl file's
+/// track limits are 14-15 m apart.
 [[nodiscard]] inline Track lvms() {
   const double half = 0.5 * 55.0 * detail::kFoot;
   const RoadSection straights{half, -9.0 * detail::kDeg};
   const RoadSection turns{half, -20.0 * detail::kDeg};
   const double front_angle = 67.0 * detail::kDeg;
   const double turn_angle = 0.5 * (2.0 * kPi - front_angle);
+  // clang-format off: from the start/finish line round to it
   const std::vector<Piece> pieces{
-      arc(640.0, 0.5 * front_angle, straights), spiral(150.0), arc(232.0, turn_angle, turns),
-      spiral(200.0), straight(300.0, straights, true), spiral(200.0),
-      arc(232.0, turn_angle, turns), spiral(150.0), arc(640.0, 0.5 * front_angle, straights)};
+      arc(640.0, 0.5 * front_angle, straights),  // front stretch, second half
+      spiral(150.0),
+      arc(232.0, turn_angle, turns),
+      spiral(200.0),                     // turns 1-2
+      straight(300.0, straights, true),  // back straight, solved
+      spiral(200.0),
+      arc(232.0, turn_angle, turns),
+      spiral(150.0),                              // turns 3-4
+      arc(640.0, 0.5 * front_angle, straights)};  // front stretch, first half
+  // clang-format on
   return Track(build_loop(pieces, {.target_length = 1.5 * detail::kMile}), "lvms");
 }
 
@@ -269,22 +280,24 @@ inline constexpr double kDeg = kPi / 180.0;
 [[nodiscard]] inline Track road() {
   const RoadSection flat{6.5, 0.0};
   const auto deg = [](double a) { return a * detail::kDeg; };
+  // clang-format off: one corner (spiral, arc, spiral) and the straight after it per line
   const std::vector<Piece> pieces{
-      straight(900.0, flat, true), spiral(40.0), arc(70.0, deg(90), flat), spiral(40.0),
-      straight(120.0, flat),
+      straight(900.0, flat, true),  // main straight, solved
+      spiral(40.0), arc(70.0, deg(90), flat), spiral(40.0), straight(120.0, flat),
       // fast sweepers: right, long left, right
       spiral(30.0), arc(-250.0, deg(40), flat), spiral(40.0), arc(220.0, deg(70), flat),
-      spiral(30.0), arc(-350.0, deg(30), flat), spiral(30.0), straight(50.0, flat),
-      spiral(30.0), arc(80.0, deg(90), flat), spiral(30.0), straight(250.0, flat),
+      spiral(30.0), arc(-350.0, deg(30), flat), spiral(30.0), straight(50.0, flat), spiral(30.0),
+      arc(80.0, deg(90), flat), spiral(30.0), straight(250.0, flat),
       // chicane: left-right
-      spiral(12.0), arc(40.0, deg(35), flat), spiral(16.0), arc(-40.0, deg(35), flat),
-      spiral(12.0), straight(150.0, flat),
-      // hairpin
-      spiral(15.0), arc(15.0, deg(180), flat), spiral(15.0), straight(200.0, flat),
-      spiral(25.0), arc(-50.0, deg(90), flat), spiral(25.0), straight(150.0, flat, true),
-      spiral(25.0), arc(-60.0, deg(90), flat), spiral(25.0), straight(300.0, flat),
-      spiral(40.0), arc(160.0, deg(90), flat), spiral(40.0), straight(100.0, flat),
-      spiral(30.0), arc(70.0, deg(90), flat), spiral(30.0)};
+      spiral(12.0), arc(40.0, deg(35), flat), spiral(16.0), arc(-40.0, deg(35), flat), spiral(12.0),
+      straight(150.0, flat),
+      // hairpin, then back beside the approach 30 m away
+      spiral(15.0), arc(15.0, deg(180), flat), spiral(15.0), straight(200.0, flat), spiral(25.0),
+      arc(-50.0, deg(90), flat), spiral(25.0), straight(150.0, flat, true),  // solved
+      spiral(25.0), arc(-60.0, deg(90), flat), spiral(25.0), straight(300.0, flat), spiral(40.0),
+      arc(160.0, deg(90), flat), spiral(40.0), straight(100.0, flat), spiral(30.0),
+      arc(70.0, deg(90), flat), spiral(30.0)};
+  // clang-format on
   return Track(build_loop(pieces), "road");
 }
 

@@ -3,6 +3,7 @@
 /// Closed (periodic) C2 cubic spline in the plane, and its re-parametrisation by arc length. The
 /// track centreline is one of these: every query (position, tangent, curvature, projection) is an
 /// O(1) evaluation of a stored cubic.
+#include <Eigen/Core>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -10,8 +11,6 @@
 #include <stdexcept>
 #include <utility>
 #include <vector>
-
-#include <Eigen/Core>
 
 namespace ars::track {
 
@@ -71,7 +70,7 @@ class PeriodicSpline2d {
 
   [[nodiscard]] double period() const { return period_; }
   [[nodiscard]] std::size_t size() const { return coeffs_.size(); }  ///< number of segments
-  [[nodiscard]] double knot(std::size_t i) const { return t_[i]; }    ///< i in [0, size()]
+  [[nodiscard]] double knot(std::size_t i) const { return t_[i]; }   ///< i in [0, size()]
   [[nodiscard]] const Eigen::Vector2d& point(std::size_t i) const { return points_[i]; }
 
   /// t into [0, period).
@@ -85,8 +84,8 @@ class PeriodicSpline2d {
   /// step, then a short walk); falls back to binary search for very uneven ones.
   [[nodiscard]] std::size_t segment(double t_wrapped) const {
     const std::size_t n = size();
-    auto i = static_cast<std::size_t>(std::min(static_cast<double>(n - 1),
-                                               std::max(0.0, t_wrapped * inv_mean_step_)));
+    auto i = static_cast<std::size_t>(
+        std::min(static_cast<double>(n - 1), std::max(0.0, t_wrapped * inv_mean_step_)));
     for (int step = 0; step < 4; ++step) {
       if (t_wrapped < t_[i]) {
         --i;
@@ -202,7 +201,7 @@ class PeriodicSpline2d {
     }
   };
 
-  std::vector<double> t_;  ///< size()+1 knots, t_.back() == period_
+  std::vector<double> t_;                ///< size()+1 knots, t_.back() == period_
   std::vector<Eigen::Vector2d> points_;  ///< p(t_[i])
   std::vector<Cubic> coeffs_;
   double period_ = 0.0;
@@ -247,7 +246,8 @@ inline PeriodicSpline2d refit_to_arc_length(const std::vector<Eigen::Vector2d>& 
                                             double length) {
   const std::size_t m = samples.size();
   std::vector<double> knots(m);
-  for (std::size_t j = 0; j < m; ++j) knots[j] = length * static_cast<double>(j) / static_cast<double>(m);
+  for (std::size_t j = 0; j < m; ++j)
+    knots[j] = length * static_cast<double>(j) / static_cast<double>(m);
   PeriodicSpline2d spline(samples, knots, length);
   for (int it = 0; it < 10; ++it) {
     double s = 0.0;
@@ -269,7 +269,8 @@ inline double max_speed_error(const PeriodicSpline2d& spline) {
   double e = 0.0;
   for (std::size_t i = 0; i < spline.size(); ++i) {
     const double h = spline.knot(i + 1) - spline.knot(i);
-    for (double f : {0.0, 0.25, 0.5, 0.75}) e = std::max(e, std::abs(spline.speed_local(i, f * h) - 1.0));
+    for (double f : {0.0, 0.25, 0.5, 0.75})
+      e = std::max(e, std::abs(spline.speed_local(i, f * h) - 1.0));
   }
   return e;
 }
@@ -286,7 +287,8 @@ inline ArcLengthSpline fit_arc_length(const std::vector<Eigen::Vector2d>& points
   const std::size_t n = points.size();
   std::vector<double> chord(n);
   for (std::size_t i = 1; i < n; ++i) chord[i] = chord[i - 1] + (points[i] - points[i - 1]).norm();
-  const PeriodicSpline2d first(points, chord, chord.back() + (points.front() - points.back()).norm());
+  const PeriodicSpline2d first(points, chord,
+                               chord.back() + (points.front() - points.back()).norm());
 
   std::vector<double> cum(n + 1, 0.0);  // arc length of `first` at its knots
   for (std::size_t i = 0; i < n; ++i) cum[i + 1] = cum[i] + first.segment_arc_length(i);

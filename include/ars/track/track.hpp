@@ -2,6 +2,7 @@
 /// @file track.hpp
 /// A closed racetrack: arc-length centreline spline, widths and banking along it, Frenet
 /// projection, boundary polygons and a fast on-track test.
+#include <Eigen/Core>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -14,8 +15,6 @@
 #include <utility>
 #include <vector>
 
-#include <Eigen/Core>
-
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/track/spline.hpp"
@@ -24,10 +23,10 @@ namespace ars::track {
 
 /// One centreline sample as the track files give it.
 struct Station {
-  double x;        ///< [m] map frame (ENU) east
-  double y;        ///< [m] map frame (ENU) north
-  double w_right;  ///< [m] centreline to the right edge, > 0
-  double w_left;   ///< [m] centreline to the left edge, > 0
+  double x;           ///< [m] map frame (ENU) east
+  double y;           ///< [m] map frame (ENU) north
+  double w_right;     ///< [m] centreline to the right edge, > 0
+  double w_left;      ///< [m] centreline to the left edge, > 0
   double bank = 0.0;  ///< [rad] road roll about the driving direction, ISO 8855 (left edge up > 0)
 };
 
@@ -63,7 +62,8 @@ class CrossingGrid {
     std::size_t n_edges = 0;
     lo_ = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
     hi_ = -lo_;
-    if (polygons.size() > kMaxPolygons) throw std::invalid_argument("CrossingGrid: too many polygons");
+    if (polygons.size() > kMaxPolygons)
+      throw std::invalid_argument("CrossingGrid: too many polygons");
     for (std::size_t k = 0; k < polygons.size(); ++k) {
       const auto& poly = *polygons[k];
       for (std::size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++) {
@@ -79,16 +79,15 @@ class CrossingGrid {
     const double cell = std::sqrt(extent.x() * extent.y() / (2.0 * static_cast<double>(n_edges)));
     nx_ = std::clamp<std::size_t>(static_cast<std::size_t>(extent.x() / cell) + 1, 1, 2048);
     ny_ = std::clamp<std::size_t>(static_cast<std::size_t>(extent.y() / cell) + 1, 1, 2048);
-    cell_ = extent.cwiseQuotient(
-        Eigen::Vector2d(static_cast<double>(nx_), static_cast<double>(ny_)));
+    cell_ =
+        extent.cwiseQuotient(Eigen::Vector2d(static_cast<double>(nx_), static_cast<double>(ny_)));
     bin_edges();
     place_reference_points();
   }
 
   /// Crossing parity of each polygon at p: bit k set when p is inside polygon k.
   [[nodiscard]] std::uint32_t inside_bits(const Eigen::Vector2d& p) const {
-    if (edges_.empty() || p.x() < lo_.x() || p.y() < lo_.y() || p.x() > hi_.x() ||
-        p.y() > hi_.y())
+    if (edges_.empty() || p.x() < lo_.x() || p.y() < lo_.y() || p.x() > hi_.x() || p.y() > hi_.y())
       return 0;
     const std::size_t c = cell_index(p);
     std::uint32_t bits = ref_bits_[c];
@@ -164,11 +163,14 @@ class CrossingGrid {
     std::vector<std::vector<std::pair<double, std::uint32_t>>> rows(ny_);
     for (const Edge& e : edges_) {
       // rows whose line may cross the edge, widened by one: the test below decides exactly
-      const std::size_t y0 = clamp_ix(std::min(e.a.y(), e.b.y()) - cell_.y(), lo_.y(), cell_.y(), ny_);
-      const std::size_t y1 = clamp_ix(std::max(e.a.y(), e.b.y()) + cell_.y(), lo_.y(), cell_.y(), ny_);
+      const std::size_t y0 =
+          clamp_ix(std::min(e.a.y(), e.b.y()) - cell_.y(), lo_.y(), cell_.y(), ny_);
+      const std::size_t y1 =
+          clamp_ix(std::max(e.a.y(), e.b.y()) + cell_.y(), lo_.y(), cell_.y(), ny_);
       for (std::size_t iy = y0; iy <= y1; ++iy) {
         const double y = row_y(iy);
-        if ((e.a.y() > y) != (e.b.y() > y)) rows[iy].emplace_back(crossing_x(e, y), 1u << e.polygon);
+        if ((e.a.y() > y) != (e.b.y() > y))
+          rows[iy].emplace_back(crossing_x(e, y), 1u << e.polygon);
       }
     }
     ref_.resize(nx_ * ny_);
@@ -217,8 +219,8 @@ class CrossingGrid {
     for (std::uint32_t e = start_[c]; e < start_[c + 1]; ++e) {
       const Edge& edge = edges_[ids_[e]];
       const Eigen::Vector2d ab = edge.b - edge.a;
-      const double t = std::clamp((r - edge.a).dot(ab) / std::max(ab.squaredNorm(), 1e-300), 0.0,
-                                  1.0);
+      const double t =
+          std::clamp((r - edge.a).dot(ab) / std::max(ab.squaredNorm(), 1e-300), 0.0, 1.0);
       if ((edge.a + t * ab - r).norm() < tol) return false;
     }
     return true;
@@ -247,11 +249,13 @@ class CrossingGrid {
 /// A closed track. Immutable after construction; every query is const and thread-safe.
 class Track {
  public:
-  /// [m] longest centreline spline segment: |dp/ds| stays within ~1e-5 of 1 on the generated
-  /// tracks and ~1e-4 on the racetrack-database files (whose 5 m points carry survey noise).
+  /// [m] longest centreline spline segment. fit_arc_length halves it where |dp/ds| would stray
+  /// more than kSpeedTolerance from 1: the generated tracks stay at 1 m (error <= 1.3e-5), the
+  /// noisy 5 m surveys of e.g. Spa and Berlin need 0.5 m.
   static constexpr double kSplineStep = 1.0;
-  static constexpr double kBoundaryStep = 1.0;  ///< [m] boundary polygon spacing along s
-  static constexpr double kCoincident = 1e-6;   ///< [m] points closer than this are the same
+  static constexpr double kSpeedTolerance = 1e-4;  ///< on | |dp/ds| - 1 |
+  static constexpr double kBoundaryStep = 1.0;     ///< [m] boundary polygon spacing along s
+  static constexpr double kCoincident = 1e-6;      ///< [m] points closer than this are the same
 
   /// stations form a closed loop (the last joins the first; a duplicated closing point is
   /// dropped). Throws ars::InputError naming the problem.
@@ -261,7 +265,7 @@ class Track {
     std::vector<Eigen::Vector2d> points;
     points.reserve(stations_.size());
     for (const Station& st : stations_) points.emplace_back(st.x, st.y);
-    ArcLengthSpline fit = fit_arc_length(points, kSplineStep);
+    ArcLengthSpline fit = fit_arc_length(points, kSplineStep, kSpeedTolerance);
     spline_ = std::move(fit.spline);
     station_s_ = std::move(fit.point_s);
     station_s_.push_back(spline_.period());
@@ -270,7 +274,7 @@ class Track {
   }
 
   [[nodiscard]] const std::string& name() const { return name_; }
-  [[nodiscard]] double length() const { return spline_.period(); }  ///< [m]
+  [[nodiscard]] double length() const { return spline_.period(); }         ///< [m]
   [[nodiscard]] double wrap_s(double s) const { return spline_.wrap(s); }  ///< into [0, length)
   /// [m] a difference of arc lengths into [-length/2, length/2): the short way round.
   [[nodiscard]] double wrap_ds(double ds) const {
@@ -281,10 +285,7 @@ class Track {
   [[nodiscard]] Eigen::Vector2d tangent(double s) const {  ///< unit
     return spline_.eval(s).dp.normalized();
   }
-  [[nodiscard]] Eigen::Vector2d normal(double s) const {  ///< unit, pointing left
-    const Eigen::Vector2d t = tangent(s);
-    return {-t.y(), t.x()};
-  }
+  [[nodiscard]] Eigen::Vector2d normal(double s) const { return left_of(tangent(s)); }  ///< unit
   [[nodiscard]] double heading(double s) const {  ///< [rad] in (-pi, pi]
     const Eigen::Vector2d dp = spline_.eval(s).dp;
     return std::atan2(dp.y(), dp.x());
@@ -300,8 +301,7 @@ class Track {
 
   [[nodiscard]] Eigen::Vector2d to_cartesian(double s, double d) const {
     const auto e = spline_.eval(s);
-    const Eigen::Vector2d t = e.dp.normalized();
-    return e.p + d * Eigen::Vector2d(-t.y(), t.x());
+    return e.p + d * left_of(e.dp.normalized());
   }
 
   /// Foot point of p_map on the centreline. With s_hint (e.g. the previous s of the same car)
@@ -313,8 +313,7 @@ class Track {
     const double s = s_hint ? local_foot(p_map, *s_hint) : global_foot(p_map);
     const auto e = spline_.eval(s);
     const Eigen::Vector2d t = e.dp.normalized();
-    const double d = (p_map - e.p).dot(Eigen::Vector2d(-t.y(), t.x()));
-    return {wrap_s(s), d, wrap_angle(psi - std::atan2(t.y(), t.x()))};
+    return {wrap_s(s), (p_map - e.p).dot(left_of(t)), wrap_angle(psi - std::atan2(t.y(), t.x()))};
   }
 
   /// Boundary polygons (closed, kBoundaryStep apart along s, not repeating the first point).
@@ -341,6 +340,9 @@ class Track {
   [[nodiscard]] const PeriodicSpline2d& centreline() const { return spline_; }
 
  private:
+  /// The unit vector 90 degrees counter-clockwise of unit t: the left normal.
+  static Eigen::Vector2d left_of(const Eigen::Vector2d& t) { return {-t.y(), t.x()}; }
+
   [[noreturn]] void fail(const std::string& what) const {
     throw InputError("track '" + name_ + "': " + what);
   }
@@ -411,10 +413,10 @@ class Track {
   /// Refines the foot point near chord i: it lies on chord i's spline segment or a neighbour's.
   [[nodiscard]] double refine_near(const Eigen::Vector2d& p, std::size_t i, double s0) const {
     const std::size_t n = spline_.size();
-    const double lo = spline_.knot(i) - (spline_.knot((i + n - 1) % n + 1) -
-                                         spline_.knot((i + n - 1) % n));
-    const double hi = spline_.knot(i + 1) + (spline_.knot((i + 1) % n + 1) -
-                                             spline_.knot((i + 1) % n));
+    const double lo =
+        spline_.knot(i) - (spline_.knot((i + n - 1) % n + 1) - spline_.knot((i + n - 1) % n));
+    const double hi =
+        spline_.knot(i + 1) + (spline_.knot((i + 1) % n + 1) - spline_.knot((i + 1) % n));
     return refine(p, lo, hi, s0);
   }
 
@@ -502,7 +504,8 @@ class Track {
     double best = std::numeric_limits<double>::infinity();
     for (const Block& b : blocks_)
       if (candidate(b))
-        for (std::size_t i = b.first; i < b.last; ++i) best = std::min(best, chord_foot(p, i).first);
+        for (std::size_t i = b.first; i < b.last; ++i)
+          best = std::min(best, chord_foot(p, i).first);
     const double limit = (std::sqrt(best) + kMargin) * (std::sqrt(best) + kMargin);
     const std::size_t n = spline_.size();
     double best_s = 0.0;
