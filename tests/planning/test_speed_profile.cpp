@@ -60,3 +60,67 @@ TEST_CASE("speed profile rejects bad input with a named error", "[planning][spee
   CHECK_THROWS_WITH(planning::compute_speed_profile(std::vector<double>(5, 0.0), std::vector<double>(5, 0.0), 10.0, s),
                     Catch::Contains("ax_min"));
 }
+
+TEST_CASE("g-g-v combination: the diamond and the ellipse", "[planning][speed][ggv]") {
+  planning::GgvDiagram g;
+  g.exponent = 1.0;  // |ax|/ax_lim + |ay|/ay_lim <= 1
+  CHECK(g.ax_share(6.0, 12.0) == Approx(0.5).epsilon(1e-12));
+  CHECK(g.ax_share(12.0, 12.0) == Approx(0.0).margin(1e-12));
+  CHECK(g.ax_share(0.0, 12.0) == Approx(1.0).epsilon(1e-12));
+  g.exponent = 2.0;  // ellipse: sqrt(1 - r^2)
+  CHECK(g.ax_share(6.0, 12.0) == Approx(std::sqrt(0.75)).epsilon(1e-12));
+  CHECK(g.ax_share(20.0, 12.0) == 0.0);  // beyond the limit nothing is left, never NaN
+}
+
+TEST_CASE("engine and drag limit a straight: v^2(s) = a/c + (v0^2 - a/c) exp(-2 c s)", "[planning][speed][ggv]") {
+  // On a long straight with a constant drive limit a and drag c v^2 the pass integrates
+  // d(v^2)/ds = 2 (a - c v^2). Its explicit recurrence differs from the closed form by O(c ds),
+  // about 1e-3 relative here, hence the tolerance.
+  const int n = 4000;
+  std::vector<double> k(n, 0.0), bank(n, 0.0);
+  for (int i = 0; i < 5; ++i) k[i] = 1.0 / 20.0;  // a hairpin at the start
+  planning::VelocityProfileSettings s;
+  s.v_max = 200.0;
+  s.drag_per_mass = 0.75 / 1200.0;
+  s.ggv.ax_max = planning::SpeedTable::constant(50.0);   // tyres never the limit
+  s.ggv.ax_brake = planning::SpeedTable::constant(1e3);  // braking is instant: no backward limit
+  s.engine_ax = planning::SpeedTable::constant(4.0);
+  s.ggv.ay_max = planning::SpeedTable::constant(12.0);
+  const auto p = planning::compute_speed_profile(k, bank, n * 1.0, s);
+  const double a = 4.0, c = s.drag_per_mass, v0 = p.v[5];
+  for (int d : {100, 1000, 3000}) {
+    const double v2 = a / c + (v0 * v0 - a / c) * std::exp(-2.0 * c * d);
+    CHECK(p.v[5 + d] == Approx(std::sqrt(v2)).epsilon(2e-3));
+  }
+  CHECK(p.v[3500] < std::sqrt(a / c));  // never beyond the drag-limited top speed
+}
+
+TEST_CASE("TUM default vehicle: diamond g-g-v on a circle and its engine table", "[planning][speed][ggv]") {
+  const auto s = planning::tum_default_settings();
+  CHECK(s.engine_ax(30.0) == Approx(5.3));
+  CHECK(s.engine_ax(50.0) == Approx(0.5 * (4.6 + 4.1)));
+  CHECK(s.engine_ax(80.0) == Approx(1.5));
+  // On a circle the tyres carry both v^2/R and the drag c v^2 inside the diamond:
+  // v^2/R / 12 + c v^2 / 12 = 1, so v = sqrt(12 / (1/R + c)): 33.6 m/s at R = 100 m, not the
+  // drag-free sqrt(12 R) = 34.6 m/s.
+  const int n = 600;
+  const double R = 100.0;
+  const auto p = planning::compute_speed_profile(std::vector<double>(n, 1.0 / R), std::vector<double>(n, 0.0), 2 * kPi * R, s);
+  const double v = std::sqrt(12.0 / (1.0 / R + s.drag_per_mass));
+  // The forward pass converges geometrically onto this equilibrium from above; two laps of 600
+  // stations leave it within 1e-6 relative.
+  CHECK(p.v[123] == Approx(v).epsilon(1e-6));
+  CHECK(p.lap_time == Approx(2 * kPi * R / v).epsilon(1e-6));
+}
+
+TEST_CASE("a vehicle's own g-g-v grows with downforce and its engine limit falls with speed", "[planning][speed][ggv]") {
+  const auto p = model::av24();
+  const auto s = planning::vehicle_settings(p, 0.8, 75.0);
+  const double cl = 0.5 * p.rho_air * (p.cl_a_front + p.cl_a_rear) / p.mass;
+  CHECK(s.ggv.ay_max(0.0) == Approx(0.8 * kGravity));
+  CHECK(s.ggv.ay_max(60.0) == Approx(0.8 * (kGravity + cl * 3600.0)).epsilon(1e-9));
+  // Constant power above the torque peak: the drive acceleration falls roughly as 1/v.
+  CHECK(s.engine_ax(70.0) < s.engine_ax(35.0));
+  // Near 473 hp at top speed: a_max v m ~ P eta within the torque map's shape (20%).
+  CHECK(s.engine_ax(70.0) * 70.0 * p.mass == Approx(352.7e3 * p.powertrain.efficiency).epsilon(0.2));
+}

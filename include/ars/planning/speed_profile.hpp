@@ -1,31 +1,82 @@
 #pragma once
 /// @file speed_profile.hpp
-/// A closed-circuit speed profile by the classic forward-backward pass: a lateral limit from
-/// curvature (with banking and downforce), then acceleration and braking limits inside a friction
-/// ellipse. It is the demo driver's speed target; the raceline issue adds the full g-g-v version.
+/// Closed-circuit velocity profile by the forward-backward pass over a g-g-v diagram: speed-
+/// dependent a_x and a_y limits combined through an exponent (1 = the "diamond", 2 = the friction
+/// ellipse), aerodynamic drag, the powertrain's acceleration limit, a top speed and road banking.
 #include <algorithm>
 #include <cmath>
+#include <string>
 #include <vector>
 
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
+#include "ars/model/params.hpp"
 
 namespace ars::planning {
 
+/// Piecewise-linear table y(v), held constant outside its breakpoints.
+struct SpeedTable {
+  std::vector<double> v;  ///< [m/s], strictly increasing
+  std::vector<double> y;
+
+  [[nodiscard]] double operator()(double q) const {
+    if (v.size() == 1 || q <= v.front()) return y.front();
+    if (q >= v.back()) return y.back();
+    const auto it = std::upper_bound(v.begin(), v.end(), q);
+    const auto i = static_cast<std::size_t>(it - v.begin());
+    const double w = (q - v[i - 1]) / (v[i] - v[i - 1]);
+    return (1.0 - w) * y[i - 1] + w * y[i];
+  }
+  void validate(const char* what) const {
+    if (v.empty() || v.size() != y.size()) throw InputError(std::string(what) + ": needs equally many (>= 1) speeds and values");
+    for (std::size_t i = 0; i < v.size(); ++i) {
+      if (!std::isfinite(v[i]) || !std::isfinite(y[i])) throw InputError(std::string(what) + ": non-finite entry");
+      if (i > 0 && !(v[i] > v[i - 1])) throw InputError(std::string(what) + ": speeds must increase");
+    }
+  }
+  static SpeedTable constant(double value) { return {{0.0}, {value}}; }
+};
+
+/// Tyre-limited accelerations over speed on level ground (the g-g-v diagram).
+struct GgvDiagram {
+  SpeedTable ax_max = SpeedTable::constant(8.0);     ///< forward [m/s^2]
+  SpeedTable ax_brake = SpeedTable::constant(12.0);  ///< braking, as a positive number [m/s^2]
+  SpeedTable ay_max = SpeedTable::constant(12.0);    ///< lateral [m/s^2]
+  /// (|a_x|/a_x,lim)^p + (|a_y|/a_y,lim)^p <= 1; p = 1 is TUM's "diamond", p = 2 the ellipse.
+  double exponent = 2.0;
+
+  /// Share of the longitudinal limit left when the tyres carry a lateral acceleration ay_tyre
+  /// against the limit ay_lim.
+  [[nodiscard]] double ax_share(double ay_tyre, double ay_lim) const {
+    const double r = std::clamp(std::abs(ay_tyre) / std::max(ay_lim, 1e-9), 0.0, 1.0);
+    return std::pow(std::max(0.0, 1.0 - std::pow(r, exponent)), 1.0 / exponent);
+  }
+};
+
+struct VelocityProfileSettings {
+  GgvDiagram ggv{};
+  /// Powertrain acceleration limit over speed [m/s^2] (drive force / mass); empty = tyres only.
+  SpeedTable engine_ax{};
+  double drag_per_mass = 0.0;  ///< drag deceleration per v^2 [1/m] (F = c v^2, divided by m)
+  double v_max = 70.0;         ///< top speed [m/s]
+};
+
+/// The earlier, simpler description: one friction ratio mu with downforce, constant a_x limits.
 struct SpeedProfileSettings {
-  double mu = 0.85;            ///< usable friction ratio lateral/normal [-]
-  double ax_max = 6.0;         ///< traction-limited acceleration [m/s^2]
-  double ax_min = -11.0;       ///< braking deceleration limit [m/s^2] (negative)
-  double v_max = 70.0;         ///< top-speed cap [m/s]
+  double mu = 0.85;                 ///< usable friction ratio [-]
+  double ax_max = 6.0;              ///< traction-limited acceleration [m/s^2]
+  double ax_min = -11.0;            ///< braking deceleration limit [m/s^2] (negative)
+  double v_max = 70.0;              ///< top-speed cap [m/s]
   double downforce_per_mass = 0.0;  ///< rho ClA / (2 m) [1/m]: normal acceleration per v^2
-  double drag_per_mass = 0.0;  ///< rho CdA / (2 m) [1/m]: drag deceleration per v^2
+  double drag_per_mass = 0.0;       ///< rho CdA / (2 m) [1/m]: drag deceleration per v^2
 };
 
 struct SpeedProfile {
-  std::vector<double> s;   ///< [m] station arc lengths (closed: s.back() + ds wraps to 0)
-  std::vector<double> v;   ///< [m/s]
-  std::vector<double> ax;  ///< [m/s^2]
-  double lap_time = 0.0;   ///< [s]
+  std::vector<double> s;      ///< [m] station arc lengths (closed: s.back() + ds wraps to 0)
+  std::vector<double> kappa;  ///< [1/m]
+  std::vector<double> v;      ///< [m/s]
+  std::vector<double> ax;     ///< [m/s^2]
+  double lap_time = 0.0;      ///< [s]
 
   /// Linear interpolation on the closed loop. length is the loop's arc length [m].
   [[nodiscard]] double speed_at(double si, double length) const { return interp(v, si, length); }
@@ -44,55 +95,91 @@ struct SpeedProfile {
   }
 };
 
+/// Friction-ratio settings as a g-g-v diagram: a_y and braking scale with the normal acceleration
+/// g + c_l v^2 (downforce), tabulated every 1 m/s up to v_max.
+[[nodiscard]] inline VelocityProfileSettings to_ggv(const SpeedProfileSettings& st) {
+  if (!(st.mu > 0) || !(st.ax_max > 0) || !(st.ax_min < 0) || !(st.v_max > 0))
+    throw InputError("speed profile: mu, ax_max, v_max must be > 0 and ax_min < 0");
+  VelocityProfileSettings o;
+  o.v_max = st.v_max;
+  o.drag_per_mass = st.drag_per_mass;
+  o.ggv.exponent = 2.0;
+  o.ggv.ax_max = SpeedTable::constant(st.ax_max);
+  o.ggv.ax_brake.v.clear();
+  o.ggv.ax_brake.y.clear();
+  o.ggv.ay_max = o.ggv.ax_brake;
+  for (double v = 0.0;; v += 1.0) {
+    const double n = kGravity + st.downforce_per_mass * v * v;
+    o.ggv.ay_max.v.push_back(v);
+    o.ggv.ay_max.y.push_back(st.mu * n);
+    o.ggv.ax_brake.v.push_back(v);
+    o.ggv.ax_brake.y.push_back(std::min(-st.ax_min, st.mu * n));
+    if (v >= st.v_max) break;
+  }
+  return o;
+}
+
 /// kappa and bank sampled at n equally spaced stations of a closed loop of the given length.
-/// Bank uses the ISO roll sign: a turn toward the low side (kappa * bank < 0) gains grip.
+/// Bank uses the ISO roll sign: a turn toward the low side (kappa * bank < 0) gains grip, since
+/// gravity carries g sin(bank) of the lateral acceleration and the tyres the rest.
 [[nodiscard]] inline SpeedProfile compute_speed_profile(const std::vector<double>& kappa,
                                                         const std::vector<double>& bank, double length,
-                                                        const SpeedProfileSettings& st) {
+                                                        const VelocityProfileSettings& st) {
   const std::size_t n = kappa.size();
   if (n < 3 || bank.size() != n) throw InputError("speed profile: need >= 3 stations and one bank per station");
-  if (!(length > 0) || !(st.mu > 0) || !(st.ax_max > 0) || !(st.ax_min < 0) || !(st.v_max > 0))
-    throw InputError("speed profile: length, mu, ax_max, v_max must be > 0 and ax_min < 0");
+  if (!(length > 0) || !(st.v_max > 0) || st.drag_per_mass < 0 || !(st.ggv.exponent >= 1.0))
+    throw InputError("speed profile: length and v_max must be > 0, drag >= 0, exponent >= 1");
+  st.ggv.ax_max.validate("ggv.ax_max");
+  st.ggv.ax_brake.validate("ggv.ax_brake");
+  st.ggv.ay_max.validate("ggv.ay_max");
+  if (!st.engine_ax.v.empty()) st.engine_ax.validate("engine_ax");
+  const GgvDiagram& g = st.ggv;
   const double ds = length / static_cast<double>(n);
   SpeedProfile p;
   p.s.resize(n);
+  p.kappa = kappa;
   p.v.resize(n);
   p.ax.assign(n, 0.0);
-  std::vector<double> ay_cap(n);
+  std::vector<double> g_in(n), cos_b(n);
+  // Lateral demand on the tyres at speed v on station i, and their lateral limit there.
+  const auto ay_tyre = [&](std::size_t i, double v) { return v * v * std::abs(kappa[i]) - g_in[i]; };
+  const auto ay_lim = [&](std::size_t i, double v) { return g.ay_max(v) * cos_b[i]; };
   for (std::size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(kappa[i]) || !std::isfinite(bank[i])) throw InputError("speed profile: non-finite curvature or bank at station " + std::to_string(i));
     p.s[i] = ds * static_cast<double>(i);
-    // Steady turn on a bank phi: v^2 |k| = mu (g cos phi + c_l v^2) + g sin(phi_in), where phi_in
-    // is the bank toward the turn's centre. Solved for v; a non-positive denominator means the
-    // downforce outgrows the curvature, so only the top speed limits.
-    const double k = std::abs(kappa[i]);
     const double phi_in = kappa[i] * bank[i] < 0 ? std::abs(bank[i]) : -std::abs(bank[i]);
-    const double num = st.mu * kGravity * std::cos(phi_in) + kGravity * std::sin(phi_in);
-    const double den = k - st.mu * st.downforce_per_mass;
-    p.v[i] = (den > 1e-9 && num > 0) ? std::min(st.v_max, std::sqrt(num / den)) : st.v_max;
-    ay_cap[i] = st.mu * (kGravity + st.downforce_per_mass * p.v[i] * p.v[i]) + kGravity * std::sin(phi_in);
+    g_in[i] = kGravity * std::sin(phi_in);
+    cos_b[i] = std::cos(bank[i]);
+    // Highest steady speed: ay_tyre(v) <= ay_lim(v). Bisection, since ay_max may grow with v.
+    if (ay_tyre(i, st.v_max) <= ay_lim(i, st.v_max)) {
+      p.v[i] = st.v_max;
+    } else {
+      double lo = 0.0, hi = st.v_max;
+      for (int it = 0; it < 60; ++it) {
+        const double mid = 0.5 * (lo + hi);
+        (ay_tyre(i, mid) <= ay_lim(i, mid) ? lo : hi) = mid;
+      }
+      p.v[i] = lo;
+    }
   }
-  // Share of the friction ellipse left for a_x at speed v on station i.
-  auto ax_share = [&](std::size_t i, double v) {
-    const double ay = v * v * std::abs(kappa[i]);
-    const double r = std::clamp(ay / std::max(ay_cap[i], 1e-6), 0.0, 1.0);
-    return std::sqrt(1.0 - r * r);
-  };
-  // Two laps of each pass so the start/finish seam carries the limits across (closed circuit).
+  // Forward (acceleration) and backward (braking) passes, each twice around the loop so the
+  // limits carry across the start line: the closed circuit has no seam.
   for (int lap = 0; lap < 2; ++lap) {
     for (std::size_t k = 0; k < n; ++k) {
       const std::size_t i = k, j = (k + 1) % n;
-      const double a = st.ax_max * ax_share(i, p.v[i]) - st.drag_per_mass * p.v[i] * p.v[i];
-      p.v[j] = std::min(p.v[j], std::sqrt(std::max(0.0, p.v[i] * p.v[i] + 2.0 * a * ds)));
+      const double v = p.v[i];
+      double a = g.ax_max(v) * g.ax_share(ay_tyre(i, v), ay_lim(i, v));
+      if (!st.engine_ax.v.empty()) a = std::min(a, st.engine_ax(v));
+      a -= st.drag_per_mass * v * v;
+      p.v[j] = std::min(p.v[j], std::sqrt(std::max(0.0, v * v + 2.0 * a * ds)));
     }
   }
   for (int lap = 0; lap < 2; ++lap) {
     for (std::size_t k = n; k-- > 0;) {
       const std::size_t i = k, j = (k + 1) % n;
-      // Braking is also bounded by the tyres: mu times the normal acceleration with downforce.
-      const double vj2 = p.v[j] * p.v[j];
-      const double brake_cap = std::min(-st.ax_min, st.mu * (kGravity + st.downforce_per_mass * vj2));
-      const double a = brake_cap * ax_share(j, p.v[j]) + st.drag_per_mass * vj2;
-      p.v[i] = std::min(p.v[i], std::sqrt(p.v[j] * p.v[j] + 2.0 * a * ds));
+      const double v = p.v[j];
+      const double a = g.ax_brake(v) * g.ax_share(ay_tyre(j, v), ay_lim(j, v)) + st.drag_per_mass * v * v;
+      p.v[i] = std::min(p.v[i], std::sqrt(v * v + 2.0 * a * ds));
     }
   }
   p.lap_time = 0.0;
@@ -102,6 +189,61 @@ struct SpeedProfile {
     p.lap_time += 2.0 * ds / std::max(p.v[i] + p.v[j], 1e-6);
   }
   return p;
+}
+
+[[nodiscard]] inline SpeedProfile compute_speed_profile(const std::vector<double>& kappa,
+                                                        const std::vector<double>& bank, double length,
+                                                        const SpeedProfileSettings& st) {
+  return compute_speed_profile(kappa, bank, length, to_ggv(st));
+}
+
+/// TUM global_racetrajectory_optimization's default vehicle (its racecar.ini): 1200 kg, drag
+/// 0.75 kg/m, 70 m/s, a_x = a_y = 12 m/s^2 at every speed in the "diamond", and its engine
+/// acceleration limit (5.3 m/s^2 to 36 m/s, then down to 1.5 at 72 m/s).
+[[nodiscard]] inline VelocityProfileSettings tum_default_settings() {
+  VelocityProfileSettings s;
+  s.v_max = 70.0;
+  s.drag_per_mass = 0.75 / 1200.0;
+  s.ggv.exponent = 1.0;
+  s.ggv.ax_max = SpeedTable::constant(12.0);
+  s.ggv.ax_brake = SpeedTable::constant(12.0);
+  s.ggv.ay_max = SpeedTable::constant(12.0);
+  s.engine_ax = {{0, 36, 40, 44, 48, 52, 56, 60, 66, 72}, {5.3, 5.3, 5.1, 5.0, 4.6, 4.1, 3.7, 2.7, 2.2, 1.5}};
+  return s;
+}
+
+/// A vehicle's own g-g-v: lateral and braking limits mu (g + c_l v^2), traction on the driven
+/// rear axle's share of the load, drag from CdA, and the engine's best-gear drive force.
+[[nodiscard]] inline VelocityProfileSettings vehicle_settings(const model::VehicleParams& p, double mu, double v_max) {
+  if (!(mu > 0) || !(v_max > 0)) throw InputError("vehicle_settings: mu and v_max must be > 0");
+  VelocityProfileSettings s;
+  s.v_max = v_max;
+  s.drag_per_mass = 0.5 * p.rho_air * p.cd_a / p.mass;
+  s.ggv.exponent = 2.0;
+  s.ggv.ax_max = {};
+  s.ggv.ax_brake = {};
+  s.ggv.ay_max = {};
+  const double L = p.wheelbase();
+  const auto& pt = p.powertrain;
+  for (double v = 0.0;; v += 1.0) {
+    const double q = 0.5 * p.rho_air * v * v;
+    const double n = kGravity + q * (p.cl_a_front + p.cl_a_rear) / p.mass;
+    const double n_rear = kGravity * p.lf / L + q * p.cl_a_rear / p.mass;
+    for (SpeedTable* t : {&s.ggv.ax_max, &s.ggv.ax_brake, &s.ggv.ay_max, &s.engine_ax}) t->v.push_back(v);
+    s.ggv.ay_max.y.push_back(mu * n);
+    s.ggv.ax_brake.y.push_back(mu * n);
+    s.ggv.ax_max.y.push_back(mu * n_rear);
+    double a_eng = 0.0;
+    for (int gear = 1; gear <= model::Powertrain::kNumGears; ++gear) {
+      const double G = pt.gear_ratios[gear - 1] * pt.final_drive;
+      const double rpm = std::max(v / p.wheel_radius * G * 60.0 / (2.0 * kPi), pt.rpm_idle);
+      if (rpm > pt.rpm_redline) continue;
+      a_eng = std::max(a_eng, pt.torque_map(rpm) * G * pt.efficiency / (p.wheel_radius * p.mass));
+    }
+    s.engine_ax.y.push_back(a_eng);
+    if (v >= v_max) break;
+  }
+  return s;
 }
 
 }  // namespace ars::planning
