@@ -52,14 +52,23 @@ void check_round_trips(const Track& t, int n, double fraction, unsigned seed) {
   }
 }
 
-/// Crossing number of the ray from p towards +x, written out independently of the library.
-bool inside_brute_force(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& p) {
+/// A polygon as plain coordinate arrays, for the brute-force test below.
+struct Polygon {
+  std::vector<double> x, y;
+  explicit Polygon(const std::vector<Eigen::Vector2d>& pts) {
+    for (const auto& p : pts) {
+      x.push_back(p.x());
+      y.push_back(p.y());
+    }
+  }
+};
+
+/// Crossing number of the ray from (px, py) towards +x, written out independently of the library.
+bool inside_brute_force(const Polygon& poly, double px, double py) {
   bool in = false;
-  for (std::size_t i = 0, j = poly.size() - 1; i < poly.size(); j = i++) {
-    const auto& a = poly[i];
-    const auto& b = poly[j];
-    if ((a.y() > p.y()) != (b.y() > p.y()) &&
-        p.x() < (b.x() - a.x()) * (p.y() - a.y()) / (b.y() - a.y()) + a.x())
+  for (std::size_t i = 0, j = poly.x.size() - 1; i < poly.x.size(); j = i++) {
+    if ((poly.y[i] > py) != (poly.y[j] > py) &&
+        px < (poly.x[j] - poly.x[i]) * (py - poly.y[i]) / (poly.y[j] - poly.y[i]) + poly.x[i])
       in = !in;
   }
   return in;
@@ -74,6 +83,7 @@ void check_contains(const Track& t, int n, unsigned seed) {
   }
   lo -= Eigen::Vector2d::Constant(20.0);
   hi += Eigen::Vector2d::Constant(20.0);
+  const Polygon outer(t.outer_boundary()), inner(t.inner_boundary());
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> ux(lo.x(), hi.x()), uy(lo.y(), hi.y()), unit(0.0, 1.0);
   // The brute force costs O(edges) a point, so a few thousand points; half of them fall within a
@@ -87,7 +97,7 @@ void check_contains(const Track& t, int n, unsigned seed) {
       p = t.to_cartesian(s, (unit(rng) - 0.5) * 2.4 * (t.width_left(s) + t.width_right(s)));
     }
     const bool expect =
-        inside_brute_force(t.outer_boundary(), p) && !inside_brute_force(t.inner_boundary(), p);
+        inside_brute_force(outer, p.x(), p.y()) && !inside_brute_force(inner, p.x(), p.y());
     INFO("p = " << p.transpose());
     CHECK(t.contains(p) == expect);
     on_track += expect ? 1 : 0;

@@ -32,37 +32,39 @@ std::vector<Station> circle(double r, int n, Eigen::Vector2d c = Eigen::Vector2d
 
 /// Hall & Meyer (1976) bounds for cubic spline interpolation of a curve whose fourth derivative
 /// is at most f4, on knots h apart: position 5/384 h^4 f4, tangent h^3 f4 / 24, second
-/// derivative 3/8 h^2 f4. For a circle of radius R in arc length, f4 = 1 / R^3.
+/// derivative 3/8 h^2 f4. For a circle of radius R in arc length, f4 = 1 / R^3. The relative
+/// length error falls as (h/R)^4 (1.4e-3 (h/R)^4 measured here); (h/R)^4 / 100 allows 7x that.
 struct SplineBounds {
-  double position, tangent, curvature;
+  double position, tangent, curvature, length;
   SplineBounds(double r, int n) {
     const double h = 2.0 * kPi * r / n;
     const double f4 = 1.0 / (r * r * r);
     position = 5.0 / 384.0 * h * h * h * h * f4;
     tangent = h * h * h * f4 / 24.0;
     curvature = 3.0 / 8.0 * h * h * f4;
+    length = std::pow(h / r, 4) / 100.0;
   }
 };
 
 TEST_CASE("a circle given as stations has the circle's length and curvature and frame", "[track]") {
   // 60 stations on R = 50 m are 5.2 m apart, the racetrack-database spacing; the tolerances are
-  // the spline's interpolation bounds (7.6e-5 m, 4.7e-5 rad, 8.2e-5 1/m).
+  // the spline's interpolation bounds (7.8e-5 m, 4.8e-5 rad, 8.2e-5 1/m).
   constexpr double kR = 50.0;
   constexpr int kN = 60;
   const SplineBounds tol(kR, kN);
   const Eigen::Vector2d centre(100.0, -20.0);
   const Track track(circle(kR, kN, centre), "circle");
   CHECK(track.name() == "circle");
-  // the length error integrates the position error's oscillation away: far below h^4 f4
-  CHECK(track.length() == Approx(2.0 * kPi * kR).epsilon(1e-6));
+  CHECK(track.length() == Approx(2.0 * kPi * kR).epsilon(tol.length));
   for (int i = 0; i < 500; ++i) {
     const double s = track.length() * i / 500.0;
-    const double angle = s / kR;  // arc length = R * angle on the true circle
+    // arc length = R * angle on the true circle (scaled by the tiny length error checked above)
+    const double angle = 2.0 * kPi * s / track.length();
     CHECK(std::abs(track.curvature(s) - 1.0 / kR) < tol.curvature);
     CHECK(std::abs((track.position(s) - centre).norm() - kR) < tol.position);
     // s is arc length: position at s is the circle point at angle s / R
     const Eigen::Vector2d expect = centre + kR * Eigen::Vector2d(std::cos(angle), std::sin(angle));
-    CHECK((track.position(s) - expect).norm() < tol.position + 1e-6);
+    CHECK((track.position(s) - expect).norm() < tol.position);
     CHECK(std::abs(ars::wrap_angle(track.heading(s) - (angle + 0.5 * kPi))) < tol.tangent);
     CHECK(track.tangent(s).norm() == Approx(1.0).epsilon(1e-12));
     // |dp/ds| = 1 as specified for the arc-length parametrisation
@@ -83,14 +85,15 @@ TEST_CASE("a circle given as stations has the circle's length and curvature and 
 }
 
 TEST_CASE("curvature converges to 1/R as stations get denser", "[track]") {
-  // the bound shrinks with the square of the spacing: 1.5e-4 to 1e-7 relative from 40 to 1200
+  // the bound shrinks with the square of the spacing: from 0.9 % of 1/R at 40 stations to 1e-5
+  // at 1200
   for (int n : {40, 120, 360, 1200}) {
     const SplineBounds tol(100.0, n);
     const Track track(circle(100.0, n));
     INFO("n = " << n);
     for (int i = 0; i < 200; ++i)
       CHECK(std::abs(track.curvature(track.length() * i / 200.0) - 0.01) < tol.curvature);
-    CHECK(track.length() == Approx(200.0 * kPi).epsilon(1e-6));
+    CHECK(track.length() == Approx(200.0 * kPi).epsilon(tol.length));
   }
 }
 
@@ -118,16 +121,27 @@ TEST_CASE("wrap_s and wrap_ds fold arc lengths onto the loop", "[track]") {
 }
 
 TEST_CASE("station arc lengths are the spline's own", "[track]") {
-  // stations unevenly spaced on a circle: their s must be R * angle
+  // Stations up to 0.9 rad (18 m) apart on R = 20 m: the spline is then up to
+  // 5/384 h^4 / R^3 = 0.17 m off the circle, so its arc lengths are not R * angle; they must
+  // be its own, measured here by a chord sum at 1 cm steps (chord error (h/R)^2 / 24 ~ 1e-8).
   std::vector<Station> st;
   const std::vector<double> angles{0.0, 0.3, 0.5, 1.2, 1.9, 2.1, 3.0, 3.9, 4.4, 5.0, 5.6, 6.0};
   for (double a : angles) st.push_back({20.0 * std::cos(a), 20.0 * std::sin(a), 1.0, 1.0});
   const Track track(st);
-  // the 0.9 rad gaps leave the spline ~3e-3 relative off the circle (h^4 / R^3 / 384 with h=18 m)
-  CHECK(track.length() == Approx(2.0 * kPi * 20.0).epsilon(1e-3));
+  CHECK(track.length() == Approx(2.0 * kPi * 20.0).epsilon(0.01));
+  CHECK(track.station_s(0) == 0.0);
   for (std::size_t i = 0; i < angles.size(); ++i) {
-    CHECK(track.station_s(i) == Approx(angles[i] * 20.0).margin(0.1));
-    CHECK((track.position(track.station_s(i)) - Eigen::Vector2d(st[i].x, st[i].y)).norm() < 1e-3);
+    // the spline passes through the stations (to the 1 m resampling's ~1e-5 m)
+    CHECK((track.position(track.station_s(i)) - Eigen::Vector2d(st[i].x, st[i].y)).norm() < 1e-4);
+    const double s0 = track.station_s(i);
+    const double s1 = i + 1 < angles.size() ? track.station_s(i + 1) : track.length();
+    double chords = 0.0;
+    const int steps = static_cast<int>((s1 - s0) / 0.01) + 1;
+    for (int k = 0; k < steps; ++k)
+      chords += (track.position(s0 + (s1 - s0) * (k + 1) / steps) -
+                 track.position(s0 + (s1 - s0) * k / steps))
+                    .norm();
+    CHECK(s1 - s0 == Approx(chords).epsilon(1e-6));
   }
 }
 

@@ -31,7 +31,7 @@ template <typename T>
   if (inner(hi) < target) return hi;  // C <= 1: monotone, no interior peak
   for (int i = 0; i < 200; ++i) {
     const double mid = 0.5 * (lo + hi);
-    (inner(mid) < target ? lo : hi) = mid;
+    if (inner(mid) < target) lo = mid; else hi = mid;
   }
   return 0.5 * (lo + hi);
 }

@@ -157,7 +157,7 @@ struct SpeedProfile {
       double lo = 0.0, hi = st.v_max;
       for (int it = 0; it < 60; ++it) {
         const double mid = 0.5 * (lo + hi);
-        (ay_tyre(i, mid) <= ay_lim(i, mid) ? lo : hi) = mid;
+        if (ay_tyre(i, mid) <= ay_lim(i, mid)) lo = mid; else hi = mid;
       }
       p.v[i] = lo;
     }

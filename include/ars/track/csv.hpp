@@ -93,7 +93,8 @@ class CsvLines {
   int comment_line_ = 0;
 };
 
-/// The station fields in file order, and which file column holds each (nullopt: absent, bank 0).
+/// For each Station field (x, y, w_right, w_left, bank): its column name in the file and the
+/// column holding it (nullopt: absent, which only the bank may be; it is then 0).
 struct ColumnMap {
   std::array<std::string_view, 5> names;
   std::array<std::optional<std::size_t>, 5> index;

@@ -219,12 +219,12 @@ inline constexpr double kDeg = kPi / 180.0;
 }  // namespace detail
 
 /// Indianapolis Motor Speedway oval, counter-clockwise, s = 0 mid front straight heading east.
-/// Public figures (Indianapolis Motor Speedway "Track facts"; Wikipedia "Indianapolis Motor
-/// Speedway"): 2.5 mi; front and back straights 5/8 mi; short chutes 1/8 mi; four 90 degree
-/// turns of 1/4 mi, banked 9 deg 12 min; 50 ft wide on the straights, 60 ft in the turns.
-/// The quarter-mile turns are read as circular arcs (radius 256.1 m); 60 m entry and exit
-/// spirals are taken out of the straights so that the total stays 2.5 mi and the mid-turn
-/// radius stays the public one. Width and banking ramp across the spirals.
+/// Public figures (Wikipedia "Indianapolis Motor Speedway", track layout): 2.5 mi; front and back
+/// straights 5/8 mi; short chutes 1/8 mi; four 90 degree turns of 1/4 mi, banked 9 deg 12 min; 50
+/// ft wide on the straights, 60 ft in the turns. The quarter-mile turns are read as circular arcs
+/// (radius 256.1 m); 60 m entry and exit spirals are taken out of the straights so that the total
+/// stays 2.5 mi and the mid-turn radius stays the public one. Width and banking ramp across the
+/// spirals.
 [[nodiscard]] inline Track ims() {
   using detail::kMile;
   constexpr double kSpiral = 60.0;  // [m] ~1 s at racing speed, keeps d(kappa)/ds modest

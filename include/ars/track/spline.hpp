@@ -52,17 +52,22 @@ class PeriodicSpline2d {
       h[i] = t_[i + 1] - t_[i];
       if (!(h[i] > 0.0)) throw std::invalid_argument("PeriodicSpline2d: knots not increasing");
     }
-    const std::vector<Eigen::Vector2d> m = second_derivatives(points, h);
     points_ = points;
     coeffs_.resize(n);
-    for (std::size_t i = 0; i < n; ++i) {
-      const std::size_t j = (i + 1) % n;
-      const Eigen::Vector2d slope = (points[j] - points[i]) / h[i];
-      const std::array<Eigen::Vector2d, 4> c{points[i], slope - h[i] * (2.0 * m[i] + m[j]) / 6.0,
-                                             0.5 * m[i], (m[j] - m[i]) / (6.0 * h[i])};
-      for (std::size_t k = 0; k < 4; ++k) {
-        coeffs_[i].x[k] = c[k].x();
-        coeffs_[i].y[k] = c[k].y();
+    std::vector<double> p(n);
+    for (const int axis : {0, 1}) {
+      for (std::size_t i = 0; i < n; ++i) p[i] = points[i][axis];
+      const std::vector<double> m = second_derivatives(p, h);
+      for (std::size_t i = 0; i < n; ++i) {
+        const std::size_t j = (i + 1) % n;
+        const std::array<double, 4> c{p[i], (p[j] - p[i]) / h[i] - h[i] * (2.0 * m[i] + m[j]) / 6.0,
+                                      0.5 * m[i], (m[j] - m[i]) / (6.0 * h[i])};
+        // Plain if/else: GCC 12 -O1 -fsanitize=undefined miscompiles `(cond ? a : b) = {...}`.
+        if (axis == 0) {
+          coeffs_[i].x = c;
+        } else {
+          coeffs_[i].y = c;
+        }
       }
     }
     inv_mean_step_ = static_cast<double>(n) / period_;
@@ -134,14 +139,13 @@ class PeriodicSpline2d {
   }
 
  private:
-  /// Second derivatives at the knots: the cyclic tridiagonal C2 system, solved by the Thomas
-  /// algorithm with a Sherman-Morrison correction for the two corner entries. The system is
-  /// strictly diagonally dominant, so no pivoting is needed.
-  static std::vector<Eigen::Vector2d> second_derivatives(const std::vector<Eigen::Vector2d>& p,
-                                                         const std::vector<double>& h) {
+  /// Second derivatives at the knots of one coordinate: the cyclic tridiagonal C2 system,
+  /// solved by the Thomas algorithm with a Sherman-Morrison correction for the two corner
+  /// entries (Numerical Recipes' "cyclic"). Strictly diagonally dominant: no pivoting needed.
+  static std::vector<double> second_derivatives(const std::vector<double>& p,
+                                                const std::vector<double>& h) {
     const std::size_t n = p.size();
-    std::vector<double> sub(n), diag(n), sup(n);
-    std::vector<Eigen::Vector2d> rhs(n);
+    std::vector<double> sub(n), diag(n), sup(n), rhs(n);
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t prev = (i + n - 1) % n;
       const std::size_t next = (i + 1) % n;
@@ -150,29 +154,24 @@ class PeriodicSpline2d {
       sup[i] = h[i];
       rhs[i] = 6.0 * ((p[next] - p[i]) / h[i] - (p[i] - p[prev]) / h[prev]);
     }
-    // A = T + u v^T with u = (gamma, 0.., sub[0]... ) in the usual Numerical Recipes form.
     const double alpha = sup[n - 1];  // A(n-1, 0)
     const double beta = sub[0];       // A(0, n-1)
     const double gamma = -diag[0];
     diag[0] -= gamma;
     diag[n - 1] -= alpha * beta / gamma;
-    std::vector<Eigen::Vector2d> x = thomas(sub, diag, sup, rhs);
-    std::vector<Eigen::Vector2d> u(n, Eigen::Vector2d::Zero());
-    u[0] = Eigen::Vector2d::Constant(gamma);
-    u[n - 1] = Eigen::Vector2d::Constant(alpha);
-    const std::vector<Eigen::Vector2d> z = thomas(sub, diag, sup, u);
-    const Eigen::Vector2d vx = x[0] + (beta / gamma) * x[n - 1];
-    const Eigen::Vector2d vz = z[0] + (beta / gamma) * z[n - 1];
-    const Eigen::Vector2d fact = vx.cwiseQuotient(Eigen::Vector2d::Ones() + vz);
-    for (std::size_t i = 0; i < n; ++i) x[i] -= fact.cwiseProduct(z[i]);
+    std::vector<double> x = thomas(sub, diag, sup, std::move(rhs));
+    std::vector<double> u(n, 0.0);
+    u[0] = gamma;
+    u[n - 1] = alpha;
+    const std::vector<double> z = thomas(sub, diag, sup, std::move(u));
+    const double fact = (x[0] + beta * x[n - 1] / gamma) / (1.0 + z[0] + beta * z[n - 1] / gamma);
+    for (std::size_t i = 0; i < n; ++i) x[i] -= fact * z[i];
     return x;
   }
 
-  /// Plain tridiagonal solve (sub[0] and sup[n-1] unused), both coordinates at once.
-  static std::vector<Eigen::Vector2d> thomas(const std::vector<double>& sub,
-                                             const std::vector<double>& diag,
-                                             const std::vector<double>& sup,
-                                             std::vector<Eigen::Vector2d> r) {
+  /// Plain tridiagonal solve (sub[0] and sup[n-1] unused).
+  static std::vector<double> thomas(const std::vector<double>& sub, const std::vector<double>& diag,
+                                    const std::vector<double>& sup, std::vector<double> r) {
     const std::size_t n = diag.size();
     std::vector<double> c(n);
     double b = diag[0];

@@ -437,7 +437,7 @@ class Track {
     for (int it = 0; it < 60; ++it) {
       double dg = 0.0;
       const double gs = g(s, &dg);
-      (gs < 0.0 ? lo : hi) = s;
+      if (gs < 0.0) lo = s; else hi = s;
       double next = s - gs / dg;
       if (!(dg > 0.0) || !(next > lo && next < hi)) next = 0.5 * (lo + hi);
       const double step = std::abs(next - s);
