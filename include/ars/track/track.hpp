@@ -531,8 +531,9 @@ class Track {
   [[nodiscard]] double local_foot(const Eigen::Vector2d& p, double s_hint) const {
     const std::size_t n = spline_.size();
     const std::size_t centre = spline_.segment(wrap_s(s_hint));
-    // segments: +-8 m at kSplineStep, several control steps of travel at 90 m/s; widened on demand
-    constexpr std::size_t kHalfWindow = 8;
+    // +-3 segments (~3 m at kSplineStep) cover a physics step's travel many times over; the
+    // window doubles whenever the nearest chord lies on its edge, so a stale hint costs time only.
+    constexpr std::size_t kHalfWindow = 3;
     for (std::size_t half = kHalfWindow; 2 * half + 1 < n; half *= 2) {
       std::size_t best_k = 0;
       std::pair<double, double> best{std::numeric_limits<double>::infinity(), 0.0};
