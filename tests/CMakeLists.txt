@@ -50,3 +50,11 @@ if(TARGET ars-sim)
     add_test(NAME scenario:yaml_example COMMAND ars-sim run ${PROJECT_SOURCE_DIR}/examples/scenarios/ims_follow.yaml --json)
   endif()
 endif()
+
+# The raceline tool end to end on an embedded oval, and its bad-input path.
+if(TARGET ars-raceline)
+  add_test(NAME raceline:lvms_tum_default COMMAND ars-raceline lvms -o ${CMAKE_CURRENT_BINARY_DIR}/raceline_lvms.csv)
+  set_tests_properties(raceline:lvms_tum_default PROPERTIES PASS_REGULAR_EXPRESSION "status +Ok")
+  add_test(NAME raceline:bad_track COMMAND ars-raceline no_such_track -o ${CMAKE_CURRENT_BINARY_DIR}/x.csv)
+  set_tests_properties(raceline:bad_track PROPERTIES WILL_FAIL ON)
+endif()

@@ -1,0 +1,122 @@
+// ars-raceline: offline minimum-curvature raceline (Heilmeier et al. 2020) with its velocity
+// profile, written in the widely used semicolon-separated trajectory format.
+//   ars-raceline TRACK -o RACELINE.csv [--vehicle tum_default|av24|FILE.yaml] [--iterative]
+//                [--width W] [--kappa-max K] [--step S] [--mu MU]
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+
+#include "ars/planning/min_curvature.hpp"
+#include "ars/track/embedded.hpp"
+#include "cli.hpp"
+#ifdef ARS_HAVE_IO
+#include "ars/io/params_yaml.hpp"
+#endif
+
+namespace {
+
+constexpr const char* kUsage =
+    "usage: ars-raceline TRACK -o RACELINE.csv [--vehicle tum_default|av24|FILE.yaml] [--iterative]\n"
+    "                    [--width W] [--kappa-max K] [--step S] [--mu MU]\n"
+    "  TRACK: an embedded track (ims, lvms, road) or a racetrack-database CSV\n";
+
+struct Vehicle {
+  ars::planning::VelocityProfileSettings profile;
+  double width_opt;  ///< [m] vehicle width plus margins
+};
+
+Vehicle vehicle_preset(const std::string& name, double mu) {
+  if (name == "tum_default") return {ars::planning::tum_default_settings(), 3.4};  // 2.0 m car + 0.7 m a side
+  ars::model::VehicleParams p;
+  if (name == "av24") {
+    p = ars::model::av24();
+  } else {
+#ifdef ARS_HAVE_IO
+    p = ars::io::load_vehicle_params(name);
+#else
+    throw ars::InputError("--vehicle '" + name + "': presets are tum_default and av24 (built without ars::io)");
+#endif
+  }
+  return {ars::planning::vehicle_settings(p, mu, 360.0 / 3.6), p.width + 1.0};
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace ars;
+  try {
+    apps::Args args(argc, argv);
+    std::string track_arg, out, vehicle = "tum_default";
+    planning::MinCurvatureSettings st;
+    double width = -1.0, mu = 0.9;
+    while (!args.empty()) {
+      const std::string a = args.next();
+      if (a == "-o" || a == "--output") out = args.value(a);
+      else if (a == "--vehicle") vehicle = args.value(a);
+      else if (a == "--iterative") st.iterative = true;
+      else if (a == "--width") width = args.number(a);
+      else if (a == "--kappa-max") st.kappa_max = args.number(a);
+      else if (a == "--step") st.step_opt = args.number(a);
+      else if (a == "--mu") mu = args.number(a);
+      else if (a == "-h" || a == "--help") { std::cout << kUsage; return 0; }
+      else if (!a.empty() && a[0] == '-') throw std::invalid_argument("unknown option '" + a + "'");
+      else if (track_arg.empty()) track_arg = a;
+      else throw std::invalid_argument("more than one TRACK given ('" + track_arg + "', '" + a + "')");
+    }
+    if (track_arg.empty()) throw std::invalid_argument("no TRACK given");
+    if (out.empty()) throw std::invalid_argument("no output file given (-o RACELINE.csv)");
+    if (!(st.kappa_max > 0)) throw std::invalid_argument("--kappa-max must be > 0");
+    if (!(st.step_opt > 0)) throw std::invalid_argument("--step must be > 0");
+
+    const auto t0 = std::chrono::steady_clock::now();
+    const track::Track track = track::load(track_arg);
+    const Vehicle veh = vehicle_preset(vehicle, mu);
+    st.width_opt = width > 0 ? width : veh.width_opt;
+    const double t_track = seconds_since(t0);
+    std::cerr << "ars-raceline: " << track.name() << ", " << track.length() << " m; optimising"
+              << (st.iterative ? " (iterative)" : "") << " at " << st.step_opt << " m...\n";
+
+    const auto t1 = std::chrono::steady_clock::now();
+    const planning::Raceline rl = planning::optimise_min_curvature(track, st);
+    const double t_opt = seconds_since(t1);
+    if (rl.status == planning::MinCurvatureStatus::QpFailed) {
+      std::cerr << "ars-raceline: the QP failed (" << optim::to_string(rl.qp_status) << "); nothing written\n";
+      return 1;
+    }
+    const auto t2 = std::chrono::steady_clock::now();
+    const planning::SpeedProfile vp = planning::raceline_speed_profile(rl, veh.profile);
+    const double t_vel = seconds_since(t2);
+
+    std::ofstream f(out);
+    if (!f) throw InputError("cannot write " + out);
+    f << "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2\n";
+    char buf[256];
+    for (std::size_t i = 0; i < rl.s.size(); ++i) {
+      std::snprintf(buf, sizeof buf, "%.7f; %.7f; %.7f; %.7f; %.7f; %.7f; %.7f\n", rl.s[i], rl.x[i], rl.y[i],
+                    rl.psi[i], rl.kappa[i], vp.v[i], vp.ax[i]);
+      f << buf;
+    }
+    if (!f) throw InputError("error while writing " + out);
+
+    std::printf("track            %s (%.1f m)\n", track.name().c_str(), track.length());
+    std::printf("vehicle          %s, optimisation width %.2f m, kappa_max %.3f 1/m\n", vehicle.c_str(), st.width_opt,
+                st.kappa_max);
+    std::printf("status           %s, %d QP(s), linearisation error %.4f 1/m\n", planning::to_string(rl.status),
+                rl.iterations, rl.linearisation_error);
+    std::printf("lap time         %.3f s\n", vp.lap_time);
+    std::printf("sum kappa^2 ds   %.5f 1/m\n", rl.kappa_sq_integral);
+    std::printf("max |kappa|      %.5f 1/m\n", rl.max_abs_kappa);
+    std::printf("raceline length  %.1f m (%zu samples) -> %s\n", rl.length, rl.s.size(), out.c_str());
+    std::printf("timing           track %.1f ms, optimisation %.1f ms, velocity profile %.1f ms\n", 1e3 * t_track,
+                1e3 * t_opt, 1e3 * t_vel);
+    return rl.status == planning::MinCurvatureStatus::Ok ? 0 : 1;
+  } catch (const std::exception& e) {
+    std::cerr << "ars-raceline: " << e.what() << "\n" << kUsage;
+    return 2;
+  }
+}
