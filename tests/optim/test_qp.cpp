@@ -119,6 +119,15 @@ Kkt kkt_residuals(const QpProblem& p, const QpResult& r) {
   return k;
 }
 
+// All four KKT residuals of r below 1e-9 (the issue's bound for well-posed problems).
+void check_kkt(const QpProblem& p, const QpResult& r) {
+  const Kkt k = kkt_residuals(p, r);
+  CHECK(k.stationarity < 1e-9);
+  CHECK(k.primal < 1e-9);
+  CHECK(k.dual < 1e-9);
+  CHECK(k.complementarity < 1e-9);
+}
+
 double objective(const QpProblem& p, const VectorXd& x) { return 0.5 * x.dot(p.G * x) + p.a.dot(x); }
 
 // Brute force: every subset S of the inequality rows (bounds included as rows) with the
@@ -249,11 +258,7 @@ TEST_CASE("random well-posed QPs satisfy the KKT conditions to 1e-9", "[optim][q
         const QpResult r = solve_qp(p);
         INFO("n=" << n << " m_eq=" << meq << " m_in=" << min << " bounds=" << bounds << " status=" << to_string(r.status));
         REQUIRE(r.status == QpStatus::Optimal);
-        const Kkt k = kkt_residuals(p, r);
-        CHECK(k.stationarity < 1e-9);
-        CHECK(k.primal < 1e-9);
-        CHECK(k.dual < 1e-9);
-        CHECK(k.complementarity < 1e-9);
+        check_kkt(p, r);
         CHECK(r.objective == Approx(objective(p, r.x)).epsilon(1e-12).margin(1e-12));
         // Every reported active constraint is active.
         for (const ActiveConstraint& ac : r.active_set) {
@@ -563,11 +568,7 @@ TEST_CASE("banded path (tridiagonal, periodic corners, n = 500) agrees with the 
   p.a = a;
   p.lo = lo;
   p.hi = hi;
-  const Kkt k = kkt_residuals(p, rb);
-  CHECK(k.stationarity < 1e-9);
-  CHECK(k.primal < 1e-9);
-  CHECK(k.dual < 1e-9);
-  CHECK(k.complementarity < 1e-9);
+  check_kkt(p, rb);
 }
 
 TEST_CASE("warm start on a perturbed problem takes fewer iterations, same answer", "[optim][qp]") {
@@ -639,11 +640,7 @@ TEST_CASE("sparse and dense constraint rows give the same solution", "[optim][qp
   p.bin = m.bin;
   p.lo = m.lo;
   p.hi = m.hi;
-  const Kkt k = kkt_residuals(p, sp);
-  CHECK(k.stationarity < 1e-9);
-  CHECK(k.primal < 1e-9);
-  CHECK(k.dual < 1e-9);
-  CHECK(k.complementarity < 1e-9);
+  check_kkt(p, sp);
 }
 
 TEST_CASE("max iterations stops with a finite iterate", "[optim][qp]") {
@@ -711,9 +708,5 @@ TEST_CASE("raceline-shaped QP: periodic curvature rows, banded and dense agree",
   p.bin = bin;
   p.lo = lo;
   p.hi = hi;
-  const Kkt k = kkt_residuals(p, rb);
-  CHECK(k.stationarity < 1e-9);
-  CHECK(k.primal < 1e-9);
-  CHECK(k.dual < 1e-9);
-  CHECK(k.complementarity < 1e-9);
+  check_kkt(p, rb);
 }
