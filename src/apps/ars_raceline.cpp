@@ -10,9 +10,7 @@
 #include "ars/planning/min_curvature.hpp"
 #include "ars/track/embedded.hpp"
 #include "cli.hpp"
-#ifdef ARS_HAVE_IO
-#include "ars/io/params_yaml.hpp"
-#endif
+#include "scenario_runner.hpp"
 
 namespace {
 
@@ -28,16 +26,7 @@ struct Vehicle {
 
 Vehicle vehicle_preset(const std::string& name, double mu) {
   if (name == "tum_default") return {ars::planning::tum_default_settings(), 3.4};  // 2.0 m car + 0.7 m a side
-  ars::model::VehicleParams p;
-  if (name == "av24") {
-    p = ars::model::av24();
-  } else {
-#ifdef ARS_HAVE_IO
-    p = ars::io::load_vehicle_params(name);
-#else
-    throw ars::InputError("--vehicle '" + name + "': presets are tum_default and av24 (built without ars::io)");
-#endif
-  }
+  const ars::model::VehicleParams p = ars::apps::load_vehicle(name);
   return {ars::planning::vehicle_settings(p, mu, 360.0 / 3.6), p.width + 1.0};
 }
 

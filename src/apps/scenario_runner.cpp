@@ -29,16 +29,16 @@ sim::Scenario make(std::string name, std::string description, std::string track,
   return s;
 }
 
-model::VehicleParams vehicle_for(const sim::Scenario& sc) {
-  if (sc.vehicle == "av24") return model::av24();
+}  // namespace
+
+model::VehicleParams load_vehicle(const std::string& preset_or_file) {
+  if (preset_or_file == "av24") return model::av24();
 #ifdef ARS_HAVE_IO
-  return io::load_vehicle_params(sc.vehicle);
+  return io::load_vehicle_params(preset_or_file);
 #else
-  throw InputError("vehicle '" + sc.vehicle + "': only the preset 'av24' is available (built without ars::io)");
+  throw InputError("vehicle '" + preset_or_file + "': only the preset 'av24' is available (built without ars::io)");
 #endif
 }
-
-}  // namespace
 
 const std::vector<sim::Scenario>& builtin_scenarios() {
   static const std::vector<sim::Scenario> all = [] {
@@ -74,7 +74,7 @@ sim::Scenario find_scenario(const std::string& name_or_file) {
 RunResult run_scenario(const sim::Scenario& sc) {
   const auto wall0 = std::chrono::steady_clock::now();
   const track::Track track = track::load(sc.track);
-  const model::DynamicSingleTrack model(vehicle_for(sc));
+  const model::DynamicSingleTrack model(load_vehicle(sc.vehicle));
   const auto& p = model.params();
 
   sim::SimSettings ss;

@@ -34,6 +34,9 @@ struct RunResult {
   std::vector<std::vector<Eigen::Vector2d>> boundaries;  ///< left and right, for plots
 };
 
+/// Vehicle parameters by preset name ("av24") or YAML file (needs ars::io); throws InputError.
+[[nodiscard]] model::VehicleParams load_vehicle(const std::string& preset_or_file);
+
 /// Built-in scenarios, in listing order.
 [[nodiscard]] const std::vector<sim::Scenario>& builtin_scenarios();
 /// A built-in scenario by name, or a YAML scenario file path; throws InputError otherwise.
