@@ -27,7 +27,8 @@ ars_set_warnings(ars_plot)
 
 # Scenario runner shared by ars-sim and the race demo.
 if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
-  add_library(ars_apps STATIC apps/scenario_runner.cpp)
+  add_library(ars_apps STATIC apps/scenario_runner.cpp apps/control_runs.cpp apps/estimation_runs.cpp
+    apps/perception_runs.cpp)
   target_include_directories(ars_apps PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/apps)
   target_link_libraries(ars_apps PUBLIC ars::core ars_plot)
   if(TARGET ars_io)

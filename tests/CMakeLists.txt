@@ -39,7 +39,13 @@ endif()
 
 # Closed-loop regression runs: every built-in scenario must complete (exit 0) in the test build.
 if(TARGET ars-sim)
-  foreach(sc demo_lvms ims_time_trial road_lap lvms_follow)
+  # One list per module; a scenario whose expected outcome is a failure (a spin to show) sets
+  # its own properties below its module's list.
+  set(_race_scenarios demo_lvms ims_time_trial road_lap lvms_follow)
+  set(_control_scenarios)
+  set(_estimation_scenarios)
+  set(_perception_scenarios)
+  foreach(sc ${_race_scenarios} ${_control_scenarios} ${_estimation_scenarios} ${_perception_scenarios})
     add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
   endforeach()
   add_test(NAME scenario:list COMMAND ars-sim list)

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "ars/sim/race_driver.hpp"
+#include "ars/core/error.hpp"
 #include "ars/track/embedded.hpp"
 #include "svg_plot.hpp"
 #ifdef ARS_HAVE_IO
@@ -40,6 +41,35 @@ model::VehicleParams load_vehicle(const std::string& preset_or_file) {
 #endif
 }
 
+namespace {
+
+std::vector<ScenarioModule> all_modules() {
+  std::vector<ScenarioModule> m;
+  for (auto&& part : {control_modules(), estimation_modules(), perception_modules()})
+    for (auto& x : part) m.push_back(x);
+  return m;
+}
+
+RunResult run_race(const sim::Scenario& sc) {
+  const auto ctx = prepare_race(sc);
+  DriverBundle driver = make_race_driver(*ctx);
+  EstimatorBundle est;
+  if (sc.estimator) est = attach_estimator(*ctx);
+  sim::EgoObservation seen;
+  const sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+    if (!est.filter) return driver.drive(o);
+    seen = o;
+    est.filter(seen);
+    return driver.drive(seen);
+  });
+  RunResult r = summarize(*ctx, status);
+  if (driver.finish) driver.finish(r.summary);
+  if (est.finish) est.finish(r.summary);
+  return r;
+}
+
+}  // namespace
+
 const std::vector<sim::Scenario>& builtin_scenarios() {
   static const std::vector<sim::Scenario> all = [] {
     std::vector<sim::Scenario> v;
@@ -55,6 +85,8 @@ const std::vector<sim::Scenario>& builtin_scenarios() {
       s.opponents.push_back(o);
       v.push_back(s);
     }
+    for (const auto& m : all_modules())
+      for (const auto& s : m.scenarios) v.push_back(s);
     return v;
   }();
   return all;
@@ -71,10 +103,11 @@ sim::Scenario find_scenario(const std::string& name_or_file) {
   throw InputError("unknown scenario '" + name_or_file + "' (built-in: " + names + "; or a YAML scenario file)");
 }
 
-RunResult run_scenario(const sim::Scenario& sc) {
-  const auto wall0 = std::chrono::steady_clock::now();
-  const track::Track track = track::load(sc.track);
-  const model::DynamicSingleTrack model(load_vehicle(sc.vehicle));
+std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
+  auto ctx = std::unique_ptr<RaceContext>(
+      new RaceContext{sc, track::load(sc.track), model::DynamicSingleTrack(load_vehicle(sc.vehicle)), {}, nullptr});
+  const auto& track = ctx->track;
+  const auto& model = ctx->model;
   const auto& p = model.params();
 
   sim::SimSettings ss;
@@ -84,35 +117,56 @@ RunResult run_scenario(const sim::Scenario& sc) {
   ss.seed = sc.seed;
   ss.t_max = sc.t_max;
   ss.laps = sc.laps;
-  sim::Simulator simulator(track, model, ss);
+  ctx->sim = std::make_unique<sim::Simulator>(track, model, ss);
 
   planning::SpeedProfileSettings ps;
   ps.mu = sc.mu;
   ps.ax_max = sc.ax_max;
   ps.ax_min = sc.ax_min;
   ps.v_max = sc.vmax_kph / 3.6;
-  const planning::SpeedProfile profile = sim::centreline_speed_profile(track, p, ps);
-  for (const auto& o : sc.opponents) simulator.add_opponent(o, profile);
+  ctx->profile = sim::centreline_speed_profile(track, p, ps);
+  for (const auto& o : sc.opponents) ctx->sim->add_opponent(o, ctx->profile);
 
-  const double v0 = std::min(sc.start_speed_kph / 3.6, profile.speed_at(0.0, track.length()));
+  const double v0 = std::min(sc.start_speed_kph / 3.6, ctx->profile.speed_at(0.0, track.length()));
   // Start just behind the line so the first lap is a full, timed lap.
   const double s0 = track.length() - 1.0;
   const Eigen::Vector2d p0 = track.position(s0);
-  simulator.set_ego(model.rolling_state(p0.x(), p0.y(), track.heading(s0), v0), 1);
+  ctx->sim->set_ego(model.rolling_state(p0.x(), p0.y(), track.heading(s0), v0), 1);
+  return ctx;
+}
 
-  sim::RaceDriverSettings ds;
-  ds.control_dt = 1.0 / sc.control_rate_hz;
-  ds.longitudinal.v_max = sc.vmax_kph / 3.6;
-  sim::RaceDriver<track::Track> driver(track, profile, p, ds);
-  const sim::RunStatus status = simulator.run(driver);
+RunResult run_scenario(const sim::Scenario& sc) {
+  const auto wall0 = std::chrono::steady_clock::now();
+  RunResult r;
+  if (sc.kind == "race") {
+    r = run_race(sc);
+  } else {
+    std::string kinds = "race";
+    bool found = false;
+    for (const auto& m : all_modules()) {
+      if (!m.run) continue;
+      kinds += ", " + m.kind;
+      if (m.kind == sc.kind) {
+        r = m.run(sc);
+        found = true;
+        break;
+      }
+    }
+    if (!found) throw InputError("scenario '" + sc.name + "': unknown kind '" + sc.kind + "' (known: " + kinds + ")");
+  }
+  r.summary.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  return r;
+}
 
+RunResult summarize(const RaceContext& ctx, sim::RunStatus status) {
+  const sim::Simulator& simulator = *ctx.sim;
   RunResult r;
   r.log = simulator.log();
-  r.boundaries = {track.left_boundary(), track.right_boundary()};
+  r.boundaries = {ctx.track.left_boundary(), ctx.track.right_boundary()};
   Summary& s = r.summary;
-  s.scenario = sc.name;
-  s.seed = sc.seed;
-  s.track = track.name();
+  s.scenario = ctx.scenario.name;
+  s.seed = ctx.scenario.seed;
+  s.track = ctx.track.name();
   s.status = sim::to_string(status);
   const auto& ev = simulator.events();
   s.lap_times_s = ev.lap_times;
@@ -131,7 +185,6 @@ RunResult run_scenario(const sim::Scenario& sc) {
       s.max_lat_acc_mps2 = std::max(s.max_lat_acc_mps2, std::abs(ay[i]));
     }
   }
-  s.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   return r;
 }
 
@@ -151,7 +204,25 @@ std::string quoted(const std::string& s) {
   }
   return o + "\"";
 }
+/// Replaces a key already set, so a module can refine a figure without duplicating the key.
+void put(std::vector<std::pair<std::string, std::string>>& extra, const std::string& key, std::string value) {
+  for (auto& [k, v] : extra)
+    if (k == key) {
+      v = std::move(value);
+      return;
+    }
+  extra.emplace_back(key, std::move(value));
+}
 }  // namespace
+
+void Summary::set(const std::string& key, double v) { put(extra, key, num(v)); }
+void Summary::set(const std::string& key, bool v) { put(extra, key, v ? "true" : "false"); }
+void Summary::set_int(const std::string& key, long long v) { put(extra, key, std::to_string(v)); }
+void Summary::set_counts(const std::string& key, const std::map<std::string, long long>& counts) {
+  std::string o = "{";
+  for (const auto& [k, n] : counts) o += (o.size() > 1 ? "," : "") + quoted(k) + ":" + std::to_string(n);
+  put(extra, key, o + "}");
+}
 
 std::string to_json(const Summary& s) {
   std::ostringstream o;
@@ -162,7 +233,9 @@ std::string to_json(const Summary& s) {
     << ",\"cte_max_m\":" << num(s.cte_max_m) << ",\"heading_err_max_deg\":" << num(s.heading_err_max_deg)
     << ",\"max_lat_acc_mps2\":" << num(s.max_lat_acc_mps2) << ",\"collisions\":" << s.collisions
     << ",\"track_limit_violations\":" << s.track_limit_violations << ",\"rejected_commands\":" << s.rejected_commands
-    << ",\"sim_seconds\":" << num(s.sim_seconds) << ",\"wall_seconds\":" << num(s.wall_seconds) << "}";
+    << ",\"sim_seconds\":" << num(s.sim_seconds) << ",\"wall_seconds\":" << num(s.wall_seconds);
+  for (const auto& [k, v] : s.extra) o << "," << quoted(k) << ":" << v;
+  o << "}";
   return o.str();
 }
 
@@ -186,6 +259,7 @@ std::string to_table(const Summary& s) {
   row("rejected commands", std::to_string(s.rejected_commands));
   row("simulated [s]", num(s.sim_seconds));
   row("wall clock [s]", num(s.wall_seconds));
+  for (const auto& [k, v] : s.extra) row(k.c_str(), v);
   return o.str();
 }
 

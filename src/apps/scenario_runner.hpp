@@ -2,12 +2,17 @@
 /// Runs scenarios and writes their results (summary, JSON, CSV log, plots). Shared by ars-sim and
 /// the race demo.
 #include <filesystem>
+#include <functional>
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "ars/planning/speed_profile.hpp"
 #include "ars/sim/scenario.hpp"
+#include "ars/track/track.hpp"
 
 namespace ars::apps {
 
@@ -26,6 +31,14 @@ struct Summary {
   int rejected_commands = 0;
   double sim_seconds = 0.0;
   double wall_seconds = 0.0;
+  /// A kind's own figures, in insertion order: key and an already-encoded JSON value.
+  std::vector<std::pair<std::string, std::string>> extra;
+
+  void set(const std::string& key, double v);
+  void set(const std::string& key, bool v);
+  void set_int(const std::string& key, long long v);
+  /// An object of counts, e.g. rejected measurements per reason.
+  void set_counts(const std::string& key, const std::map<std::string, long long>& counts);
 };
 
 struct RunResult {
@@ -33,6 +46,49 @@ struct RunResult {
   sim::RunLog log;
   std::vector<std::vector<Eigen::Vector2d>> boundaries;  ///< left and right, for plots
 };
+
+/// Everything a closed-loop run on a track needs, built from a scenario: the track, the model, the
+/// simulator with the ego car on the start line and the opponents placed, and the centreline
+/// speed profile. Modules add their sensor tasks to `sim` before running it.
+struct RaceContext {
+  sim::Scenario scenario;
+  track::Track track;
+  model::DynamicSingleTrack model;
+  planning::SpeedProfile profile;
+  std::unique_ptr<sim::Simulator> sim;
+};
+[[nodiscard]] std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc);
+/// The common summary keys of a finished run (laps, speeds, errors, events) and its log.
+[[nodiscard]] RunResult summarize(const RaceContext& ctx, sim::RunStatus status);
+
+/// A driver for a race run and what it adds to the summary when the run ends.
+struct DriverBundle {
+  std::function<sim::Command(const sim::EgoObservation&)> drive;
+  std::function<void(Summary&)> finish;
+};
+/// The lateral and longitudinal driver named by scenario.controller (control module).
+[[nodiscard]] DriverBundle make_race_driver(RaceContext& ctx);
+
+/// A state estimator attached to a race run (estimation module): it adds its sensor tasks to
+/// the simulator, and `filter` replaces the ground truth in the driver's observation by the
+/// estimate.
+struct EstimatorBundle {
+  std::function<void(sim::EgoObservation&)> filter;
+  std::function<void(Summary&)> finish;
+};
+[[nodiscard]] EstimatorBundle attach_estimator(RaceContext& ctx);
+
+/// A module's scenarios and the runner for their kind.
+struct ScenarioModule {
+  std::string kind;
+  std::vector<sim::Scenario> scenarios;
+  std::function<RunResult(const sim::Scenario&)> run;
+};
+/// One per module, each defined in its own file (control_runs.cpp, estimation_runs.cpp,
+/// perception_runs.cpp).
+[[nodiscard]] std::vector<ScenarioModule> control_modules();
+[[nodiscard]] std::vector<ScenarioModule> estimation_modules();
+[[nodiscard]] std::vector<ScenarioModule> perception_modules();
 
 /// Vehicle parameters by preset name ("av24") or YAML file (needs ars::io); throws InputError.
 [[nodiscard]] model::VehicleParams load_vehicle(const std::string& preset_or_file);

@@ -197,6 +197,20 @@ sim::Scenario parse_scenario(const std::string& yaml, const std::string& source)
   const std::map<std::string, std::function<void(const YAML::Node&, const std::string&)>> keys{
       {"name", [&](const YAML::Node& n, const std::string& k) { s.name = str(n, k); }},
       {"description", [&](const YAML::Node& n, const std::string& k) { s.description = str(n, k); }},
+      {"kind", [&](const YAML::Node& n, const std::string& k) { s.kind = str(n, k); }},
+      {"controller", [&](const YAML::Node& n, const std::string& k) { s.controller = str(n, k); }},
+      {"estimator", [&](const YAML::Node& n, const std::string& k) {
+         const std::string v = str(n, k);
+         if (v != "true" && v != "false") throw InputError(source + ": key '" + k + "' must be true or false" + line(n));
+         s.estimator = v == "true";
+       }},
+      {"params", [&](const YAML::Node& n, const std::string& k) {
+         if (!n.IsMap()) throw InputError(source + ": key '" + k + "' must be a map of numbers" + line(n));
+         for (const auto& kv : n) {
+           const std::string pk = kv.first.as<std::string>();
+           s.params[pk] = as_number(kv.second, source, k + "." + pk);
+         }
+       }},
       {"track", [&](const YAML::Node& n, const std::string& k) { s.track = str(n, k); }},
       {"vehicle", [&](const YAML::Node& n, const std::string& k) { s.vehicle = str(n, k); }},
       {"laps", [&](const YAML::Node& n, const std::string& k) { s.laps = static_cast<int>(integer(n, k, 0, 1000)); }},

@@ -3,6 +3,7 @@
 /// A named, seeded closed-loop experiment: track, vehicle, driver limits, opponents and stop
 /// conditions. Plain data, so scenarios can be defined in code or read from YAML (ars::io).
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -13,6 +14,11 @@ namespace ars::sim {
 struct Scenario {
   std::string name;
   std::string description;
+  /// Which experiment runs: "race" (laps with the chosen controller) or a module's own kind
+  /// ("estimation", "radar", "abs", ...), each with its own runner in the scenario tool.
+  std::string kind = "race";
+  std::string controller = "pp";    ///< lateral controller: "pp" (pure pursuit) or "lmpc"
+  bool estimator = false;           ///< drive on the state estimate instead of ground truth
   std::string track = "lvms";       ///< embedded track name or racetrack-database CSV path
   std::string vehicle = "av24";     ///< vehicle preset name or YAML parameter file
   int laps = 2;
@@ -29,6 +35,9 @@ struct Scenario {
   double control_rate_hz = 100.0;   ///< [Hz]
   double actuation_latency = 0.01;  ///< [s]
   std::vector<OpponentSpec> opponents;
+  /// Knobs of a kind's experiment (denial start, outlier rate, ...), by name, in SI units. The
+  /// runner of that kind documents and validates them; unknown names are an error there.
+  std::map<std::string, double> params;
 };
 
 }  // namespace ars::sim
