@@ -1,6 +1,7 @@
 // ars-race-demo: the closed-loop race demo. By default two laps of LVMS with a pure-pursuit and
 // PID driver on the centreline, a summary table, and plots in out/.
-//   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N] [--out DIR] [--json]
+//   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N]
+//                 [--controller pp|lmpc] [--estimator on|off] [--out DIR] [--json]
 #include <iostream>
 
 #include "cli.hpp"
@@ -10,6 +11,8 @@ int main(int argc, char** argv) {
   using namespace ars::apps;
   try {
     ars::sim::Scenario sc = find_scenario("demo_lvms");
+    sc.controller = "pp";  // default controller
+    sc.estimator = false;  // default estimator
     std::string out = "out";
     bool json = false;
     Args args(argc, argv);
@@ -31,12 +34,20 @@ int main(int argc, char** argv) {
         const auto seed = args.integer(a);
         if (seed < 0) throw std::invalid_argument("--seed must be >= 0");
         sc.seed = static_cast<std::uint64_t>(seed);
+      } else if (a == "--controller") {
+        sc.controller = args.value(a);
+        if (sc.controller != "pp" && sc.controller != "lmpc") throw std::invalid_argument("--controller must be pp or lmpc");
+      } else if (a == "--estimator") {
+        const std::string v = args.value(a);
+        if (v != "on" && v != "off") throw std::invalid_argument("--estimator must be on or off");
+        sc.estimator = v == "on";
       } else if (a == "--out") {
         out = args.value(a);
       } else if (a == "--json") {
         json = true;
       } else if (a == "-h" || a == "--help") {
-        std::cout << "usage: ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N] [--out DIR] [--json]\n";
+        std::cout << "usage: ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N]\n"
+                     "                     [--controller pp|lmpc] [--estimator on|off] [--out DIR] [--json]\n";
         return 0;
       } else {
         throw std::invalid_argument("unknown option '" + a + "'");
