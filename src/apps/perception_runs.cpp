@@ -1,9 +1,172 @@
 // Perception module of the scenario tool: radar opponent tracking experiments (issue:
-// perception).
+// perception). The race driver (pure pursuit) drives the ego car on ground truth; the simulated
+// front and rear ARS548 radars, the detection pipeline and the UKF tracker run as a 20 Hz task,
+// and the run reports the tracking errors against the opponents' true states.
+#include <cmath>
+#include <memory>
+#include <string>
+
+#include "ars/core/error.hpp"
+#include "ars/sim/radar.hpp"
+#include "ars/track/embedded.hpp"
 #include "scenario_runner.hpp"
 
 namespace ars::apps {
 
-std::vector<ScenarioModule> perception_modules() { return {}; }
+namespace {
+
+/// [m] arc length where the track's tightest corner begins (first |kappa| within 20 % of the
+/// maximum), e.g. the 15 m hairpin of the embedded road course.
+double tightest_corner_s(const track::Track& trk) {
+  double kmax = 0.0;
+  for (double s = 0.0; s < trk.length(); s += 1.0) kmax = std::max(kmax, std::abs(trk.curvature(s)));
+  for (double s = 0.0; s < trk.length(); s += 1.0)
+    if (std::abs(trk.curvature(s)) >= 0.8 * kmax) return s;
+  return 0.0;
+}
+
+/// Scenario params of kind "radar" (all optional):
+///   start_before_tightest [m]: place the ego car this far before the tightest corner and read
+///     the opponents' s0 relative to the ego car;
+///   ghost_probability [-], false_alarm_mean [-], wall_points [-]: radar model overrides.
+RunResult run_radar(const sim::Scenario& sc_in) {
+  sim::Scenario sc = sc_in;
+  double start_before = -1.0;
+  sim::RadarPerceptionSettings ps;
+  ps.radar.seed = sc.seed * 7919 + 17;
+  for (const auto& [k, v] : sc.params) {
+    if (k == "start_before_tightest") start_before = v;
+    else if (k == "ghost_probability") ps.radar.ghost_probability = v;
+    else if (k == "false_alarm_mean") ps.radar.false_alarm_mean = v;
+    else if (k == "wall_points") ps.radar.wall_points = static_cast<int>(v);
+    else
+      throw InputError("scenario '" + sc.name + "': unknown radar param '" + k +
+                       "' (known: start_before_tightest, ghost_probability, false_alarm_mean, wall_points)");
+  }
+  double s_ego = -1.0;
+  if (start_before >= 0.0) {
+    const track::Track trk = track::load(sc.track);
+    s_ego = trk.wrap_s(tightest_corner_s(trk) - start_before);
+    for (auto& o : sc.opponents) o.s0 = trk.wrap_s(s_ego + o.s0);
+  }
+  const auto ctx = prepare_race(sc);
+  if (s_ego >= 0.0) {
+    const auto& trk = ctx->track;
+    const double v0 = std::min(sc.start_speed_kph / 3.6, ctx->profile.speed_at(s_ego, trk.length()));
+    const Eigen::Vector2d p0 = trk.position(s_ego);
+    ctx->sim->set_ego(ctx->model.rolling_state(p0.x(), p0.y(), trk.heading(s_ego), v0), 2);
+  }
+  DriverBundle driver = make_race_driver(*ctx);
+  auto perception = std::make_unique<sim::RadarPerception>(ctx->track, ps);
+  perception->attach(*ctx->sim);
+  sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) { return driver.drive(o); });
+  // These runs are time-boxed experiments: reaching t_max is their normal end.
+  if (status == sim::RunStatus::TimeLimit) status = sim::RunStatus::Completed;
+  RunResult r = summarize(*ctx, status);
+  if (driver.finish) driver.finish(r.summary);
+  const sim::RadarRunMetrics& m = perception->metrics();
+  Summary& s = r.summary;
+  using M = sim::RadarRunMetrics;
+  s.set("opp_dist_err_mean_m", M::mean(m.dist_err));
+  s.set("opp_dist_err_std_m", M::stddev(m.dist_err));
+  s.set("opp_vel_err_mean_mps", M::mean(m.vel_err));
+  s.set("opp_vel_err_std_mps", M::stddev(m.vel_err));
+  s.set_int("false_tracks_confirmed", m.false_tracks_confirmed);
+  s.set_int("track_losses", m.track_losses);
+  s.set("stop_detect_delay_s", m.stop_detect_delay);
+  s.set_int("false_stop_flags", m.false_stop_flags);
+  s.set("tracked_fraction", m.in_range_samples > 0 ? double(m.tracked_samples) / m.in_range_samples : 0.0);
+  s.set("max_update_gap_s", m.max_update_gap);
+  s.set("opp_range_min_m", m.min_range);
+  s.set("opp_range_max_m", m.max_range);
+  s.set("opp_speed_min_mps", m.min_speed);
+  s.set("opp_speed_max_mps", m.max_speed);
+  s.set_int("ghosts_outside_track", m.ghosts_outside);
+  s.set_int("ghosts_outside_track_kept", m.ghosts_outside_kept);
+  s.set_int("max_frame_detections", m.max_frame_detections);
+  const auto& c = m.totals;
+  s.set_counts("radar_rejections", {{"non_finite", c.non_finite},
+                                    {"existence", c.existence},
+                                    {"multi_target", c.multi_target},
+                                    {"ambiguous", c.ambiguous},
+                                    {"rcs", c.rcs},
+                                    {"out_of_view", c.out_of_view},
+                                    {"static", c.static_points},
+                                    {"outside_track", c.outside_track},
+                                    {"dbscan_noise", c.noise},
+                                    {"small_cluster", c.small_cluster_points},
+                                    {"overflow", c.overflow}});
+  const auto& tc = perception->tracker().counts();
+  s.set_counts("tracker", {{"births", tc.births},
+                           {"confirmations", tc.confirmations},
+                           {"deletions", tc.deletions},
+                           {"updates", tc.updates},
+                           {"rejected_updates", tc.rejected_updates},
+                           {"absorbed", tc.absorbed}});
+  return r;
+}
+
+sim::Scenario radar_scenario(std::string name, std::string description, std::string track, double t_max,
+                             double vmax_kph) {
+  sim::Scenario s;
+  s.name = std::move(name);
+  s.description = std::move(description);
+  s.kind = "radar";
+  s.track = std::move(track);
+  s.laps = 0;
+  s.t_max = t_max;
+  s.vmax_kph = vmax_kph;
+  return s;
+}
+
+sim::OpponentSpec opponent(std::string name, double s0, double offset, double scale) {
+  sim::OpponentSpec o;
+  o.name = std::move(name);
+  o.s0 = s0;
+  o.lateral_offset = offset;
+  o.speed_scale = scale;
+  return o;
+}
+
+}  // namespace
+
+std::vector<ScenarioModule> perception_modules() {
+  ScenarioModule m;
+  m.kind = "radar";
+  m.run = run_radar;
+  {
+    auto s = radar_scenario("radar_h2h_lvms",
+                            "Radar tracking of two opponents on LVMS: overtaken ahead, then behind (30 s)",
+                            "lvms", 30.0, 250.0);
+    s.opponents = {opponent("slow", 60.0, 4.0, 0.7), opponent("fast", 250.0, -4.0, 0.8)};
+    m.scenarios.push_back(s);
+  }
+  {
+    auto s = radar_scenario("radar_h2h_road", "Radar tracking of a slower opponent on the road course (35 s)",
+                            "road", 35.0, 195.0);
+    s.opponents = {opponent("slow", 60.0, 3.0, 0.6)};
+    m.scenarios.push_back(s);
+  }
+  {
+    auto s = radar_scenario("radar_fov_gap",
+                            "Following an opponent through the 15 m hairpin of the road course: FOV gaps (20 s)",
+                            "road", 20.0, 195.0);
+    s.params["start_before_tightest"] = 150.0;
+    s.start_speed_kph = 90.0;
+    s.opponents = {opponent("leader", 35.0, 2.5, 0.8)};
+    m.scenarios.push_back(s);
+  }
+  {
+    auto s = radar_scenario("radar_opponent_stop",
+                            "An opponent ahead on LVMS brakes to a stop at 8 m/s^2 at t = 8 s (20 s)", "lvms",
+                            20.0, 200.0);
+    auto o = opponent("stopper", 90.0, 4.0, 0.45);
+    o.stop_time = 8.0;
+    o.stop_decel = 8.0;
+    s.opponents = {o};
+    m.scenarios.push_back(s);
+  }
+  return {m};
+}
 
 }  // namespace ars::apps

@@ -61,6 +61,10 @@ struct OpponentSpec {
   double lateral_offset = 0.0;    ///< [m], left positive
   double speed_scale = 0.9;       ///< times the profile speed [-]
   double length = 4.9, width = 1.93;  ///< footprint [m]
+  /// From this time on the opponent brakes at stop_decel to a standstill and stays there
+  /// (a car halted by race control); < 0: never.
+  double stop_time = -1.0;        ///< [s]
+  double stop_decel = 8.0;        ///< [m/s^2], > 0
 };
 
 struct OpponentState {
@@ -178,6 +182,8 @@ class Simulator {
   }
   [[nodiscard]] const Command& applied_command() const { return applied_; }
   [[nodiscard]] const std::vector<OpponentState>& opponents() const { return opps_; }
+  /// The opponents as added (footprint, offset, stop time), index-aligned with opponents().
+  [[nodiscard]] const std::vector<OpponentSpec>& opponent_specs() const { return opp_specs_; }
   [[nodiscard]] const SimEvents& events() const { return events_; }
   [[nodiscard]] const RunLog& log() const { return log_; }
   [[nodiscard]] const track::Track& track() const { return track_; }
@@ -225,8 +231,12 @@ class Simulator {
     for (std::size_t i = 0; i < opps_.size(); ++i) {
       OpponentState& o = opps_[i];
       o.s = track_.wrap_s(o.s + o.v * s_.dt);
-      o.v = opp_specs_[i].speed_scale * opp_profiles_[i].speed_at(o.s, track_.length());
-      place(o, opp_specs_[i]);
+      const OpponentSpec& spec = opp_specs_[i];
+      if (spec.stop_time >= 0.0 && time() >= spec.stop_time)
+        o.v = std::max(0.0, o.v - spec.stop_decel * s_.dt);
+      else
+        o.v = spec.speed_scale * opp_profiles_[i].speed_at(o.s, track_.length());
+      place(o, spec);
     }
     contact_checks();
   }

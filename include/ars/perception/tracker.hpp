@@ -1,0 +1,378 @@
+#pragma once
+/// @file tracker.hpp
+/// Multi-opponent tracking on radar clusters (paper, ARS2 perception and the LVRC improvements):
+///  - association by the cost J = alpha ||x_k - x_hat|| + beta |v_k - v_hat| between a cluster and
+///    a track's prediction (position and radial velocity), inside a gate; the minimum-cost
+///    cluster of each track goes to its filter (greedy, lowest cost first);
+///  - a UKF (ars::estimation::Ukf, Merwe sigma points) per track on a constant-acceleration
+///    point-mass model, measuring the car's centre and the radial velocity u . v; between
+///    detections it keeps predicting (FOV gaps);
+///  - reference-point correction: a cluster's centroid lies on the faces the sensor sees, not at
+///    the car's centre; the expected offset of the visible faces (car size a setting) is removed
+///    using the track's heading;
+///  - track management: birth from an unassociated cluster away from existing tracks,
+///    confirmation after confirm_hits updates, deletion after max_misses expected-but-missing
+///    detections or max_coast seconds without one. A track is only "expected" in a frame when
+///    its prediction lies in that sensor's field of view and moves fast enough along the ray to
+///    survive static removal, so FOV gaps and the static blind spot cost nothing;
+///  - stopping detection from speed and along-track deceleration (paper, LVRC: "detect when the
+///    opponent car is stopping based on its velocity and acceleration");
+///  - a moving average of the estimated velocity (paper, LVRC).
+/// Fixed capacity (kMaxTracks tracks, kMaxMeasurements clusters per frame): step() does not
+/// allocate.
+#include <Eigen/Core>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <span>
+#include <string>
+
+#include "ars/core/error.hpp"
+#include "ars/estimation/ukf.hpp"
+#include "ars/perception/pipeline.hpp"
+#include "ars/perception/radar_types.hpp"
+
+namespace ars::perception {
+
+/// Position of the centre and radial velocity along a given mean ray direction u, on a state
+/// laid out (x, y, vx, vy, ...): h(x) = (x, y, u . (vx, vy)). Linear in the state for a given u.
+struct PositionRadialVelocity {
+  static constexpr int kNz = 3;
+  Eigen::Vector2d u = Eigen::Vector2d::UnitX();  ///< set per update (ClusterMeasurement::u_map)
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Identity();
+
+  template <class Derived>
+  [[nodiscard]] Eigen::Vector3d h(const Eigen::MatrixBase<Derived>& x) const {
+    return {x[0], x[1], u.x() * x[2] + u.y() * x[3]};
+  }
+  [[nodiscard]] const Eigen::Matrix3d& R() const { return cov; }
+};
+
+/// Expected centroid of returns spread over the visible faces of a box (half length a, half
+/// width b) seen from q (sensor position in the box's body frame), the faces weighted by their
+/// projected length (returns per unit of apparent width). Zero when q is inside the footprint.
+[[nodiscard]] inline Eigen::Vector2d visible_face_centroid(const Eigen::Vector2d& q, double a, double b) {
+  const double r = q.norm();
+  if (!(r > 0.0)) return Eigen::Vector2d::Zero();
+  const Eigen::Vector2d u = q / r;
+  const double wx = std::abs(q.x()) > a ? 2.0 * b * std::abs(u.x()) : 0.0;
+  const double wy = std::abs(q.y()) > b ? 2.0 * a * std::abs(u.y()) : 0.0;
+  if (wx + wy <= 0.0) return Eigen::Vector2d::Zero();
+  return Eigen::Vector2d(wx * std::copysign(a, q.x()), wy * std::copysign(b, q.y())) / (wx + wy);
+}
+
+struct TrackerSettings {
+  double alpha = 1.0;             ///< association weight on position [1/m]
+  double beta = 0.5;              ///< association weight on radial velocity [s/m]
+  double gate_distance = 6.0;     ///< max ||x_k - x_hat|| [m], widened by 3 sigma of the prediction
+  double gate_velocity = 6.0;     ///< max |v_k - v_hat| [m/s]
+  double birth_clearance = 8.0;   ///< no birth this close to an existing track [m]
+  double jerk_psd = 80.0;         ///< CA process noise [m^2/s^5]
+  double birth_speed_std = 4.0;   ///< [m/s]
+  double birth_accel_std = 6.0;   ///< [m/s^2]
+  double position_std_floor = 0.15;   ///< [m], added to the centroid's statistical spread
+  double radial_velocity_std_floor = 0.08;  ///< [m/s]
+  int confirm_hits = 4;
+  int tentative_max_misses = 2;
+  double tentative_max_age = 1.0; ///< [s] unconfirmed tracks older than this are dropped
+  int max_misses = 8;             ///< consecutive expected detections missed (confirmed) [-]
+  double max_coast = 3.0;         ///< [s] without an update (confirmed)
+  double max_coast_stopped = 10.0;  ///< [s] for a track flagged stopping: radar cannot see it once still
+  double static_threshold = 1.0;  ///< the pipeline's static threshold [m/s] (expected detections)
+  double opponent_length = 4.9, opponent_width = 1.93;  ///< reference-point model [m]
+  int velocity_window = 4;        ///< moving average length [updates], 1..kMaxWindow
+  double stop_decel = 3.0;        ///< along-track deceleration that may mean stopping [m/s^2]
+  double stop_horizon = 4.0;      ///< ... if it would stop within this time: v / |a| [s]
+  double stopped_speed = 1.5;     ///< below this the car counts as stopping/stopped [m/s]
+  int stop_confirm = 2;           ///< consecutive cycles the condition must hold [-]
+  double nis_gate = 30.0;         ///< UKF chi2 gate on the 3D innovation (a maneuver margin)
+};
+
+enum class TrackState { Free, Tentative, Confirmed };
+
+/// A tracked opponent as the planner sees it.
+struct OpponentTrack {
+  static constexpr int kMaxWindow = 16;
+  using Filter = estimation::Ukf<estimation::ConstantAcceleration, PositionRadialVelocity>;
+
+  int id = -1;
+  TrackState state = TrackState::Free;
+  Filter ukf{estimation::ConstantAcceleration(1.0), PositionRadialVelocity{}, estimation::UkfSettings{}};
+  int hits = 0, misses = 0;
+  double t_born = 0.0, t_update = 0.0, t_confirmed = -1.0;
+  double heading = 0.0;                     ///< [rad], last confident velocity direction
+  Eigen::Vector2d v_smooth = Eigen::Vector2d::Zero();  ///< moving-average velocity [m/s]
+  bool stopping = false;
+  int stop_count = 0;
+  std::array<Eigen::Vector2d, kMaxWindow> window{};
+  int window_n = 0, window_head = 0;
+
+  [[nodiscard]] Eigen::Vector2d position() const { return ukf.x().head<2>(); }
+  [[nodiscard]] Eigen::Vector2d velocity() const { return ukf.x().segment<2>(2); }
+  [[nodiscard]] Eigen::Vector2d acceleration() const { return ukf.x().segment<2>(4); }
+  [[nodiscard]] bool confirmed() const { return state == TrackState::Confirmed; }
+};
+
+struct TrackerCounts {
+  int births = 0, confirmations = 0, deletions = 0, updates = 0, rejected_updates = 0, absorbed = 0,
+      no_slot = 0, overflow = 0;
+};
+
+class OpponentTracker {
+ public:
+  static constexpr int kMaxTracks = 16;
+  static constexpr int kMaxMeasurements = 64;
+
+  explicit OpponentTracker(std::vector<RadarMount> mounts, const TrackerSettings& s = {})
+      : mounts_(std::move(mounts)), s_(s) {
+    if (mounts_.empty()) throw InputError("OpponentTracker: no radar mounts");
+    if (!(s.alpha >= 0 && s.beta >= 0 && s.gate_distance > 0 && s.gate_velocity > 0))
+      throw InputError("TrackerSettings: alpha, beta >= 0 and gates > 0 required");
+    if (s.velocity_window < 1 || s.velocity_window > OpponentTrack::kMaxWindow)
+      throw InputError("TrackerSettings.velocity_window must be in [1, 16]");
+    if (s.confirm_hits < 1 || s.max_misses < 1 || !(s.max_coast > 0))
+      throw InputError("TrackerSettings: confirm_hits, max_misses >= 1 and max_coast > 0 required");
+    estimation::UkfSettings us;
+    us.gate_nis = s.nis_gate;
+    for (auto& t : tracks_)
+      t.ukf = OpponentTrack::Filter(estimation::ConstantAcceleration(s.jerk_psd), PositionRadialVelocity{}, us);
+  }
+
+  [[nodiscard]] const TrackerSettings& settings() const { return s_; }
+  [[nodiscard]] std::span<const OpponentTrack> tracks() const { return tracks_; }
+  [[nodiscard]] const TrackerCounts& counts() const { return c_; }
+
+  /// One sensor frame's clusters at time t (frames of several sensors at one time are fed one
+  /// after the other). sensor selects the field of view that decides which tracks were expected.
+  void step(double t, std::span<const ClusterMeasurement> meas, int sensor, const EgoKinematics& ego) {
+    if (sensor < 0 || sensor >= static_cast<int>(mounts_.size()))
+      throw InputError("OpponentTracker: unknown sensor " + std::to_string(sensor));
+    const RadarMount& m = mounts_[static_cast<std::size_t>(sensor)];
+    const int nm = std::min(static_cast<int>(meas.size()), kMaxMeasurements);
+    c_.overflow += static_cast<int>(meas.size()) - nm;
+    // Predict every track to t (dt = 0 for a second sensor at the same time is a no-op).
+    for (auto& tr : tracks_) {
+      if (tr.state == TrackState::Free) continue;
+      const double dt = t - t_pred_[static_cast<std::size_t>(&tr - tracks_.data())];
+      if (dt > 0.0) (void)tr.ukf.predict(dt);
+      t_pred_[static_cast<std::size_t>(&tr - tracks_.data())] = t;
+    }
+    // Costs J for every gated (track, cluster) pair.
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    for (int i = 0; i < kMaxTracks; ++i) {
+      const OpponentTrack& tr = tracks_[static_cast<std::size_t>(i)];
+      for (int k = 0; k < nm; ++k) {
+        double& J = cost_[static_cast<std::size_t>(i * kMaxMeasurements + k)];
+        J = kInf;
+        if (tr.state == TrackState::Free) continue;
+        const ClusterMeasurement& z = meas[static_cast<std::size_t>(k)];
+        const Eigen::Vector2d c = centre_of(z, tr.heading);
+        const double dp = (c - tr.position()).norm();
+        const double dv = std::abs(z.radial_velocity - z.u_map.dot(tr.velocity()));
+        const double sig = std::sqrt(std::max(0.0, tr.ukf.P().topLeftCorner<2, 2>().trace()));
+        if (dp > s_.gate_distance + 3.0 * sig || dv > s_.gate_velocity) continue;
+        J = s_.alpha * dp + s_.beta * dv;  // paper, ARS2 association cost
+      }
+    }
+    // Greedy: the globally cheapest pair first, so each track gets its minimum-cost cluster.
+    used_.fill(false);
+    updated_.fill(false);
+    for (;;) {
+      double best = kInf;
+      int bi = -1, bk = -1;
+      for (int i = 0; i < kMaxTracks; ++i) {
+        if (updated_[static_cast<std::size_t>(i)]) continue;
+        for (int k = 0; k < nm; ++k) {
+          const double J = cost_[static_cast<std::size_t>(i * kMaxMeasurements + k)];
+          if (!used_[static_cast<std::size_t>(k)] && J < best) {
+            best = J;
+            bi = i;
+            bk = k;
+          }
+        }
+      }
+      if (bi < 0) break;
+      updated_[static_cast<std::size_t>(bi)] = true;
+      used_[static_cast<std::size_t>(bk)] = true;
+      update(tracks_[static_cast<std::size_t>(bi)], meas[static_cast<std::size_t>(bk)], t);
+    }
+    // Misses of the tracks this sensor should have seen.
+    for (int i = 0; i < kMaxTracks; ++i) {
+      OpponentTrack& tr = tracks_[static_cast<std::size_t>(i)];
+      if (tr.state == TrackState::Free || updated_[static_cast<std::size_t>(i)]) continue;
+      if (expected(tr, m, ego)) ++tr.misses;
+    }
+    // Births from clusters no track took and that are clear of every track (a second cluster
+    // on a known car is absorbed, not born).
+    for (int k = 0; k < nm; ++k) {
+      if (used_[static_cast<std::size_t>(k)]) continue;
+      const ClusterMeasurement& z = meas[static_cast<std::size_t>(k)];
+      bool clear = true;
+      for (const auto& tr : tracks_)
+        if (tr.state != TrackState::Free && (z.p_map - tr.position()).norm() < s_.birth_clearance) clear = false;
+      if (!clear) {
+        ++c_.absorbed;
+        continue;
+      }
+      birth(z, t, ego);
+    }
+    manage(t);
+  }
+
+  /// The car's centre from a cluster: centroid minus the expected visible-face offset, with the
+  /// body frame from `heading` (two fixed-point passes, the view direction taken from the centre).
+  [[nodiscard]] Eigen::Vector2d centre_of(const ClusterMeasurement& z, double heading) const {
+    const double a = 0.5 * s_.opponent_length, b = 0.5 * s_.opponent_width;
+    const double c = std::cos(heading), s = std::sin(heading);
+    Eigen::Vector2d centre = z.p_map;
+    for (int pass = 0; pass < 2; ++pass) {
+      const Eigen::Vector2d rel = z.sensor_map - centre;
+      const Eigen::Vector2d q(c * rel.x() + s * rel.y(), -s * rel.x() + c * rel.y());
+      const Eigen::Vector2d off = visible_face_centroid(q, a, b);
+      centre = z.p_map - Eigen::Vector2d(c * off.x() - s * off.y(), s * off.x() + c * off.y());
+    }
+    return centre;
+  }
+
+ private:
+  Eigen::Matrix3d meas_cov(const ClusterMeasurement& z) const {
+    // Centroid spread: angular noise across the ray plus the returns' spread over the faces
+    // (uniform on a face of half length a: variance a^2 / 3 per return), over n returns.
+    const double n = std::max(1, z.points);
+    const double a = 0.5 * s_.opponent_length;
+    const double lat = z.range * z.azimuth_std;
+    const double sp2 = s_.position_std_floor * s_.position_std_floor + (lat * lat + a * a / 3.0) / n;
+    const double sv = z.radial_velocity_std / std::sqrt(n);
+    const double sv2 = sv * sv + s_.radial_velocity_std_floor * s_.radial_velocity_std_floor;
+    return Eigen::Vector3d(sp2, sp2, sv2).asDiagonal();
+  }
+
+  void update(OpponentTrack& tr, const ClusterMeasurement& z, double t) {
+    tr.ukf.measurement().u = z.u_map;
+    const Eigen::Vector2d c = centre_of(z, tr.heading);
+    const auto r = tr.ukf.update(Eigen::Vector3d(c.x(), c.y(), z.radial_velocity), meas_cov(z));
+    if (!r.ok()) {
+      ++c_.rejected_updates;
+      return;
+    }
+    ++c_.updates;
+    ++tr.hits;
+    tr.misses = 0;
+    tr.t_update = t;
+  }
+
+  [[nodiscard]] bool expected(const OpponentTrack& tr, const RadarMount& m, const EgoKinematics& ego) const {
+    const Eigen::Vector3d pv = map_to_vehicle(ego, Eigen::Vector3d(tr.position().x(), tr.position().y(), 0.5));
+    const Eigen::Vector3d pr = R_vehicle_radar(m).transpose() * (pv - m.t_vehicle_radar);
+    // Keep a margin inside the field of view: a car half in view returns few points.
+    RadarMount inner = m;
+    inner.half_fov_azimuth *= 0.9;
+    inner.half_fov_elevation = 1.5;
+    if (!inner.sees(pr)) return false;
+    // Compensated radial speed along the ray: below the static threshold the pipeline drops it.
+    const Eigen::Vector3d p_sensor = vehicle_to_map(ego, m.t_vehicle_radar);
+    const Eigen::Vector2d u = (tr.position() - p_sensor.head<2>()).normalized();
+    return std::abs(u.dot(tr.velocity())) > s_.static_threshold + 1.0;
+  }
+
+  void birth(const ClusterMeasurement& z, double t, const EgoKinematics& ego) {
+    OpponentTrack* slot = nullptr;
+    for (auto& tr : tracks_)
+      if (tr.state == TrackState::Free) {
+        slot = &tr;
+        break;
+      }
+    if (slot == nullptr) {
+      ++c_.no_slot;
+      return;
+    }
+    // Racing cars share a direction: take the ego heading, the speed from the radial velocity.
+    const Eigen::Vector2d h(std::cos(ego.psi), std::sin(ego.psi));
+    const double uh = z.u_map.dot(h);
+    const double speed = std::abs(uh) > 0.5 ? z.radial_velocity / uh : 0.0;
+    OpponentTrack& tr = *slot;
+    tr.heading = speed >= 0.0 ? ego.psi : ego.psi + 3.14159265358979323846;
+    const Eigen::Vector2d c = centre_of(z, tr.heading);
+    estimation::ConstantAcceleration::State x0;
+    x0 << c.x(), c.y(), speed * h.x(), speed * h.y(), 0.0, 0.0;
+    const Eigen::Matrix3d R = meas_cov(z);
+    Eigen::Matrix<double, 6, 1> sd;
+    const double sv = std::abs(uh) > 0.5 ? s_.birth_speed_std : std::max(s_.birth_speed_std, 15.0);
+    sd << std::sqrt(R(0, 0)) + 0.5, std::sqrt(R(1, 1)) + 0.5, sv, sv, s_.birth_accel_std, s_.birth_accel_std;
+    tr.ukf.init(x0, sd.cwiseProduct(sd).asDiagonal());
+    tr.id = next_id_++;
+    tr.state = TrackState::Tentative;
+    tr.hits = 1;
+    tr.misses = 0;
+    tr.t_born = t;
+    tr.t_update = t;
+    tr.t_confirmed = -1.0;
+    tr.stopping = false;
+    tr.stop_count = 0;
+    tr.window_n = 0;
+    tr.window_head = 0;
+    tr.v_smooth = x0.segment<2>(2);
+    t_pred_[static_cast<std::size_t>(&tr - tracks_.data())] = t;
+    ++c_.births;
+  }
+
+  void manage(double t) {
+    for (auto& tr : tracks_) {
+      if (tr.state == TrackState::Free) continue;
+      const Eigen::Vector2d v = tr.velocity();
+      const double speed = v.norm();
+      if (speed > 3.0) tr.heading = std::atan2(v.y(), v.x());
+      // Moving average of the velocity (paper, LVRC), one sample per cycle.
+      tr.window[static_cast<std::size_t>(tr.window_head)] = v;
+      tr.window_head = (tr.window_head + 1) % s_.velocity_window;
+      tr.window_n = std::min(tr.window_n + 1, s_.velocity_window);
+      Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+      for (int k = 0; k < tr.window_n; ++k) sum += tr.window[static_cast<std::size_t>(k)];
+      tr.v_smooth = sum / static_cast<double>(tr.window_n);
+      // Stopping: decelerating hard enough to stop within the horizon, or (nearly) still.
+      const double a_long = speed > 0.5 ? tr.acceleration().dot(v) / speed : 0.0;
+      const bool cond = speed < s_.stopped_speed || (a_long < -s_.stop_decel && speed < -a_long * s_.stop_horizon);
+      tr.stop_count = cond ? tr.stop_count + 1 : 0;
+      if (tr.stop_count >= s_.stop_confirm) tr.stopping = true;
+      else if (!cond && a_long > -0.5 * s_.stop_decel && speed > 2.0 * s_.stopped_speed) tr.stopping = false;
+
+      if (tr.state == TrackState::Tentative) {
+        if (tr.hits >= s_.confirm_hits) {
+          tr.state = TrackState::Confirmed;
+          tr.t_confirmed = t;
+          ++c_.confirmations;
+        } else if (tr.misses >= s_.tentative_max_misses || t - tr.t_born > s_.tentative_max_age) {
+          free(tr);
+        }
+        continue;
+      }
+      const double coast = tr.stopping ? s_.max_coast_stopped : s_.max_coast;
+      if (tr.misses >= s_.max_misses || t - tr.t_update > coast) free(tr);
+    }
+    // Two tracks on one car (e.g. born from the front and the rear radar): keep the older.
+    for (auto& a : tracks_)
+      for (auto& b : tracks_) {
+        if (&a == &b || a.state == TrackState::Free || b.state == TrackState::Free) continue;
+        if ((a.position() - b.position()).norm() < 2.0 && (a.velocity() - b.velocity()).norm() < 3.0 &&
+            (a.hits > b.hits || (a.hits == b.hits && a.id < b.id)))
+          free(b);
+      }
+  }
+
+  void free(OpponentTrack& tr) {
+    tr.state = TrackState::Free;
+    ++c_.deletions;
+  }
+
+  std::vector<RadarMount> mounts_;
+  TrackerSettings s_;
+  std::array<OpponentTrack, kMaxTracks> tracks_{};
+  std::array<double, kMaxTracks> t_pred_{};
+  std::array<double, kMaxTracks * kMaxMeasurements> cost_{};
+  std::array<bool, kMaxMeasurements> used_{};
+  std::array<bool, kMaxTracks> updated_{};
+  int next_id_ = 0;
+  TrackerCounts c_;
+};
+
+}  // namespace ars::perception

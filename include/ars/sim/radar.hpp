@@ -1,0 +1,440 @@
+#pragma once
+/// @file radar.hpp
+/// An ARS548-like 4D imaging radar model for the simulator (Continental ARS548 RDI data sheet:
+/// 20 Hz cycle, up to 800 detections, +-60 deg azimuth, +-14 deg elevation at short range, up to
+/// 300 m; range accuracy ~0.15 m, azimuth ~0.1 deg at boresight, velocity ~0.1 km/h, here
+/// rounded up to 0.1 m/s). It reads the simulator's ground truth and produces, per cycle:
+///  - opponent returns spread over the car's visible faces (count falling with range);
+///  - static clutter from the walls beside the track, whose range rate is minus the sensor's
+///    velocity projected on the ray;
+///  - multipath ghosts: opponent returns mirrored about the wall nearest the opponent (image
+///    method: the path radar -> wall -> target -> wall -> radar has the length of the direct path
+///    to the mirror image, and the image moves with the mirrored velocity), so they land outside
+///    the track;
+///  - random false alarms over the field of view with random range rate and mostly low quality.
+/// Noise comes from the model's own seeded generator: the same seed replays the same frames.
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "ars/core/error.hpp"
+#include "ars/core/rng.hpp"
+#include "ars/perception/pipeline.hpp"
+#include "ars/perception/radar_types.hpp"
+#include "ars/perception/tracker.hpp"
+#include "ars/sim/simulator.hpp"
+
+namespace ars::sim {
+
+struct RadarModelSettings {
+  double rate_hz = 20.0;            ///< [Hz]
+  int max_detections = 800;         ///< per cycle and sensor (ARS548: 800)
+  std::uint64_t seed = 1;           ///< noise stream
+  double range_std = 0.15;          ///< [m]
+  double azimuth_std = 1.75e-3;     ///< [rad] at boresight (0.1 deg), doubling at the FOV edge
+  double elevation_std = 1.75e-3;   ///< [rad]
+  double range_rate_std = 0.1;      ///< [m/s]
+  /// Opponent returns: round(k / max(range, 20 m)) clamped to [min, max] per visible car.
+  double target_points_k = 960.0;   ///< [m]
+  int target_points_min = 5;
+  int target_points_max = 48;
+  double target_height_min = 0.15, target_height_max = 1.0;  ///< body returns [m] above road
+  double ghost_probability = 0.35;  ///< per opponent return, a multipath image [-]
+  int wall_points = 250;            ///< wall samples drawn per cycle (those in view are kept)
+  double wall_offset = 0.5;         ///< wall beyond the track edge [m]
+  double wall_height = 1.0;         ///< [m]
+  double false_alarm_mean = 12.0;   ///< per cycle (uniform count in [0, 2 mean]) [-]
+  double false_alarm_range_rate = 80.0;  ///< |range rate| bound of false alarms [m/s]
+};
+
+inline void validate(const RadarModelSettings& s) {
+  const auto bad = [](const char* f) { throw InputError(std::string("RadarModelSettings.") + f + " out of range"); };
+  if (!(s.rate_hz > 0)) bad("rate_hz");
+  if (s.max_detections < 1) bad("max_detections");
+  if (!(s.range_std > 0 && s.azimuth_std > 0 && s.elevation_std > 0 && s.range_rate_std > 0)) bad("*_std");
+  if (!(s.target_points_k > 0) || s.target_points_min < 1 || s.target_points_max < s.target_points_min)
+    bad("target_points_*");
+  if (!(s.ghost_probability >= 0 && s.ghost_probability <= 1)) bad("ghost_probability");
+  if (s.wall_points < 0) bad("wall_points");
+  if (!(s.false_alarm_mean >= 0)) bad("false_alarm_mean");
+}
+
+/// The simulated radars of the ego car.
+class RadarModel {
+ public:
+  RadarModel(std::vector<perception::RadarMount> mounts, const RadarModelSettings& s = {})
+      : mounts_(std::move(mounts)), s_(s), rng_(s.seed) {
+    validate(s);
+    if (mounts_.empty()) throw InputError("RadarModel: no radar mounts");
+  }
+
+  [[nodiscard]] const std::vector<perception::RadarMount>& mounts() const { return mounts_; }
+  [[nodiscard]] const RadarModelSettings& settings() const { return s_; }
+
+  /// Fills `out` with sensor `sensor`'s cycle at the simulator's current time. `out` keeps its
+  /// capacity: after the first cycle of the largest size this does not allocate.
+  void measure(const Simulator& sim, int sensor, perception::RadarFrame& out) {
+    using model::DynState;
+    const perception::RadarMount& m = mounts_.at(static_cast<std::size_t>(sensor));
+    out.t = sim.time();
+    out.sensor = sensor;
+    out.detections.clear();
+    out.detections.reserve(static_cast<std::size_t>(s_.max_detections));
+    const EgoState& x = sim.ego();
+    perception::EgoKinematics ego{x[DynState::X], x[DynState::Y], x[DynState::psi],
+                                  x[DynState::vx], x[DynState::vy], x[DynState::r]};
+    // Sensor pose and velocity in the map frame.
+    const double cp = std::cos(ego.psi + m.yaw), sp = std::sin(ego.psi + m.yaw);
+    sensor_p_ = perception::vehicle_to_map(ego, m.t_vehicle_radar);
+    const Eigen::Vector3d vv = perception::radar_velocity_vehicle(m, ego);
+    const double ce = std::cos(ego.psi), se = std::sin(ego.psi);
+    sensor_v_ = Eigen::Vector3d(ce * vv.x() - se * vv.y(), se * vv.x() + ce * vv.y(), 0.0);
+    R_radar_map_ << cp, sp, 0, -sp, cp, 0, 0, 0, 1;
+    m_ = &m;
+
+    const track::Track& trk = sim.track();
+    const auto& opps = sim.opponents();
+    const auto& specs = sim.opponent_specs();
+    for (std::size_t i = 0; i < opps.size(); ++i) opponent(trk, opps[i], specs[i], static_cast<int>(i), out);
+    walls(trk, sim.frenet().s, out);
+    false_alarms(out);
+  }
+
+  /// True velocity over ground of an opponent's body [m/s]: the simulator advances its arc
+  /// length at v along the centreline, so a car held at lateral offset d moves at
+  /// v (1 - kappa d) along the tangent (Frenet kinematics).
+  [[nodiscard]] static Eigen::Vector2d opponent_velocity(const track::Track& trk, const OpponentState& o,
+                                                         const OpponentSpec& spec) {
+    return o.v * (1.0 - trk.curvature(o.s) * spec.lateral_offset) * trk.tangent(o.s);
+  }
+
+ private:
+  bool full(const perception::RadarFrame& f) const {
+    return static_cast<int>(f.detections.size()) >= s_.max_detections;
+  }
+
+  // A map-frame point with map-frame velocity becomes a noisy detection if the sensor sees it.
+  bool emit(const Eigen::Vector3d& p_map, const Eigen::Vector3d& v_map, perception::DetectionSource src, int idx,
+            double rcs, double pex, perception::RadarFrame& out) {
+    if (full(out)) return false;
+    const Eigen::Vector3d d = p_map - sensor_p_;
+    const Eigen::Vector3d p_r = R_radar_map_ * d;
+    if (!m_->sees(p_r)) return false;
+    const Eigen::Vector3d rae = perception::cartesian_to_spherical(p_r);
+    const Eigen::Vector3d u = d / rae[0];
+    perception::RadarDetection det;
+    const double az_std = s_.azimuth_std * (1.0 + std::abs(rae[1]) / m_->half_fov_azimuth);
+    det.range_std = s_.range_std;
+    det.azimuth_std = az_std;
+    det.elevation_std = s_.elevation_std;
+    det.range_rate_std = s_.range_rate_std;
+    det.range = rae[0] + rng_.normal(0.0, s_.range_std);
+    det.azimuth = rae[1] + rng_.normal(0.0, az_std);
+    det.elevation = rae[2] + rng_.normal(0.0, s_.elevation_std);
+    det.range_rate = u.dot(v_map - sensor_v_) + rng_.normal(0.0, s_.range_rate_std);
+    det.rcs = rcs;
+    det.existence_probability = pex;
+    det.multi_target_probability = rng_.uniform(0.0, 0.2);
+    det.source = src;
+    det.source_index = idx;
+    out.detections.push_back(det);
+    return true;
+  }
+
+  void opponent(const track::Track& trk, const OpponentState& o, const OpponentSpec& spec, int idx,
+                perception::RadarFrame& out) {
+    using perception::DetectionSource;
+    const double a = 0.5 * spec.length, b = 0.5 * spec.width;
+    const double c = std::cos(o.psi), s = std::sin(o.psi);
+    const Eigen::Vector2d rel = sensor_p_.head<2>() - o.p;
+    const Eigen::Vector2d q(c * rel.x() + s * rel.y(), -s * rel.x() + c * rel.y());  // sensor in body frame
+    const double range = rel.norm();
+    if (range > m_->max_range + a + b || range < 1e-3) return;
+    // Visible faces (outward normal towards the sensor), weighted by their projected length.
+    const Eigen::Vector2d u = q / range;
+    const double w_x = q.x() > a ? 2.0 * b * u.x() : (q.x() < -a ? -2.0 * b * u.x() : 0.0);
+    const double w_y = q.y() > b ? 2.0 * a * u.y() : (q.y() < -b ? -2.0 * a * u.y() : 0.0);
+    if (w_x + w_y <= 0.0) return;  // sensor inside the footprint
+    const double fx = q.x() > 0 ? a : -a, fy = q.y() > 0 ? b : -b;
+    const int n = std::clamp(static_cast<int>(std::lround(s_.target_points_k / std::max(range, 20.0))),
+                             s_.target_points_min, s_.target_points_max);
+    const Eigen::Vector2d v2 = opponent_velocity(trk, o, spec);
+    const Eigen::Vector3d v(v2.x(), v2.y(), 0.0);
+    // The wall nearest the opponent: the multipath mirror.
+    const double d_wall = spec.lateral_offset >= 0.0 ? trk.width_left(o.s) + s_.wall_offset
+                                                     : -(trk.width_right(o.s) + s_.wall_offset);
+    const Eigen::Vector2d wall = trk.to_cartesian(o.s, d_wall);
+    const Eigen::Vector2d nrm = trk.normal(o.s);
+    for (int k = 0; k < n; ++k) {
+      Eigen::Vector2d pb;
+      if (rng_.uniform() * (w_x + w_y) < w_x) pb = {fx, rng_.uniform(-b, b)};
+      else pb = {rng_.uniform(-a, a), fy};
+      const Eigen::Vector2d pm = o.p + Eigen::Vector2d(c * pb.x() - s * pb.y(), s * pb.x() + c * pb.y());
+      const double z = rng_.uniform(s_.target_height_min, s_.target_height_max);
+      emit({pm.x(), pm.y(), z}, v, DetectionSource::Target, idx, rng_.normal(5.0, 3.0), rng_.uniform(0.9, 1.0),
+           out);
+      if (rng_.uniform() < s_.ghost_probability) {
+        const Eigen::Vector2d pg = pm - 2.0 * (pm - wall).dot(nrm) * nrm;
+        const Eigen::Vector2d vg = v2 - 2.0 * v2.dot(nrm) * nrm;
+        emit({pg.x(), pg.y(), z}, {vg.x(), vg.y(), 0.0}, DetectionSource::Multipath, idx, rng_.normal(-2.0, 3.0),
+             rng_.uniform(0.6, 1.0), out);
+      }
+    }
+  }
+
+  void walls(const track::Track& trk, double s_ego, perception::RadarFrame& out) {
+    const double reach = m_->max_range;
+    for (int k = 0; k < s_.wall_points && !full(out); ++k) {
+      const double si = trk.wrap_s(s_ego + rng_.uniform(-reach, reach));
+      const bool left = rng_.uniform() < 0.5;
+      const double d = left ? trk.width_left(si) + s_.wall_offset : -(trk.width_right(si) + s_.wall_offset);
+      const Eigen::Vector2d p = trk.to_cartesian(si, d);
+      emit({p.x(), p.y(), rng_.uniform(0.0, s_.wall_height)}, Eigen::Vector3d::Zero(),
+           perception::DetectionSource::Clutter, -1, rng_.normal(10.0, 5.0), rng_.uniform(0.6, 1.0), out);
+    }
+  }
+
+  void false_alarms(perception::RadarFrame& out) {
+    const auto n = static_cast<int>(std::floor(rng_.uniform(0.0, 2.0 * s_.false_alarm_mean + 1.0)));
+    for (int k = 0; k < n && !full(out); ++k) {
+      perception::RadarDetection det;
+      det.range = rng_.uniform(m_->min_range, m_->max_range);
+      det.azimuth = rng_.uniform(-m_->half_fov_azimuth, m_->half_fov_azimuth);
+      det.elevation = rng_.uniform(-m_->half_fov_elevation, m_->half_fov_elevation);
+      det.range_rate = rng_.uniform(-s_.false_alarm_range_rate, s_.false_alarm_range_rate);
+      det.range_std = s_.range_std;
+      det.azimuth_std = s_.azimuth_std;
+      det.elevation_std = s_.elevation_std;
+      det.range_rate_std = s_.range_rate_std;
+      det.rcs = rng_.normal(-10.0, 5.0);
+      det.existence_probability = rng_.uniform();
+      det.multi_target_probability = rng_.uniform();
+      det.ambiguous = rng_.uniform() < 0.3;
+      det.source = perception::DetectionSource::FalseAlarm;
+      out.detections.push_back(det);
+    }
+  }
+
+  std::vector<perception::RadarMount> mounts_;
+  RadarModelSettings s_;
+  Rng rng_;
+  const perception::RadarMount* m_ = nullptr;
+  Eigen::Vector3d sensor_p_ = Eigen::Vector3d::Zero(), sensor_v_ = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d R_radar_map_ = Eigen::Matrix3d::Identity();
+};
+
+}  // namespace ars::sim
+
+// ---------------------------------------------------------------------------------------------
+// The radar model, the detection pipeline and the tracker as one simulator task, with the
+// evaluation against ground truth that the perception scenarios and tests report.
+namespace ars::sim {
+
+/// Figures of one closed-loop run (the paper's "distance error" is the Euclidean distance between
+/// the estimated and true positions; the velocity error is estimated minus true speed).
+struct RadarRunMetrics {
+  std::vector<double> dist_err;   ///< [m] per cycle and opponent in range with a track
+  std::vector<double> vel_err;    ///< [m/s], from the moving-average velocity
+  int cycles = 0;
+  int in_range_samples = 0;       ///< opponent-cycles at 5-200 m
+  int tracked_samples = 0;        ///< ... of which with a confirmed track on the opponent
+  int false_tracks_confirmed = 0; ///< confirmed while > false_track_distance from every opponent
+  int track_losses = 0;           ///< an opponent in range lost its track (deleted or switched)
+  int false_stop_flags = 0;       ///< rising edges of "stopping" before the opponent brakes
+  double stop_detect_delay = std::numeric_limits<double>::quiet_NaN();  ///< [s]
+  double max_update_gap = 0.0;    ///< [s] longest time a kept track went without an update
+  int ghosts_total = 0;           ///< multipath detections produced
+  int ghosts_outside = 0;         ///< ... whose measured position is outside the track
+  int ghosts_outside_kept = 0;    ///< ... that passed the boundary gate (must be 0)
+  int max_frame_detections = 0;
+  double min_range = std::numeric_limits<double>::infinity(), max_range = 0.0;  ///< sampled [m]
+  double min_speed = std::numeric_limits<double>::infinity(), max_speed = 0.0;  ///< [m/s]
+  perception::PipelineCounts totals{};
+
+  [[nodiscard]] static double mean(const std::vector<double>& v) {
+    if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+    double s = 0.0;
+    for (double x : v) s += x;
+    return s / static_cast<double>(v.size());
+  }
+  [[nodiscard]] static double stddev(const std::vector<double>& v) {
+    if (v.size() < 2) return std::numeric_limits<double>::quiet_NaN();
+    const double m = mean(v);
+    double s = 0.0;
+    for (double x : v) s += (x - m) * (x - m);
+    return std::sqrt(s / static_cast<double>(v.size() - 1));
+  }
+};
+
+struct RadarPerceptionSettings {
+  RadarModelSettings radar;
+  perception::PipelineSettings pipeline;
+  perception::TrackerSettings tracker;
+  double eval_min_range = 5.0, eval_max_range = 200.0;  ///< [m] the issue's evaluation window
+  double match_distance = 5.0;        ///< a confirmed track this close to an opponent is its track [m]
+  double false_track_distance = 8.0;  ///< confirmed farther than this from every opponent: false [m]
+};
+
+/// Front and rear ARS548 radars, the pipeline (gated by the simulator's track) and the tracker,
+/// run as a 20 Hz task on the ground-truth ego state, with the metrics above.
+class RadarPerception {
+ public:
+  RadarPerception(const track::Track& trk, const RadarPerceptionSettings& s = {})
+      : s_(s),
+        model_({perception::front_radar(), perception::rear_radar()}, s.radar),
+        pipeline_(model_.mounts(), s.pipeline, &trk),
+        tracker_(model_.mounts(), tracker_settings(s)) {
+    frame_.detections.reserve(static_cast<std::size_t>(s.radar.max_detections));
+  }
+
+  /// Adds the 20 Hz perception task; `this` must outlive the run.
+  void attach(Simulator& sim) {
+    sim.add_task(s_.radar.rate_hz, [this](const Simulator& x) { cycle(x); });
+  }
+
+  [[nodiscard]] const RadarRunMetrics& metrics() const { return m_; }
+  [[nodiscard]] const perception::OpponentTracker& tracker() const { return tracker_; }
+  [[nodiscard]] const perception::RadarPipeline<track::Track>& pipeline() const { return pipeline_; }
+  [[nodiscard]] RadarModel& model() { return model_; }
+
+  /// The confirmed track nearest opponent i within match_distance, or nullptr.
+  [[nodiscard]] const perception::OpponentTrack* match(const OpponentState& o) const {
+    const perception::OpponentTrack* best = nullptr;
+    double bd = s_.match_distance;
+    for (const auto& tr : tracker_.tracks())
+      if (tr.confirmed() && (tr.position() - o.p).norm() < bd) {
+        bd = (tr.position() - o.p).norm();
+        best = &tr;
+      }
+    return best;
+  }
+
+ private:
+  static perception::TrackerSettings tracker_settings(const RadarPerceptionSettings& s) {
+    perception::TrackerSettings t = s.tracker;
+    t.static_threshold = s.pipeline.static_threshold;
+    return t;
+  }
+
+  void cycle(const Simulator& sim) {
+    using model::DynState;
+    const EgoState& x = sim.ego();
+    const perception::EgoKinematics ego{x[DynState::X], x[DynState::Y], x[DynState::psi],
+                                        x[DynState::vx], x[DynState::vy], x[DynState::r]};
+    const track::Track& trk = sim.track();
+    for (int sensor = 0; sensor < 2; ++sensor) {
+      model_.measure(sim, sensor, frame_);
+      m_.max_frame_detections = std::max(m_.max_frame_detections, static_cast<int>(frame_.detections.size()));
+      const auto& meas = pipeline_.process(frame_, ego);
+      accumulate(pipeline_.counts());
+      ghost_check(trk, ego, sensor);
+      tracker_.step(sim.time(), meas, sensor, ego);
+    }
+    evaluate(sim);
+  }
+
+  void accumulate(const perception::PipelineCounts& c) {
+    auto& t = m_.totals;
+    t.input += c.input;
+    t.overflow += c.overflow;
+    t.non_finite += c.non_finite;
+    t.existence += c.existence;
+    t.multi_target += c.multi_target;
+    t.ambiguous += c.ambiguous;
+    t.rcs += c.rcs;
+    t.out_of_view += c.out_of_view;
+    t.static_points += c.static_points;
+    t.outside_track += c.outside_track;
+    t.clustered += c.clustered;
+    t.noise += c.noise;
+    t.small_cluster_points += c.small_cluster_points;
+    t.clusters += c.clusters;
+  }
+
+  // Every multipath detection whose measured position is off the track must be gone after the
+  // boundary gate (the gating check), whatever the other filters did to it.
+  void ghost_check(const track::Track& trk, const perception::EgoKinematics& ego, int sensor) {
+    const perception::RadarMount& m = model_.mounts()[static_cast<std::size_t>(sensor)];
+    kept_.assign(frame_.detections.size(), 0);
+    for (int i : pipeline_.kept_inputs()) kept_[static_cast<std::size_t>(i)] = 1;
+    for (std::size_t i = 0; i < frame_.detections.size(); ++i) {
+      const auto& d = frame_.detections[i];
+      if (d.source != perception::DetectionSource::Multipath) continue;
+      ++m_.ghosts_total;
+      const Eigen::Vector3d pr = perception::spherical_to_cartesian(d.range, d.azimuth, d.elevation);
+      const Eigen::Vector3d pm = perception::vehicle_to_map(ego, perception::radar_to_vehicle(m, pr));
+      if (trk.contains(pm.head<2>())) continue;
+      ++m_.ghosts_outside;
+      if (kept_[i] != 0) ++m_.ghosts_outside_kept;
+    }
+  }
+
+  void evaluate(const Simulator& sim) {
+    const double t = sim.time();
+    ++m_.cycles;
+    const auto& opps = sim.opponents();
+    const auto& specs = sim.opponent_specs();
+    if (last_id_.size() != opps.size()) {
+      last_id_.assign(opps.size(), -1);
+      was_stopping_.assign(opps.size(), false);
+    }
+    const Eigen::Vector2d pe = sim.position();
+    for (std::size_t i = 0; i < opps.size(); ++i) {
+      const OpponentState& o = opps[i];
+      const double range = (o.p - pe).norm();
+      const bool in_range = range >= s_.eval_min_range && range <= s_.eval_max_range;
+      const perception::OpponentTrack* tr = match(o);
+      // A loss: the opponent's track is gone (or replaced) while the opponent is in range.
+      if (last_id_[i] >= 0) {
+        bool alive = false;
+        for (const auto& x : tracker_.tracks())
+          if (x.state != perception::TrackState::Free && x.id == last_id_[i]) alive = true;
+        if (!alive || (tr != nullptr && tr->id != last_id_[i])) {
+          if (in_range) ++m_.track_losses;
+          last_id_[i] = -1;
+        }
+      }
+      if (tr != nullptr) last_id_[i] = tr->id;
+      if (!in_range) continue;
+      ++m_.in_range_samples;
+      const Eigen::Vector2d v_true = RadarModel::opponent_velocity(sim.track(), o, specs[i]);
+      m_.min_range = std::min(m_.min_range, range);
+      m_.max_range = std::max(m_.max_range, range);
+      m_.min_speed = std::min(m_.min_speed, v_true.norm());
+      m_.max_speed = std::max(m_.max_speed, v_true.norm());
+      if (tr == nullptr) continue;
+      ++m_.tracked_samples;
+      m_.dist_err.push_back((tr->position() - o.p).norm());
+      m_.vel_err.push_back(tr->v_smooth.norm() - v_true.norm());
+      m_.max_update_gap = std::max(m_.max_update_gap, t - tr->t_update);
+      const bool braking = specs[i].stop_time >= 0.0 && t >= specs[i].stop_time;
+      if (tr->stopping && !was_stopping_[i] && !braking) ++m_.false_stop_flags;
+      if (tr->stopping && braking && std::isnan(m_.stop_detect_delay))
+        m_.stop_detect_delay = t - specs[i].stop_time;
+      was_stopping_[i] = tr->stopping;
+    }
+    // False confirmations: tracks confirmed this cycle far from every opponent.
+    for (const auto& x : tracker_.tracks()) {
+      if (!x.confirmed() || x.t_confirmed != t) continue;
+      double dmin = std::numeric_limits<double>::infinity();
+      for (const auto& o : opps) dmin = std::min(dmin, (x.position() - o.p).norm());
+      if (dmin > s_.false_track_distance) ++m_.false_tracks_confirmed;
+    }
+  }
+
+  RadarPerceptionSettings s_;
+  RadarModel model_;
+  perception::RadarPipeline<track::Track> pipeline_;
+  perception::OpponentTracker tracker_;
+  perception::RadarFrame frame_;
+  RadarRunMetrics m_;
+  std::vector<int> last_id_;
+  std::vector<bool> was_stopping_;
+  std::vector<std::uint8_t> kept_;
+};
+
+}  // namespace ars::sim
