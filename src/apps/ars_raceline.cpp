@@ -1,7 +1,8 @@
 // ars-raceline: offline minimum-curvature raceline (Heilmeier et al. 2020) with its velocity
 // profile, written in the widely used semicolon-separated trajectory format.
 //   ars-raceline TRACK -o RACELINE.csv [--vehicle tum_default|av24|FILE.yaml] [--iterative]
-//                [--width W] [--kappa-max K] [--step S] [--mu MU]
+//                [--width W] [--kappa-max K] [--step S] [--step-out S] [--smooth L]
+//                [--step-prep S] [--mu MU]
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -16,7 +17,11 @@ namespace {
 
 constexpr const char* kUsage =
     "usage: ars-raceline TRACK -o RACELINE.csv [--vehicle tum_default|av24|FILE.yaml] [--iterative]\n"
-    "                    [--width W] [--kappa-max K] [--step S] [--mu MU]\n"
+    "                    [--width W] [--kappa-max K] [--step S] [--step-out S] [--smooth L]\n"
+    "                    [--step-prep S] [--mu MU]\n"
+    "  --step S       optimisation step [m] (3)     --step-out S  output step [m] (2)\n"
+    "  --smooth L     reference smoothing length [m] (0: the centreline as is)\n"
+    "  --step-prep S  resampling step of the reference before smoothing [m] (1)\n"
     "  TRACK: an embedded track (ims, lvms, road) or a racetrack-database CSV\n";
 
 struct Vehicle {
@@ -51,6 +56,9 @@ int main(int argc, char** argv) {
       else if (a == "--width") width = args.number(a);
       else if (a == "--kappa-max") st.kappa_max = args.number(a);
       else if (a == "--step") st.step_opt = args.number(a);
+      else if (a == "--step-out") st.step_out = args.number(a);
+      else if (a == "--smooth") st.reference.smoothing_length = args.number(a);
+      else if (a == "--step-prep") st.reference.step_prep = args.number(a);
       else if (a == "--mu") mu = args.number(a);
       else if (a == "-h" || a == "--help") { std::cout << kUsage; return 0; }
       else if (!a.empty() && a[0] == '-') throw std::invalid_argument("unknown option '" + a + "'");
@@ -61,6 +69,9 @@ int main(int argc, char** argv) {
     if (out.empty()) throw std::invalid_argument("no output file given (-o RACELINE.csv)");
     if (!(st.kappa_max > 0)) throw std::invalid_argument("--kappa-max must be > 0");
     if (!(st.step_opt > 0)) throw std::invalid_argument("--step must be > 0");
+    if (!(st.step_out > 0)) throw std::invalid_argument("--step-out must be > 0");
+    if (!(st.reference.smoothing_length >= 0)) throw std::invalid_argument("--smooth must be >= 0");
+    if (!(st.reference.step_prep > 0)) throw std::invalid_argument("--step-prep must be > 0");
 
     const auto t0 = std::chrono::steady_clock::now();
     const track::Track track = track::load(track_arg);

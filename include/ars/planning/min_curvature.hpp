@@ -57,6 +57,7 @@
 #include "ars/core/error.hpp"
 #include "ars/optim/banded.hpp"
 #include "ars/optim/qp.hpp"
+#include "ars/planning/reference_line.hpp"
 #include "ars/planning/speed_profile.hpp"
 #include "ars/track/spline.hpp"
 #include "ars/track/track.hpp"
@@ -65,6 +66,9 @@ namespace ars::planning {
 
 struct MinCurvatureSettings {
   enum class Structure : std::uint8_t { Banded, Dense };
+  /// Reference-line preparation (resampling and smoothing, reference_line.hpp) before the
+  /// optimisation; with smoothing_length = 0 the track's own centreline is the reference.
+  ReferenceSettings reference{};
   double step_opt = 3.0;     ///< [m] target spacing of the optimisation stations (exact: L / n)
   double step_out = 2.0;     ///< [m] target spacing of the output samples along the raceline
   double width_opt = 3.4;    ///< [m] vehicle width including safety margins
@@ -184,6 +188,11 @@ struct MinCurvatureWorkspace {
   if (!(st.iter_tol > 0)) throw InputError("min curvature: iter_tol must be > 0");
   if (!(st.band_tol > 0 && st.band_tol < 1)) throw InputError("min curvature: band_tol must be in (0, 1)");
   if (!(st.regularisation > 0)) throw InputError("min curvature: regularisation must be > 0");
+  if (st.reference.smoothing_length != 0.0) {
+    MinCurvatureSettings inner = st;
+    inner.reference.smoothing_length = 0.0;
+    return optimise_min_curvature(prepare_reference(trk, st.reference), inner, ws);
+  }
 
   const double L = trk.length();
   const int n = std::max(8, static_cast<int>(std::lround(L / st.step_opt)));
