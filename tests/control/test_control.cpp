@@ -1,4 +1,6 @@
 // Pure Pursuit geometry, the ARS1 longitudinal switching law and gear hysteresis.
+#include "optim/eigen_malloc_guard.hpp"  // first in every file of test_control (see test_lmpc.cpp)
+
 #include <catch2/catch.hpp>
 
 #include <cmath>

@@ -1,7 +1,14 @@
 #pragma once
 /// @file race_driver.hpp
-/// The ARS1-style driver used by the demo: Pure Pursuit on a path, the throttle/brake PID pair on
-/// a speed profile, and RPM-based gear selection, wired to the simulator's observation.
+/// The race driver used by the demo and the scenarios: lateral control by Pure Pursuit (ARS1) or
+/// by the LMPC with Pure Pursuit as backup under the control manager (ARS2 plus the failover),
+/// the throttle/brake PID pair on a speed profile, and RPM-based gear selection, wired to the
+/// simulator's observation.
+#include <chrono>
+#include <memory>
+
+#include "ars/control/control_manager.hpp"
+#include "ars/control/lmpc.hpp"
 #include "ars/control/longitudinal.hpp"
 #include "ars/control/pure_pursuit.hpp"
 #include "ars/planning/speed_profile.hpp"
@@ -22,6 +29,18 @@ struct RaceDriverSettings {
   /// Brake slip guard, the same law on the brake pressure with the larger of the two axles'
   /// slip ratios lambda: it keeps the wheels from locking (a full ABS is a separate controller).
   double brake_slip = 0.08;  ///< [-]
+  /// Lateral control: false = pure pursuit alone; true = LMPC primary, pure pursuit backup.
+  bool lmpc = false;
+  control::LmpcSettings lmpc_settings{};
+  control::ControlManagerSettings manager{};
+  /// Measure the LMPC's solve time with the steady clock for the manager's deadline check;
+  /// false passes 0 (deterministic runs).
+  bool measure_solve_time = true;
+  /// Backup pure pursuit in LMPC mode: add the tyres' slip steering at the path's curvature
+  /// (the LMPC linearisation's delta_ss - L kappa, i.e. the understeer term), which the
+  /// geometric law leaves out; without it the handover would settle on a wider line.
+  bool backup_slip_feedforward = true;
+  double slip_feedforward_preview = 0.3;  ///< curvature taken this far ahead [s]
 };
 
 template <control::FollowablePath Path>
@@ -30,7 +49,9 @@ class RaceDriver {
   RaceDriver(const Path& path, const planning::SpeedProfile& profile, const model::VehicleParams& p,
              RaceDriverSettings s = {})
       : path_(path), profile_(profile), p_(p), s_(fill(s, p)), pp_(s_.pure_pursuit),
-        lon_(p, s_.longitudinal), gears_(p, s_.gears) {}
+        lon_(p, s_.longitudinal), gears_(p, s_.gears), manager_(s_.manager) {
+    if (s_.lmpc) lmpc_ = std::make_unique<control::LateralMpc>(p, s_.lmpc_settings);
+  }
 
   Command operator()(const EgoObservation& o) {
     using model::DynState;
@@ -42,6 +63,21 @@ class RaceDriver {
     const control::PurePursuitResult pp = pp_.step(path_, p_rear, psi, v, s_rear);
     Command c;
     c.delta = pp.delta;
+    if (lmpc_) {
+      double backup = pp.delta;
+      if (s_.backup_slip_feedforward) {
+        // Aim the rear axle's velocity, not its heading, at the target: with side slip the two
+        // differ by the rear slip angle, and pure pursuit would settle that angle times L_fw
+        // off the line (~1 m at 240 km/h on LVMS).
+        const double beta_r = std::atan2(o.x[DynState::vy] - p_.lr * o.x[DynState::r], std::max(o.x[DynState::vx], 1.0));
+        backup = pp_.step(path_, p_rear, psi + beta_r, v, s_rear).delta;
+        const double s_ff = o.frenet.s + v * s_.slip_feedforward_preview;
+        const double kap = path_.curvature(s_ff);
+        const control::LateralErrorModel m = lmpc_->linearise(v, kap, 0.0, path_.bank(s_ff));
+        backup = std::clamp(backup + m.delta_ss - p_.wheelbase() * kap, -p_.steering.delta_max, p_.steering.delta_max);
+      }
+      c.delta = lateral_lmpc(o, backup);
+    }
     if (gear_ == 0) gear_ = gears_.best_gear(o.x[DynState::omega_r]);
     c.gear = gear_ = gears_.step(gear_, o.x[DynState::omega_r], s_.control_dt);
     const double L = path_.length();
@@ -65,12 +101,55 @@ class RaceDriver {
 
   void set_speed_cap(double v_max) { lon_.set_speed_cap(v_max); }
   [[nodiscard]] const control::PurePursuitResult& last_pure_pursuit() const { return last_pp_; }
+  /// Makes the LMPC report a failed solve for t in [t_from, t_to) (failover experiments).
+  void inject_primary_failure(double t_from, double t_to) {
+    fail_from_ = t_from;
+    fail_to_ = t_to;
+  }
+  [[nodiscard]] const control::ControlManager& manager() const { return manager_; }
+  [[nodiscard]] const control::LateralMpc* lmpc() const { return lmpc_.get(); }
+  /// LMPC steps that did not return Optimal (whatever the manager made of them).
+  [[nodiscard]] long lmpc_failures() const { return lmpc_failures_; }
 
  private:
   static RaceDriverSettings fill(RaceDriverSettings s, const model::VehicleParams& p) {
     s.pure_pursuit.wheelbase = p.wheelbase();
     s.pure_pursuit.delta_max = p.steering.delta_max;
+    s.lmpc_settings.delta_max = p.steering.delta_max;
+    s.lmpc_settings.rate_max = p.steering.rate_max;
+    s.lmpc_settings.steer_tau = p.steering.tau;
+    s.lmpc_settings.control_dt = s.control_dt;
     return s;
+  }
+
+  double lateral_lmpc(const EgoObservation& o, double delta_pp) {
+    using model::DynState;
+    control::LmpcObservation lo;
+    lo.s = o.frenet.s;
+    lo.e_y = o.frenet.d;
+    lo.e_psi = o.frenet.heading_error;
+    lo.vx = o.x[DynState::vx];
+    lo.vy = o.x[DynState::vy];
+    lo.r = o.x[DynState::r];
+    lo.delta = o.x[DynState::delta];
+    const double L = path_.length();
+    const auto t0 = std::chrono::steady_clock::now();
+    const control::LmpcResult& r = lmpc_->step(path_, lo, [&](double s) { return profile_.speed_at(s, L); });
+    const double dt_solve =
+        s_.measure_solve_time ? std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() : 0.0;
+    control::PrimaryReport rep;
+    rep.delta = r.delta;
+    rep.solved = r.status == control::LmpcStatus::Optimal;
+    rep.infeasible = r.status == control::LmpcStatus::Infeasible;
+    rep.solve_time = dt_solve;
+    if (o.t >= fail_from_ && o.t < fail_to_) {
+      rep.solved = false;  // injected failure
+      rep.infeasible = true;
+    }
+    if (!rep.solved) ++lmpc_failures_;
+    const control::ManagerOutput m = manager_.step(o.t, rep, delta_pp);
+    lmpc_->override_last_command(m.delta);
+    return m.delta;
   }
   const Path& path_;
   planning::SpeedProfile profile_;
@@ -81,6 +160,10 @@ class RaceDriver {
   control::GearSelector gears_;
   int gear_ = 0;
   control::PurePursuitResult last_pp_{};
+  control::ControlManager manager_;
+  std::unique_ptr<control::LateralMpc> lmpc_;
+  double fail_from_ = 1e300, fail_to_ = -1e300;
+  long lmpc_failures_ = 0;
 };
 
 /// Speed profile along a track's centreline for a vehicle: curvature and banking sampled every
