@@ -153,7 +153,9 @@ std::vector<ScenarioModule> perception_modules() {
                             "road", 20.0, 195.0);
     s.params["start_before_tightest"] = 150.0;
     s.start_speed_kph = 90.0;
-    s.opponents = {opponent("leader", 35.0, 2.5, 0.8)};
+    // 150 m ahead on the same speed profile: while both cars are in and around the hairpin the
+    // leader is out of both radars' view (or moving across the ray) for about 2 s.
+    s.opponents = {opponent("leader", 150.0, 3.5, 1.0)};
     m.scenarios.push_back(s);
   }
   {

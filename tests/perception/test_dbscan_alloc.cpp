@@ -56,3 +56,54 @@ TEST_CASE("dbscan does not allocate once its buffers are sized", "[perception][d
     CHECK(ars::test::allocation_count() - b0 > 0);
   }
 }
+
+// The whole radar pipeline and the tracker: one 800-detection frame after another without a
+// heap allocation once constructed (the alloc counter lives in this file for the whole program).
+#include "ars/perception/pipeline.hpp"
+#include "ars/perception/tracker.hpp"
+#include "ars/sim/radar.hpp"
+#include "ars/track/embedded.hpp"
+
+TEST_CASE("radar model, pipeline and tracker do not allocate per frame", "[perception][pipeline][alloc]") {
+  using namespace ars;
+  const track::Track trk = track::embedded("lvms");
+  const model::DynamicSingleTrack model{model::av24()};
+  planning::SpeedProfileSettings ps;
+  ps.v_max = 60.0;
+  const auto profile = sim::centreline_speed_profile(trk, model.params(), ps);
+  sim::Simulator s(trk, model);
+  for (double s0 : {130.0, 180.0, 260.0}) {
+    sim::OpponentSpec o;
+    o.s0 = s0;
+    o.lateral_offset = s0 > 200 ? -3.0 : 3.0;
+    s.add_opponent(o, profile);
+  }
+  const Eigen::Vector2d p = trk.position(100.0);
+  s.set_ego(model.rolling_state(p.x(), p.y(), trk.heading(100.0), 45.0), 3);
+  sim::RadarModelSettings rs;
+  rs.wall_points = 2000;  // more than fit: every frame is full (800)
+  rs.false_alarm_mean = 60.0;
+  sim::RadarModel radar({perception::front_radar(), perception::rear_radar()}, rs);
+  perception::RadarPipeline<track::Track> pipe(radar.mounts(), {}, &trk);
+  perception::OpponentTracker tracker(radar.mounts());
+  const auto& x = s.ego();
+  using S = model::DynState;
+  const perception::EgoKinematics ego{x[S::X], x[S::Y], x[S::psi], x[S::vx], x[S::vy], x[S::r]};
+  perception::RadarFrame f;
+  radar.measure(s, 0, f);  // sizes the frame
+  REQUIRE(f.detections.size() == 800);
+  (void)pipe.process(f, ego);
+  const long long before = ars::test::allocation_count();
+  int clusters = 0;
+  for (int k = 0; k < 20; ++k) {
+    radar.measure(s, k % 2, f);
+    const auto& meas = pipe.process(f, ego);
+    clusters += static_cast<int>(meas.size());
+    tracker.step(0.05 * k, meas, k % 2, ego);
+  }
+  CHECK(ars::test::allocation_count() - before == 0);
+  CHECK(clusters >= 20);  // the opponents are seen in (nearly) every front frame
+  bool confirmed = false;
+  for (const auto& tr : tracker.tracks()) confirmed |= tr.confirmed();
+  CHECK(confirmed);
+}

@@ -361,6 +361,37 @@ struct ConstantAcceleration {
   }
 };
 
+/// Singer acceleration model, state (x, y, vx, vy, ax, ay): the acceleration decays as a
+/// first-order Markov process with time constant tau (Singer 1970, "Estimating optimal tracking
+/// filter performance for manned maneuvering targets", IEEE TAES 6(4), eq. (3)), so a coasting
+/// track's acceleration fades instead of integrating into the position for seconds. The mean
+/// propagates exactly: a' = e a, v' = v + tau (1 - e) a, p' = p + dt v + tau (dt - tau (1 - e)) a
+/// with e = exp(-dt / tau). Q is the constant-acceleration model's white-jerk Q (jerk_psd): at a
+/// 20 Hz radar cycle dt / tau < 0.03 and Singer's exact Q differs from it at O(dt / tau).
+struct SingerAcceleration {
+  static constexpr int kNx = 6;
+  using State = Eigen::Matrix<double, 6, 1>;
+  ConstantAcceleration ca{1.0};
+  double tau = 2.0;  ///< [s]
+
+  SingerAcceleration() = default;
+  SingerAcceleration(double jerk_psd, double tau_s) : ca(jerk_psd), tau(tau_s) {
+    if (!(std::isfinite(tau_s) && tau_s > 0.0))
+      throw InputError("SingerAcceleration: tau must be finite and > 0, got " + std::to_string(tau_s));
+  }
+
+  [[nodiscard]] State predict(const State& x, double dt) const {
+    const double e = std::exp(-dt / tau);
+    const double g = tau * (1.0 - e);
+    State y = x;
+    y.head<2>() += dt * x.segment<2>(2) + tau * (dt - g) * x.segment<2>(4);
+    y.segment<2>(2) += g * x.segment<2>(4);
+    y.segment<2>(4) *= e;
+    return y;
+  }
+  [[nodiscard]] Eigen::Matrix<double, 6, 6> Q(double dt) const { return ca.Q(dt); }
+};
+
 namespace detail {
 template <int N>
 Eigen::Matrix<double, N, N> checked_cov(const Eigen::Matrix<double, N, 1>& sigma, const char* who) {

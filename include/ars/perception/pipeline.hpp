@@ -95,6 +95,7 @@ struct ClusterMeasurement {
   Eigen::Vector2d sensor_map = Eigen::Vector2d::Zero();  ///< the sensor's position [m]
   Eigen::Vector3d extent = Eigen::Vector3d::Zero();      ///< axis-aligned box size, map axes [m]
   double range = 0.0;                ///< sensor to centroid [m]
+  double max_abs_azimuth = 0.0;      ///< largest |azimuth| of a member [rad] (FOV-edge cut test)
   int points = 0;
   int sensor = 0;
 };
@@ -211,6 +212,7 @@ class RadarPipeline {
         const RadarDetection& d = f.detections[static_cast<std::size_t>(input_index_[ju])];
         rr_std += d.range_rate_std;
         az_std += d.azimuth_std;
+        cm_out.max_abs_azimuth = std::max(cm_out.max_abs_azimuth, std::abs(d.azimuth));
         member_input_.push_back(input_index_[ju]);
       }
       member_offsets_.push_back(static_cast<int>(member_input_.size()));

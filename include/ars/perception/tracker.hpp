@@ -67,7 +67,12 @@ struct TrackerSettings {
   double gate_distance = 6.0;     ///< max ||x_k - x_hat|| [m], widened by 3 sigma of the prediction
   double gate_velocity = 6.0;     ///< max |v_k - v_hat| [m/s]
   double birth_clearance = 8.0;   ///< no birth this close to an existing track [m]
-  double jerk_psd = 80.0;         ///< CA process noise [m^2/s^5]
+  double jerk_psd = 10.0;         ///< process noise, white jerk [m^2/s^5]
+  double accel_tau = 2.0;         ///< Singer acceleration time constant [s]
+  /// A cluster with a return this close to the edge of the field of view may be cut by it: its
+  /// centroid is then unreliable and its position noise is inflated to edge_position_std.
+  double fov_edge_margin = 0.06;  ///< [rad]
+  double edge_position_std = 3.0; ///< [m]
   double birth_speed_std = 4.0;   ///< [m/s]
   double birth_accel_std = 6.0;   ///< [m/s^2]
   double position_std_floor = 0.15;   ///< [m], added to the centroid's statistical spread
@@ -75,8 +80,11 @@ struct TrackerSettings {
   int confirm_hits = 4;
   int tentative_max_misses = 2;
   double tentative_max_age = 1.0; ///< [s] unconfirmed tracks older than this are dropped
-  int max_misses = 8;             ///< consecutive expected detections missed (confirmed) [-]
+  /// Consecutive expected detections missed (confirmed tracks). Generous: in a FOV gap the
+  /// prediction drifts and may look 'in view' while the car is not, and the track must survive.
+  int max_misses = 30;
   double max_coast = 3.0;         ///< [s] without an update (confirmed)
+  double expected_max_std = 2.0;  ///< misses count only while the position sigma is below this [m]
   double max_coast_stopped = 10.0;  ///< [s] for a track flagged stopping: radar cannot see it once still
   double static_threshold = 1.0;  ///< the pipeline's static threshold [m/s] (expected detections)
   double opponent_length = 4.9, opponent_width = 1.93;  ///< reference-point model [m]
@@ -85,7 +93,9 @@ struct TrackerSettings {
   double stop_horizon = 4.0;      ///< ... if it would stop within this time: v / |a| [s]
   double stopped_speed = 1.5;     ///< below this the car counts as stopping/stopped [m/s]
   int stop_confirm = 2;           ///< consecutive cycles the condition must hold [-]
-  double nis_gate = 30.0;         ///< UKF chi2 gate on the 3D innovation (a maneuver margin)
+  /// UKF chi2 gate on the 3D innovation; off by default: the association gate already bounds the
+  /// innovation, and a stiff filter would reject a hard brake and never recover.
+  double nis_gate = std::numeric_limits<double>::infinity();
 };
 
 enum class TrackState { Free, Tentative, Confirmed };
@@ -93,11 +103,11 @@ enum class TrackState { Free, Tentative, Confirmed };
 /// A tracked opponent as the planner sees it.
 struct OpponentTrack {
   static constexpr int kMaxWindow = 16;
-  using Filter = estimation::Ukf<estimation::ConstantAcceleration, PositionRadialVelocity>;
+  using Filter = estimation::Ukf<estimation::SingerAcceleration, PositionRadialVelocity>;
 
   int id = -1;
   TrackState state = TrackState::Free;
-  Filter ukf{estimation::ConstantAcceleration(1.0), PositionRadialVelocity{}, estimation::UkfSettings{}};
+  Filter ukf{estimation::SingerAcceleration(1.0, 2.0), PositionRadialVelocity{}, estimation::UkfSettings{}};
   int hits = 0, misses = 0;
   double t_born = 0.0, t_update = 0.0, t_confirmed = -1.0;
   double heading = 0.0;                     ///< [rad], last confident velocity direction
@@ -135,7 +145,7 @@ class OpponentTracker {
     estimation::UkfSettings us;
     us.gate_nis = s.nis_gate;
     for (auto& t : tracks_)
-      t.ukf = OpponentTrack::Filter(estimation::ConstantAcceleration(s.jerk_psd), PositionRadialVelocity{}, us);
+      t.ukf = OpponentTrack::Filter(estimation::SingerAcceleration(s.jerk_psd, s.accel_tau), PositionRadialVelocity{}, us);
   }
 
   [[nodiscard]] const TrackerSettings& settings() const { return s_; }
@@ -169,8 +179,11 @@ class OpponentTracker {
         const Eigen::Vector2d c = centre_of(z, tr.heading);
         const double dp = (c - tr.position()).norm();
         const double dv = std::abs(z.radial_velocity - z.u_map.dot(tr.velocity()));
+        // Gates widen with the prediction's spread: after a FOV gap the car reappears where the
+        // coasting prediction is least certain.
         const double sig = std::sqrt(std::max(0.0, tr.ukf.P().topLeftCorner<2, 2>().trace()));
-        if (dp > s_.gate_distance + 3.0 * sig || dv > s_.gate_velocity) continue;
+        const double sig_v = std::sqrt(std::max(0.0, tr.ukf.P().block<2, 2>(2, 2).trace()));
+        if (dp > s_.gate_distance + 3.0 * sig || dv > s_.gate_velocity + 3.0 * sig_v) continue;
         J = s_.alpha * dp + s_.beta * dv;  // paper, ARS2 association cost
       }
     }
@@ -241,7 +254,9 @@ class OpponentTracker {
     const double n = std::max(1, z.points);
     const double a = 0.5 * s_.opponent_length;
     const double lat = z.range * z.azimuth_std;
-    const double sp2 = s_.position_std_floor * s_.position_std_floor + (lat * lat + a * a / 3.0) / n;
+    double sp2 = s_.position_std_floor * s_.position_std_floor + (lat * lat + a * a / 3.0) / n;
+    if (z.max_abs_azimuth > mounts_[static_cast<std::size_t>(z.sensor)].half_fov_azimuth - s_.fov_edge_margin)
+      sp2 += s_.edge_position_std * s_.edge_position_std;
     const double sv = z.radial_velocity_std / std::sqrt(n);
     const double sv2 = sv * sv + s_.radial_velocity_std_floor * s_.radial_velocity_std_floor;
     return Eigen::Vector3d(sp2, sp2, sv2).asDiagonal();
@@ -262,6 +277,8 @@ class OpponentTracker {
   }
 
   [[nodiscard]] bool expected(const OpponentTrack& tr, const RadarMount& m, const EgoKinematics& ego) const {
+    // A coasting prediction that has spread out says little about where the car is: no miss.
+    if (tr.ukf.P().topLeftCorner<2, 2>().trace() > s_.expected_max_std * s_.expected_max_std) return false;
     const Eigen::Vector3d pv = map_to_vehicle(ego, Eigen::Vector3d(tr.position().x(), tr.position().y(), 0.5));
     const Eigen::Vector3d pr = R_vehicle_radar(m).transpose() * (pv - m.t_vehicle_radar);
     // Keep a margin inside the field of view: a car half in view returns few points.
@@ -293,7 +310,7 @@ class OpponentTracker {
     OpponentTrack& tr = *slot;
     tr.heading = speed >= 0.0 ? ego.psi : ego.psi + 3.14159265358979323846;
     const Eigen::Vector2d c = centre_of(z, tr.heading);
-    estimation::ConstantAcceleration::State x0;
+    estimation::SingerAcceleration::State x0;
     x0 << c.x(), c.y(), speed * h.x(), speed * h.y(), 0.0, 0.0;
     const Eigen::Matrix3d R = meas_cov(z);
     Eigen::Matrix<double, 6, 1> sd;
