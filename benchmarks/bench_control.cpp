@@ -39,8 +39,8 @@ void BM_LmpcStepWarm(benchmark::State& state) {
     iters += r.iterations;
     ++i;
   }
-  state.counters["optimal_share"] = static_cast<double>(optimal) / std::max(i, 1);
-  state.counters["qp_iterations"] = static_cast<double>(iters) / std::max(i, 1);
+  state.counters["optimal_share"] = benchmark::Counter(optimal, benchmark::Counter::kAvgIterations);
+  state.counters["qp_iterations"] = benchmark::Counter(iters, benchmark::Counter::kAvgIterations);
 }
 BENCHMARK(BM_LmpcStepWarm)->Arg(20)->Arg(40)->Unit(benchmark::kMicrosecond);
 

@@ -42,7 +42,7 @@ if(TARGET ars-sim)
   # One list per module; a scenario whose expected outcome is a failure (a spin to show) sets
   # its own properties below its module's list.
   set(_race_scenarios demo_lvms ims_time_trial road_lap lvms_follow)
-  set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight mpc_failover)
+  set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight lvrc_spin_ars2 lvrc_spin_ars mpc_failover)
   set(_estimation_scenarios)
   set(_perception_scenarios radar_h2h_lvms radar_h2h_road radar_fov_gap radar_opponent_stop)
   foreach(sc ${_race_scenarios} ${_control_scenarios} ${_estimation_scenarios} ${_perception_scenarios})

@@ -11,7 +11,7 @@ int main(int argc, char** argv) {
   using namespace ars::apps;
   try {
     ars::sim::Scenario sc = find_scenario("demo_lvms");
-    sc.controller = "pp";  // default controller
+    sc.controller = "lmpc";  // default controller
     sc.estimator = false;  // default estimator
     std::string out = "out";
     bool json = false;

@@ -31,6 +31,12 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   knob("lmpc_q_epsi", ds.lmpc_settings.q_epsi);
   knob("lmpc_r_du", ds.lmpc_settings.r_du);
   knob("slip_feedforward_preview", ds.slip_feedforward_preview);
+  // Simulated time is not wall time: a solve that the shared CI machine preempts would count as
+  // a deadline miss and make runs irreproducible. The deadline check is exercised with injected
+  // solve times (tests/control/test_manager.cpp); params.lmpc_wall_deadline = 1 turns it on.
+  double wall = 0.0;
+  knob("lmpc_wall_deadline", wall);
+  ds.measure_solve_time = wall != 0.0;
   return ds;
 }
 
@@ -205,11 +211,66 @@ RunResult run_abs(const sim::Scenario& sc) {
   return r;
 }
 
+// The paper's LVRC spin (kind "lvrc_spin"): braking from the main straight into the road
+// course's first corner. params.ars_protections = 0 mimics ARS2's logic: an ABS tuned to a low
+// slip target without feed-forward (it under-delivers the deceleration), RPM-only downshifts,
+// and an LMPC on Rajamani's linear tyres (it keeps winding on steering as the front saturates).
+// 1 is ars: the tuned ABS, the downshift protections and the grip-aware linearisation. The
+// status is "completed" when the run shows the outcome its mode is expected to have (ARS2: a
+// spin or leaving the track; ars: neither), so a regression in either direction fails.
+RunResult run_lvrc(const sim::Scenario& sc) {
+  auto ctx = prepare_race(sc);
+  const bool ars = param(sc, "ars_protections", 1.0) != 0.0;
+  sim::RaceDriverSettings ds = driver_settings(*ctx);
+  ds.lmpc = true;
+  ds.abs = true;
+  if (!ars) {
+    ds.gear_protection = false;
+    ds.lmpc_settings.tyre_linearisation = false;
+    ds.abs_settings.lambda_target = 0.03;
+    ds.abs_settings.feed_forward = false;
+    ds.abs_settings.kp_per_speed = 2.0e4;
+  }
+  sim::RaceDriver<track::Track> driver(ctx->track, ctx->profile, ctx->model.params(), ds);
+  bool spun = false;
+  double max_beta = 0.0, max_slip = 0.0;
+  int downshifts = 0, gear_prev = -1;
+  const sim::RunStatus st = ctx->sim->run([&](const sim::EgoObservation& o) {
+    using model::DynState;
+    const double beta = std::atan2(o.x[DynState::vy], std::max(std::abs(o.x[DynState::vx]), 1.0));
+    max_beta = std::max(max_beta, std::abs(beta));
+    // A spin: side slip past 15 deg or the car turned 30 deg off the road direction.
+    if (std::abs(beta) > 0.26 || std::abs(o.frenet.heading_error) > 0.52) spun = true;
+    max_slip = std::max({max_slip, o.out.slip_ratio_f(), o.out.slip_ratio_r()});
+    const sim::Command c = driver(o);
+    if (gear_prev > 0 && c.gear < gear_prev) ++downshifts;
+    gear_prev = c.gear;
+    return c;
+  });
+  RunResult r = summarize(*ctx, st);
+  Summary& s = r.summary;
+  const bool left = st == sim::RunStatus::LeftTrack || ctx->sim->events().track_limit_violations > 0;
+  const bool expected = ars ? (!spun && !left) : (spun || left);
+  const bool ran = st == sim::RunStatus::TimeLimit || st == sim::RunStatus::Completed || st == sim::RunStatus::LeftTrack;
+  s.status = expected && ran ? "completed" : (expected ? s.status : "unexpected_outcome");
+  s.set("spun", spun);
+  s.set("left_track", left);
+  s.set("ars_protections", ars);
+  s.set("max_side_slip_deg", max_beta * 180.0 / kPi);
+  s.set("max_slip_ratio", max_slip);
+  s.set_int("downshifts", downshifts);
+  s.set_int("controller_switches", driver.manager().switches());
+  return r;
+}
+
 std::vector<ScenarioModule> control_modules() {
   ScenarioModule races;
   races.kind = "race";
-  races.scenarios.push_back(race("pp_ims_205", "ARS1: pure pursuit on IMS at up to 205 km/h, one lap (issue 6: |CTE| <= 1 m)",
+  races.scenarios.push_back(race("pp_ims_205",
+                                 "ARS1: pure pursuit on IMS at up to 205 km/h, one lap, look-ahead 8 m + 0.25 s v "
+                                 "(issue 6: |CTE| <= 1 m)",
                                  "ims", "pp", 1, 205.0));
+  races.scenarios.back().params = {{"pp_lookahead_min", 8.0}, {"pp_lookahead_gain", 0.25}};
   races.scenarios.push_back(race("lmpc_lvms_260",
                                  "ARS2: LMPC (PP backup) on LVMS's 20 deg banking at up to 260 km/h, one lap "
                                  "(issue 6: |CTE| <= 0.4 m, |heading error| <= 1 deg)",
@@ -238,7 +299,21 @@ std::vector<ScenarioModule> control_modules() {
   a.vmax_kph = 300.0;
   a.t_max = 8.0;
   ScenarioModule abs_mod{"abs", {a}, run_abs};
-  return {races, failover, abs_mod};
+  ScenarioModule lvrc{"lvrc_spin", {}, run_lvrc};
+  for (const bool ars : {false, true}) {
+    sim::Scenario l = race(ars ? "lvrc_spin_ars" : "lvrc_spin_ars2",
+                           ars ? "The paper's LVRC spin with ars's protections (tuned ABS, no downshift at high slip, "
+                                 "grip-aware LMPC): completed when the car neither spins nor leaves the track"
+                               : "The paper's LVRC spin with ARS2's logic (under-delivering ABS, RPM-only downshift, "
+                                 "linear-tyre LMPC): completed when it reproduces the spin or leaves the track",
+                           "road", "lmpc", 0, 210.0);
+    l.kind = "lvrc_spin";
+    l.t_max = 30.0;
+    l.start_speed_kph = 200.0;
+    l.params = {{"ars_protections", ars ? 1.0 : 0.0}};
+    lvrc.scenarios.push_back(l);
+  }
+  return {races, failover, abs_mod, lvrc};
 }
 
 }  // namespace ars::apps

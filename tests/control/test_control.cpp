@@ -111,3 +111,34 @@ TEST_CASE("gear selection upshifts on rpm with hysteresis and a shift interval",
     CHECK(w * p.powertrain.gear_ratios[bg - 1] * k < 7000.0 + 1e-9 * (bg == 6));
   }
 }
+
+TEST_CASE("gear protection: no downshift at high slip angle, lateral acceleration or rear slip",
+          "[control][gears]") {
+  const model::VehicleParams p = model::av24();
+  const double k = p.powertrain.final_drive * 60.0 / (2 * kPi);
+  const double w = 4000.0 / (p.powertrain.gear_ratios[3] * k);  // 4000 rpm in 4th: a downshift is due
+  const control::GearSettings gs;
+  struct Case { control::GearGuardInput in; bool blocked; };
+  for (const Case c : {Case{{0.0, 0.0, 0.0, 0.0}, false},
+                       Case{{gs.max_slip_angle * 1.1, 0.0, 0.0, 0.0}, true},
+                       Case{{0.0, -gs.max_slip_angle * 1.1, 0.0, 0.0}, true},
+                       Case{{0.0, 0.0, -gs.max_lat_acc * 1.1, 0.0}, true},
+                       Case{{0.0, 0.0, 0.0, gs.max_rear_slip * 1.1}, true},
+                       Case{{0.9 * gs.max_slip_angle, 0.0, 0.9 * gs.max_lat_acc, 0.9 * gs.max_rear_slip}, false}}) {
+    control::GearSelector g(p, gs);
+    const int next = g.step(4, w, 0.01, c.in);
+    CHECK(next == (c.blocked ? 4 : 3));
+    CHECK(g.blocked_downshifts() == (c.blocked ? 1 : 0));
+    // Same inputs without the guard: the unprotected law downshifts (the ARS2 behaviour).
+    control::GearSelector u(p, gs);
+    CHECK(u.step(4, w, 0.01) == 3);
+  }
+  // Once the car is calm again the pending downshift happens at once (no interval was used up).
+  control::GearSelector g(p, gs);
+  CHECK(g.step(4, w, 0.01, {0.1, 0.0, 0.0, 0.0}) == 4);
+  CHECK(g.step(4, w, 0.01, {}) == 3);
+  // Upshifts are never blocked.
+  const double w_hi = 7100.0 / (p.powertrain.gear_ratios[3] * k);
+  control::GearSelector h(p, gs);
+  CHECK(h.step(4, w_hi, 0.01, {0.2, 0.2, 30.0, 0.3}) == 5);
+}

@@ -84,6 +84,9 @@ struct LmpcSettings {
   /// Cap on the lateral grip share the tangent stiffness is taken at; beyond it the stiffness
   /// stays at its value there (the model cannot tell how far past the peak the car is).
   double grip_use_max = 0.95;   ///< [-]
+  /// false: Rajamani's linear tyres through the origin (C = B C D at every step, no offsets),
+  /// the plain model of the paper's ARS2 LMPC, kept to reproduce its LVRC behaviour.
+  bool tyre_linearisation = true;
   optim::QpSettings qp{};
 };
 
@@ -403,6 +406,12 @@ class LateralMpc {
   // Force Fy needed on an axle with normal load Fz: tangent stiffness and Fy0 - C alpha0.
   void axle(const TyreTable& t, double Fy, double Fz, double& C, double& alpha0, double& offset) const {
     const double D = s_.mu_scale * t.mu * Fz;
+    if (!s_.tyre_linearisation) {
+      C = t.B * t.C * D;
+      alpha0 = Fy / C;
+      offset = 0.0;
+      return;
+    }
     const double u = std::min(std::abs(Fy) / std::max(D, 1.0), s_.grip_use_max);
     const double x = u / s_.grip_use_max * (kTable - 1);
     const auto i = std::min(static_cast<int>(x), kTable - 2);

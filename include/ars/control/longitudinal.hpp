@@ -89,6 +89,20 @@ struct GearSettings {
   double upshift_rpm = 7000.0;    ///< [rpm]
   double downshift_rpm = 4200.0;  ///< shift down when the lower gear would sit below upshift - margin [rpm]
   double min_shift_interval = 0.4;  ///< [s]
+  /// Downshift protections, from the paper's LVRC spin (sec. Experiments: a downshift while the
+  /// car was cornering at high slip angles raised the rear slip ratio and started the spin): no
+  /// downshift while any of these is exceeded.
+  double max_slip_angle = 0.06;   ///< |alpha_f| or |alpha_r| [rad]
+  double max_lat_acc = 12.0;      ///< |a_y| [m/s^2]
+  double max_rear_slip = 0.05;    ///< |rear slip ratio| [-]
+};
+
+/// What the downshift protections look at (the simulator's outputs or the estimator's).
+struct GearGuardInput {
+  double alpha_f = 0.0;     ///< [rad]
+  double alpha_r = 0.0;     ///< [rad]
+  double ay = 0.0;          ///< [m/s^2]
+  double rear_slip = 0.0;   ///< slip ratio of the driven axle [-]
 };
 
 /// Sequential gear selection on engine RPM with hysteresis (paper, ARS1: "gear shifting is
@@ -114,6 +128,23 @@ class GearSelector {
     return gear;
   }
 
+  /// As above, but a downshift waits while the car is at high slip angle, lateral acceleration
+  /// or rear slip (each counted in blocked_downshifts()). Upshifts are never blocked: they lower
+  /// the drive torque.
+  [[nodiscard]] int step(int gear, double omega_rear, double dt, const GearGuardInput& g) {
+    const bool risky = !(std::abs(g.alpha_f) <= s_.max_slip_angle && std::abs(g.alpha_r) <= s_.max_slip_angle &&
+                         std::abs(g.ay) <= s_.max_lat_acc && std::abs(g.rear_slip) <= s_.max_rear_slip);
+    const double since = since_shift_;
+    const int next = step(gear, omega_rear, dt);
+    if (next < std::max(gear, 1) && risky) {
+      since_shift_ = since + dt;  // the shift did not happen
+      ++blocked_;
+      return std::max(gear, 1);
+    }
+    return next;
+  }
+  [[nodiscard]] long blocked_downshifts() const { return blocked_; }
+
   /// The highest gear keeping the engine below the upshift point at this wheel speed.
   [[nodiscard]] int best_gear(double omega_rear) const {
     for (int g = 1; g < model::Powertrain::kNumGears; ++g)
@@ -128,6 +159,7 @@ class GearSelector {
   model::VehicleParams p_;
   GearSettings s_;
   double since_shift_ = 1e9;
+  long blocked_ = 0;
 };
 
 }  // namespace ars::control

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <memory>
 
+#include "ars/control/abs.hpp"
 #include "ars/control/control_manager.hpp"
 #include "ars/control/lmpc.hpp"
 #include "ars/control/longitudinal.hpp"
@@ -40,6 +41,11 @@ struct RaceDriverSettings {
   /// (the LMPC linearisation's delta_ss - L kappa, i.e. the understeer term), which the
   /// geometric law leaves out; without it the handover would settle on a wider line.
   bool backup_slip_feedforward = true;
+  /// No downshift at high slip angle, lateral acceleration or rear slip (GearSettings limits).
+  bool gear_protection = true;
+  /// Brake through the ABS (ars/control/abs.hpp) instead of the slip guard above.
+  bool abs = false;
+  control::AbsSettings abs_settings{};
   double slip_feedforward_preview = 0.3;  ///< curvature taken this far ahead [s]
 };
 
@@ -49,7 +55,8 @@ class RaceDriver {
   RaceDriver(const Path& path, const planning::SpeedProfile& profile, const model::VehicleParams& p,
              RaceDriverSettings s = {})
       : path_(path), profile_(profile), p_(p), s_(fill(s, p)), pp_(s_.pure_pursuit),
-        lon_(p, s_.longitudinal), gears_(p, s_.gears), manager_(s_.manager) {
+        lon_(p, s_.longitudinal), gears_(p, s_.gears), manager_(s_.manager),
+        abs_(p, s_.abs_settings) {
     if (s_.lmpc) lmpc_ = std::make_unique<control::LateralMpc>(p, s_.lmpc_settings);
   }
 
@@ -79,7 +86,12 @@ class RaceDriver {
       c.delta = lateral_lmpc(o, backup);
     }
     if (gear_ == 0) gear_ = gears_.best_gear(o.x[DynState::omega_r]);
-    c.gear = gear_ = gears_.step(gear_, o.x[DynState::omega_r], s_.control_dt);
+    if (s_.gear_protection) {
+      const control::GearGuardInput gg{o.out.alpha_f, o.out.alpha_r, o.out.ay, o.out.slip_ratio_r()};
+      c.gear = gear_ = gears_.step(gear_, o.x[DynState::omega_r], s_.control_dt, gg);
+    } else {
+      c.gear = gear_ = gears_.step(gear_, o.x[DynState::omega_r], s_.control_dt);
+    }
     const double L = path_.length();
     // The speed target is the profile's minimum over the next `preview` seconds: the actuators
     // lag, and a braking point seen late cannot be made up.
@@ -94,7 +106,12 @@ class RaceDriver {
     const double tc = std::clamp(2.0 - kr / s_.tc_slip, 0.0, 1.0);
     c.throttle = lc.throttle * tc;
     const double lambda = std::max(o.out.slip_ratio_f(), o.out.slip_ratio_r());
-    c.brake = lc.brake * std::clamp(2.0 - lambda / s_.brake_slip, 0.0, 1.0);
+    if (s_.abs) {
+      const control::AbsInput ai{o.x[DynState::vx], o.x[DynState::omega_f], o.x[DynState::omega_r], lc.brake, o.out.ax};
+      c.brake = abs_.step(ai, s_.control_dt).brake;
+    } else {
+      c.brake = lc.brake * std::clamp(2.0 - lambda / s_.brake_slip, 0.0, 1.0);
+    }
     last_pp_ = pp;
     return c;
   }
@@ -161,6 +178,7 @@ class RaceDriver {
   int gear_ = 0;
   control::PurePursuitResult last_pp_{};
   control::ControlManager manager_;
+  control::AbsController abs_;
   std::unique_ptr<control::LateralMpc> lmpc_;
   double fail_from_ = 1e300, fail_to_ = -1e300;
   long lmpc_failures_ = 0;
