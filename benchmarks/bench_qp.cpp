@@ -10,10 +10,13 @@
 #include <vector>
 
 #include "ars/core/scalar.hpp"
+#include "ars/optim/banded_ipm.hpp"
 #include "ars/optim/qp.hpp"
 
 namespace {
 using ars::optim::ActiveConstraint;
+using ars::optim::BandedIpm;
+using ars::optim::BandedRows;
 using ars::optim::QpSolver;
 using ars::optim::QpStatus;
 using ars::optim::SparseRowMatrix;
@@ -199,4 +202,39 @@ void BM_RacelineSetHessian(benchmark::State& st) {
   for (auto _ : st) benchmark::DoNotOptimize(qp.set_hessian(r.G));
 }
 BENCHMARK(BM_RacelineSetHessian)->Unit(benchmark::kMillisecond);
+
+// The same raceline QP through the banded interior-point method (what optimise_min_curvature
+// uses on banded problems): the rows as a 3-point stencil with both limits.
+void BM_RacelineQpIpm(benchmark::State& st) {
+  const Raceline r = make_raceline();
+  const double ids2 = 1.0 / 9.0, kmax = 0.9 / 30.0;
+  BandedRows C;
+  C.b = 1;
+  C.w.resize(r.n, 3);
+  VectorXd cl(r.n), cu(r.n);
+  for (int i = 0; i < r.n; ++i) {
+    C.w(i, 0) = ids2;  // kappa_i = kref_i + (D2 alpha)_i within +-kmax
+    C.w(i, 1) = -2.0 * ids2;
+    C.w(i, 2) = ids2;
+    const double kref = -r.a(i);
+    cl(i) = -kmax - kref;
+    cu(i) = kmax - kref;
+  }
+  // BandedRows need G's bandwidth >= 2b: widen the tridiagonal G to a pentadiagonal pattern.
+  SymmetricBandedMatrix G(r.n, 2, true);
+  for (int i = 0; i < r.n; ++i) {
+    G.set(i, i, r.G(i, i));
+    G.set(i, (i + 1) % r.n, r.G(i, (i + 1) % r.n));
+  }
+  BandedIpm ipm;
+  int iterations = 0;
+  for (auto _ : st) {
+    const auto& res = ipm.solve(G, r.a, r.lo, r.hi, C, cl, cu);
+    if (res.status != QpStatus::Optimal) st.SkipWithError("raceline IPM not optimal");
+    iterations = res.iterations;
+    benchmark::DoNotOptimize(res.x.data());
+  }
+  st.counters["iterations"] = iterations;
+}
+BENCHMARK(BM_RacelineQpIpm)->Unit(benchmark::kMillisecond);
 }  // namespace

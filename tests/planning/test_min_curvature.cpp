@@ -169,10 +169,14 @@ TEST_CASE("banded and dense formulations agree", "[planning][mincurv]") {
   CHECK_FALSE(dense.banded);
   double worst = 0.0;
   for (std::size_t i = 0; i < band.alpha.size(); ++i) worst = std::max(worst, std::abs(band.alpha[i] - dense.alpha[i]));
-  // Truncation changes K by ~1e-12 relative; through the QP (condition ~1/regularisation on the
-  // nearly free directions) that stays well under 1e-8 m.
-  CHECK(worst < 1e-8);
-  CHECK(band.kappa_sq_integral == Approx(dense.kappa_sq_integral).epsilon(1e-9));
+  // The banded path is solved by the interior-point method (optim/banded_ipm.hpp), the dense one
+  // by Goldfarb-Idnani's exact vertex. The IPM stops at relative residuals and complementarity of
+  // 1e-10; a weakly active curvature row can then keep a slack ~1e-5 (slack x multiplier ~1e-10),
+  // and the nearly free directions (regularisation 1e-9) pass that on to alpha: a tenth of a
+  // millimetre is the honest bound, the objective agrees to 1e-5 relative.
+  CHECK(band.ipm_solves == 1);
+  CHECK(worst < 1e-4);
+  CHECK(band.kappa_sq_integral == Approx(dense.kappa_sq_integral).epsilon(1e-5));
 }
 
 TEST_CASE("bad input names the problem", "[planning][mincurv]") {

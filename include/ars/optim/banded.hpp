@@ -45,6 +45,11 @@ class SymmetricBandedMatrix {
   [[nodiscard]] int bandwidth() const noexcept { return b_; }
   [[nodiscard]] bool periodic() const noexcept { return periodic_; }
   [[nodiscard]] const Eigen::MatrixXd& band() const noexcept { return band_; }
+  /// Adds v to G(i, i + k) (mod n when periodic), 0 <= k <= b, without the pattern checks of
+  /// add(): for assembly loops that already index by band offset.
+  void add_band(int i, int k, double v) noexcept { band_(k, i) += v; }
+  /// All entries to zero, keeping the pattern and the storage.
+  void set_zero() noexcept { band_.setZero(); }
 
   /// Sets G(i, j) = G(j, i) = v. Throws InputError outside the pattern (setup-time use).
   void set(int i, int j, double v) {
@@ -147,19 +152,22 @@ class BandedCholesky {
     if (!(max_diag > 0.0) || !g.allFinite()) return false;
 
     // 1) A = L_A L_A^T, A = G[0:N, 0:N] is banded without wrap (its entries are at distance < n-b).
-    //    lb_(k, j) = L_A(j + k, j). Left-looking: O(N b^2).
-    lb_.setZero(b_ + 1, N_);
-    for (int j = 0; j < N_; ++j) {
-      for (int k = 0; k <= b_ && j + k < N_; ++k) {
-        const int i = j + k;  // compute L(i, j)
-        double s = g(k, j);   // A(i, j) = G(j, j + k)
-        const int lo = std::max(0, i - b_);
-        for (int l = lo; l < j; ++l) s -= lb_(i - l, l) * lb_(j - l, l);
-        if (k == 0) {
+    //    Row by row, each entry a dot product of two contiguous stored rows: O(N b^2).
+    lr_.setZero(N_, b_ + 1);
+    for (int i = 0; i < N_; ++i) {
+      const int l0 = std::max(0, i - b_);
+      double* ri = lr_.data() + static_cast<Eigen::Index>(i) * (b_ + 1);
+      for (int j = l0; j <= i; ++j) {
+        const double* rj = lr_.data() + static_cast<Eigen::Index>(j) * (b_ + 1);
+        double s = g(i - j, j);  // A(i, j) = G(j, j + (i - j))
+        const double* pi = ri + (l0 - i + b_);
+        const double* pj = rj + (l0 - j + b_);
+        s -= dot(pi, pj, j - l0);
+        if (j == i) {
           if (!(s > pivot_floor_)) return false;
-          lb_(0, j) = std::sqrt(s);
+          ri[b_] = std::sqrt(s);
         } else {
-          lb_(k, j) = s / lb_(0, j);
+          ri[j - i + b_] = s / rj[b_];
         }
       }
     }
@@ -238,20 +246,34 @@ class BandedCholesky {
   [[nodiscard]] Eigen::MatrixXd matrix_l() const {
     Eigen::MatrixXd L = Eigen::MatrixXd::Zero(n_, n_);
     for (int j = 0; j < N_; ++j)
-      for (int k = 0; k <= b_ && j + k < N_; ++k) L(j + k, j) = lb_(k, j);
+      for (int k = 0; k <= b_ && j + k < N_; ++k) L(j + k, j) = lr_(j + k, b_ - k);
     L.bottomLeftCorner(t_, N_) = w_;
     L.bottomRightCorner(t_, t_) = ls_.triangularView<Eigen::Lower>();
     return L;
   }
 
  private:
+  // Four partial sums: the compiler may not reorder a floating-point reduction on its own, and
+  // a single dependent chain is what bounds the factorisation's speed.
+  static double dot(const double* a, const double* b, int len) noexcept {
+    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+    int l = 0;
+    for (; l + 4 <= len; l += 4) {
+      s0 += a[l] * b[l];
+      s1 += a[l + 1] * b[l + 1];
+      s2 += a[l + 2] * b[l + 2];
+      s3 += a[l + 3] * b[l + 3];
+    }
+    for (; l < len; ++l) s0 += a[l] * b[l];
+    return (s0 + s1) + (s2 + s3);
+  }
   // L_A y = v in place, O(N b).
   template <typename V>
   void forward_a(V&& v) const noexcept {
     for (int i = 0; i < N_; ++i) {
       double s = v(i);
-      for (int l = std::max(0, i - b_); l < i; ++l) s -= lb_(i - l, l) * v(l);
-      v(i) = s / lb_(0, i);
+      for (int l = std::max(0, i - b_); l < i; ++l) s -= lr_(i, l - i + b_) * v(l);
+      v(i) = s / lr_(i, b_);
     }
   }
   // L_A^T y = v in place for rows 0..last, assuming v(i) = 0 = y(i) for i > last (a column of
@@ -261,16 +283,18 @@ class BandedCholesky {
     for (int i = last; i >= 0; --i) {
       double s = v(i);
       const int hi = std::min(last, i + b_);
-      for (int k = i + 1; k <= hi; ++k) s -= lb_(k - i, i) * v(k);
-      v(i) = s / lb_(0, i);
+      for (int k = i + 1; k <= hi; ++k) s -= lr_(k, i - k + b_) * v(k);
+      v(i) = s / lr_(i, b_);
     }
   }
 
   int n_ = 0, b_ = 0, t_ = 0, N_ = 0;
   bool ok_ = false;
   double pivot_floor_ = 0.0;
-  Eigen::MatrixXd lb_;  ///< (b+1) x N: lb_(k, j) = L(j + k, j) of the leading banded block
-  Eigen::MatrixXd w_;   ///< t x N: the dense tail rows of L left of the corner block
+  /// N x (b+1) row-major: lr_(i, t) = L(i, i - b + t) of the leading banded block (t = b: diagonal)
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> lr_;
+  /// t x N row-major: the dense tail rows of L left of the corner block (solved row by row)
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> w_;
   Eigen::MatrixXd ls_;  ///< t x t lower: Cholesky of the Schur complement C - W W^T
 };
 

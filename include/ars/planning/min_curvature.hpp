@@ -56,6 +56,7 @@
 
 #include "ars/core/error.hpp"
 #include "ars/optim/banded.hpp"
+#include "ars/optim/banded_ipm.hpp"
 #include "ars/optim/qp.hpp"
 #include "ars/planning/reference_line.hpp"
 #include "ars/planning/speed_profile.hpp"
@@ -101,7 +102,10 @@ struct Raceline {
   MinCurvatureStatus status = MinCurvatureStatus::QpFailed;
   optim::QpStatus qp_status = optim::QpStatus::InvalidInput;  ///< of the last QP solved
   int iterations = 0;                ///< QPs solved
-  int qp_iterations = 0;             ///< active-set changes, all QPs together
+  int qp_iterations = 0;             ///< active-set changes or interior-point iterations, all QPs
+  /// QPs solved by the banded interior-point method (optim/banded_ipm.hpp); the others (dense
+  /// structure, or an interior-point failure) by Goldfarb-Idnani.
+  int ipm_solves = 0;
   double linearisation_error = 0.0;  ///< [1/m] max |kappa_true - kappa_lin| at the last solution
   bool banded = false;               ///< which structure was used
 
@@ -172,6 +176,7 @@ inline double cross(const Eigen::Vector2d& a, const Eigen::Vector2d& b) { return
 /// matrices are ~90 MB at n = 2000, and first-touching them costs a good part of a solve.
 struct MinCurvatureWorkspace {
   optim::QpSolver qp;
+  optim::BandedIpm ipm;
   Eigen::Index n = 0, m_in = -1;
 };
 
@@ -261,11 +266,16 @@ struct MinCurvatureWorkspace {
 
   const bool limit = std::isfinite(st.kappa_max);
   const Eigen::Index m_in = limit ? 2 * n : 0;
-  if (ws.n != n || ws.m_in != m_in) {
-    ws.qp.resize(n, 0, m_in);
-    ws.n = n;
-    ws.m_in = m_in;
-  }
+  // Goldfarb-Idnani's work space (three dense n x n matrices) only when it is used: the dense
+  // structure, or a banded problem the interior-point method did not solve.
+  const auto ensure_gi = [&] {
+    if (ws.n != n || ws.m_in != m_in) {
+      ws.qp.resize(n, 0, m_in);
+      ws.n = n;
+      ws.m_in = m_in;
+    }
+  };
+  if (!banded) ensure_gi();
   optim::QpSolver& qp = ws.qp;
   qp.settings() = st.qp;
   const Eigen::MatrixXd Aeq(0, n);
@@ -296,6 +306,9 @@ struct MinCurvatureWorkspace {
   };
   Vec kap_true(n), kap_lin(n);
   std::vector<optim::ActiveConstraint> warm;
+  optim::SymmetricBandedMatrix Hb;
+  optim::BandedRows rows;
+  Vec row_lo, row_hi;
   bool have_solution = false;
   out.status = MinCurvatureStatus::NotConverged;
 
@@ -313,7 +326,9 @@ struct MinCurvatureWorkspace {
     f.setZero();
     bool hess_ok = false;
     if (banded) {
-      optim::SymmetricBandedMatrix H(n, 2 * b, true);
+      if (Hb.size() != n || Hb.bandwidth() != 2 * b) Hb = optim::SymmetricBandedMatrix(n, 2 * b, true);
+      optim::SymmetricBandedMatrix& H = Hb;
+      H.set_zero();
       for (int i = 0; i < n; ++i)
         for (int k = -b; k <= b; ++k) {
           const auto j = static_cast<std::size_t>((i + k + n) % n);
@@ -326,11 +341,11 @@ struct MinCurvatureWorkspace {
           const int ja = (i + a - b + n) % n;
           f(ja) += 2.0 * ka * kappa0(i);
           trace += 2.0 * ka * ka;
-          for (int q = a; q < w; ++q) H.add(ja, (i + q - b + n) % n, 2.0 * ka * Kw(i, q));
+          for (int q = a; q < w; ++q) H.add_band(ja, q - a, 2.0 * ka * Kw(i, q));  // column ja + (q - a)
         }
       const double eps = st.regularisation * trace / n;
-      for (int i = 0; i < n; ++i) H.add(i, i, eps);
-      hess_ok = qp.set_hessian(H);
+      for (int i = 0; i < n; ++i) H.add_band(i, 0, eps);
+      hess_ok = true;  // factorised by whichever solver runs
       if (limit) {
         trip.clear();
         trip.reserve(static_cast<std::size_t>(2 * n * w));
@@ -370,18 +385,48 @@ struct MinCurvatureWorkspace {
       out.status = MinCurvatureStatus::QpFailed;
       break;
     }
-    const optim::QpResult& res = banded ? qp.solve(f, Aeq, beq, Ain_s, bin, lo, hi, warm)
-                                        : qp.solve(f, Aeq, beq, Ain_d, bin, lo, hi, warm);
-    out.qp_status = res.status;
-    out.qp_iterations += res.iterations;
-    if (res.status != optim::QpStatus::Optimal) {
-      out.status = MinCurvatureStatus::QpFailed;
-      break;
+    // Banded: the interior-point method first (O(n b^2) per iteration whatever the number of
+    // active bounds); Goldfarb-Idnani (O(n^2) per active-set change) only if it fails.
+    bool solved = false;
+    if (banded) {
+      rows.b = b;
+      rows.periodic = true;
+      if (limit) {
+        rows.w = Kw;
+        row_lo = Vec::Constant(n, -st.kappa_max) - kappa0;
+        row_hi = Vec::Constant(n, st.kappa_max) - kappa0;
+      } else {
+        rows.w.resize(0, w);
+        row_lo.resize(0);
+        row_hi.resize(0);
+      }
+      const optim::BandedIpmResult& ir = ws.ipm.solve(Hb, f, lo, hi, rows, row_lo, row_hi);
+      out.qp_iterations += ir.iterations;
+      if (ir.status == optim::QpStatus::Optimal) {
+        out.qp_status = ir.status;
+        alpha = ir.x.cwiseMax(lo).cwiseMin(hi);  // interior to tolerance: onto the bounds exactly
+        ++out.ipm_solves;
+        solved = true;
+      } else if (ensure_gi(), !qp.set_hessian(Hb)) {
+        out.qp_status = qp.hessian_status();
+        out.status = MinCurvatureStatus::QpFailed;
+        break;
+      }
+    }
+    if (!solved) {
+      const optim::QpResult& res = banded ? qp.solve(f, Aeq, beq, Ain_s, bin, lo, hi, warm)
+                                          : qp.solve(f, Aeq, beq, Ain_d, bin, lo, hi, warm);
+      out.qp_status = res.status;
+      out.qp_iterations += res.iterations;
+      if (res.status != optim::QpStatus::Optimal) {
+        out.status = MinCurvatureStatus::QpFailed;
+        break;
+      }
+      alpha = res.x;
+      warm = res.active_set;
     }
     ++out.iterations;
     have_solution = true;
-    alpha = res.x;
-    warm = res.active_set;
     // Linearisation error of this pass at its own solution.
     if (banded) {
       for (int i = 0; i < n; ++i) {
