@@ -43,7 +43,7 @@ if(TARGET ars-sim)
   # its own properties below its module's list.
   set(_race_scenarios demo_lvms ims_time_trial road_lap lvms_follow)
   set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight lvrc_spin_ars2 lvrc_spin_ars mpc_failover)
-  set(_estimation_scenarios)
+  set(_estimation_scenarios localize_lvms gnss_denial_straight gnss_denial_turn gnss_outliers gnss_outliers_plain gnss_failover)
   set(_perception_scenarios radar_h2h_lvms radar_h2h_road radar_fov_gap radar_opponent_stop)
   foreach(sc ${_race_scenarios} ${_control_scenarios} ${_estimation_scenarios} ${_perception_scenarios})
     add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)

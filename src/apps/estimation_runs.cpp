@@ -1,14 +1,135 @@
 // Estimation module of the scenario tool: the state estimator in the loop and the localisation
-// experiments (issue: estimation).
+// experiments (issue: estimation). The ESKF with its sensors lives in
+// ars/estimation/sim_estimator.hpp; here it is attached to race runs and scored.
+#include <cmath>
+#include <memory>
+#include <string>
+
 #include "ars/core/error.hpp"
+#include "ars/estimation/sim_estimator.hpp"
 #include "scenario_runner.hpp"
 
 namespace ars::apps {
 
-EstimatorBundle attach_estimator(RaceContext& ctx) {
-  throw InputError("scenario '" + ctx.scenario.name + "': this build has no state estimator yet");
+namespace {
+
+using estimation::SimEstimator;
+using estimation::SimEstimatorConfig;
+
+/// The estimation knobs a scenario may set in `params` (SI units, flags as 0/1).
+SimEstimatorConfig config_from(const sim::Scenario& sc, bool strict) {
+  SimEstimatorConfig c;
+  for (const auto& [key, v] : sc.params) {
+    if (!std::isfinite(v)) throw InputError("scenario '" + sc.name + "': parameter '" + key + "' is not finite");
+    if (key == "wheel_odometry") c.wheel_odometry = v != 0.0;
+    else if (key == "imq") c.imq = v != 0.0;
+    else if (key == "imq_paper") c.gnss_position_norm = v != 0.0 ? estimation::ImqNorm::Euclidean : estimation::ImqNorm::Mahalanobis;
+    else if (key == "imq_sigma") c.imq_sigma = v;
+    else if (key == "outlier_prob") c.outlier_prob = v;
+    else if (key == "denial_s") c.denial_s = v;
+    else if (key == "denial_after") c.denial_after = v;
+    else if (key == "denial_duration") c.denial_duration = v;
+    else if (key == "top_outage_start") c.top_outage_start = v;
+    else if (key == "top_outage_duration") c.top_outage_duration = v;
+    else if (key == "warmup") c.warmup = v;
+    else if (key == "smooth_output") c.smooth_output = v != 0.0;
+    else if (strict)
+      throw InputError("scenario '" + sc.name + "': unknown estimation parameter '" + key +
+                       "' (known: wheel_odometry, imq, imq_paper, imq_sigma, outlier_prob, denial_s, denial_after, "
+                       "denial_duration, top_outage_start, top_outage_duration, warmup, smooth_output)");
+  }
+  return c;
 }
 
-std::vector<ScenarioModule> estimation_modules() { return {}; }
+void add_metrics(const SimEstimator& est, Summary& s) {
+  const auto& m = est.metrics();
+  s.set("pos_rmse_m", m.pos.rmse());
+  s.set("max_pos_dev_m", m.pos.max);
+  s.set("max_pos_step_10ms_m", m.max_step_10ms);
+  s.set("nees_in_band_fraction", m.nees.fraction_inside());
+  s.set("nees_mean", m.nees.mean());
+  s.set("heading_jerk_degps3", m.jerk.heading_jerk() * 180.0 / kPi);
+  s.set("position_jerk_mps3", m.jerk.position_jerk());
+  s.set("raw_heading_jerk_degps3", m.raw_jerk.heading_jerk() * 180.0 / kPi);
+  s.set("raw_position_jerk_mps3", m.raw_jerk.position_jerk());
+  s.set("truth_heading_jerk_degps3", m.truth_jerk.heading_jerk() * 180.0 / kPi);
+  s.set("truth_position_jerk_mps3", m.truth_jerk.position_jerk());
+  s.set("yaw_rmse_deg", m.yaw.rmse() * 180.0 / kPi);
+  s.set_counts("rejected_measurements", est.rejected_counts());
+  s.set_int("failover_events", static_cast<long long>(est.failover().num_events()));
+  s.set("failover_step_m", m.failover_step);
+  s.set_int("gnss_outliers_injected", est.gnss_outliers_sent());
+  s.set("denial_start_s", est.denial_start());
+  s.set("wheel_odometry", est.config().wheel_odometry);
+}
+
+std::shared_ptr<SimEstimator> make_estimator(RaceContext& ctx, bool strict) {
+  return std::make_shared<SimEstimator>(*ctx.sim, ctx.track, ctx.model, config_from(ctx.scenario, strict),
+                                        ctx.scenario.seed);
+}
+
+/// A time-boxed localisation run on the estimate: reaching t_max is the planned end.
+RunResult run_estimation(const sim::Scenario& sc) {
+  const auto ctx = prepare_race(sc);
+  DriverBundle driver = make_race_driver(*ctx);
+  const auto est = make_estimator(*ctx, true);
+  sim::EgoObservation seen;
+  sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+    seen = o;
+    est->filter(seen);
+    return driver.drive(seen);
+  });
+  if (status == sim::RunStatus::TimeLimit) status = sim::RunStatus::Completed;
+  RunResult r = summarize(*ctx, status);
+  if (driver.finish) driver.finish(r.summary);
+  add_metrics(*est, r.summary);
+  return r;
+}
+
+sim::Scenario make(std::string name, std::string description, std::string track, double t_max,
+                   std::map<std::string, double> params) {
+  sim::Scenario s;
+  s.name = std::move(name);
+  s.description = std::move(description);
+  s.kind = "estimation";
+  s.controller = "pp";
+  s.estimator = true;
+  s.track = std::move(track);
+  s.laps = 0;  // time-boxed
+  s.vmax_kph = 260.0;
+  s.start_speed_kph = 240.0;
+  s.t_max = t_max;
+  s.seed = 7;
+  s.params = std::move(params);
+  return s;
+}
+
+}  // namespace
+
+EstimatorBundle attach_estimator(RaceContext& ctx) {
+  const auto est = make_estimator(ctx, false);
+  return {[est](sim::EgoObservation& o) { est->filter(o); }, [est](Summary& s) { add_metrics(*est, s); }};
+}
+
+std::vector<ScenarioModule> estimation_modules() {
+  ScenarioModule m;
+  m.kind = "estimation";
+  m.run = run_estimation;
+  // LVMS: back straight from s ~ 1030 m, turn 1 arc from s ~ 450 m (see track::lvms()).
+  m.scenarios = {
+      make("localize_lvms", "ESKF on RTK-fixed dual GNSS, 3 IMUs and wheel odometry driving LVMS at 250 km/h (clean)",
+           "lvms", 30.0, {}),
+      make("gnss_denial_straight", "6 s total GNSS denial on the LVMS back straight at speed", "lvms", 30.0,
+           {{"denial_s", 1030.0}}),
+      make("gnss_denial_turn", "6 s total GNSS denial in LVMS turn 1 at speed", "lvms", 22.0, {{"denial_s", 450.0}}),
+      make("gnss_outliers", "5% multipath jumps of 2-20 m on both receivers, IMQ-weighted updates", "lvms", 30.0,
+           {{"outlier_prob", 0.05}}),
+      make("gnss_outliers_plain", "the same outliers with w == 1 (plain Kalman updates)", "lvms", 30.0,
+           {{"outlier_prob", 0.05}, {"imq", 0.0}}),
+      make("gnss_failover", "NovAtel-Top silent for 5 s: Side takes over after 0.5 s, Top returns smoothed", "lvms",
+           25.0, {{"top_outage_start", 10.0}, {"top_outage_duration", 5.0}}),
+  };
+  return {m};
+}
 
 }  // namespace ars::apps

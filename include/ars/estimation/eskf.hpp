@@ -1,0 +1,630 @@
+#pragma once
+/// @file eskf.hpp
+/// Error-state extended Kalman filter for a race car: nominal position, velocity, orientation
+/// (unit quaternion), accelerometer/gyro biases and the active GNSS receiver's slowly varying
+/// position error (first-order Gauss-Markov; RTK errors are time-correlated and a filter that
+/// took them as white would grow overconfident): 18 error states, as the paper's ARS1. Driven by a (fused) IMU and corrected by
+/// GNSS position, velocity and dual-antenna heading with lever arms and by single-track wheel
+/// odometry. The orientation error is the global (map-frame) rotation vector of Sola 2017,
+/// "Quaternion kinematics for the error-state Kalman filter", ch. 7, so yaw is exactly the
+/// third error component and the heading update can leave roll and pitch alone (the paper's
+/// ARS2: roll and pitch estimated independently of yaw). Each update weighs its residual with
+/// the paper's IMQ weight (R / w^2) and uses the Joseph form. Late measurements are fused
+/// against the stored nominal state of their own time stamp; anything non-finite, older than
+/// the previous one of its kind, duplicated, from the future or older than the history is
+/// rejected and counted by reason. Fixed sizes throughout; no allocation after construction.
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+
+#include "ars/core/error.hpp"
+#include "ars/core/scalar.hpp"
+#include "ars/estimation/imq.hpp"
+#include "ars/estimation/rotation.hpp"
+
+namespace ars::estimation {
+
+/// Why a sample was not used.
+enum class Reject : int {
+  NonFinite = 0,   ///< a NaN or infinity in the value, the time stamp or the std devs
+  TimeBackwards,   ///< an IMU sample older than the filter time
+  Duplicate,       ///< the same time stamp as the previous sample of its kind
+  OutOfOrder,      ///< older than the previous fused sample of its kind
+  Stale,           ///< older than the stored state history (too late to fuse)
+  Future,          ///< stamped after the filter time
+  NotInitialised,  ///< before init()
+  BadCovariance,   ///< a non-positive std dev or a singular innovation covariance
+  Count
+};
+
+[[nodiscard]] inline const char* to_string(Reject r) {
+  switch (r) {
+    case Reject::NonFinite: return "non_finite";
+    case Reject::TimeBackwards: return "time_backwards";
+    case Reject::Duplicate: return "duplicate";
+    case Reject::OutOfOrder: return "out_of_order";
+    case Reject::Stale: return "stale";
+    case Reject::Future: return "future";
+    case Reject::NotInitialised: return "not_initialised";
+    case Reject::BadCovariance: return "bad_covariance";
+    case Reject::Count: break;
+  }
+  return "unknown";
+}
+
+/// The kinds of samples the filter counts separately (for ordering and rejection statistics).
+enum class Channel : int { Imu = 0, Position, Velocity, Heading, WheelOdometry, Count };
+
+[[nodiscard]] inline const char* to_string(Channel c) {
+  switch (c) {
+    case Channel::Imu: return "imu";
+    case Channel::Position: return "position";
+    case Channel::Velocity: return "velocity";
+    case Channel::Heading: return "heading";
+    case Channel::WheelOdometry: return "wheel_odometry";
+    case Channel::Count: break;
+  }
+  return "unknown";
+}
+
+/// One IMU sample in the vehicle (body) frame at the CoG: mounting rotation and lever arm
+/// already removed (see imu_fusion.hpp).
+template <typename T>
+struct ImuSample {
+  double t = 0.0;                       ///< [s]
+  Vec3<T> gyro = Vec3<T>::Zero();       ///< angular rate [rad/s]
+  Vec3<T> accel = Vec3<T>::Zero();      ///< specific force [m/s^2]
+};
+
+/// GNSS antenna position (map ENU) with its reported std devs.
+template <typename T>
+struct PositionMeasurement {
+  double t = 0.0;                         ///< time of validity [s]
+  Vec3<T> p_map = Vec3<T>::Zero();        ///< [m]
+  Vec3<T> lever_arm = Vec3<T>::Zero();    ///< antenna in the body frame from the CoG [m]
+  Vec3<T> stddev = Vec3<T>::Constant(T(0.02));  ///< [m]
+};
+
+/// GNSS antenna velocity (map ENU).
+template <typename T>
+struct VelocityMeasurement {
+  double t = 0.0;
+  Vec3<T> v_map = Vec3<T>::Zero();        ///< [m/s]
+  Vec3<T> lever_arm = Vec3<T>::Zero();    ///< [m]
+  Vec3<T> stddev = Vec3<T>::Constant(T(0.03));  ///< [m/s]
+};
+
+/// Dual-antenna heading: the vehicle yaw in ENU (the receiver's baseline offset removed).
+template <typename T>
+struct HeadingMeasurement {
+  double t = 0.0;
+  T yaw = T(0);          ///< [rad]
+  T stddev = T(0.003);   ///< [rad]
+};
+
+/// Body-frame CoG velocity from wheel odometry (see wheel_odometry.hpp).
+template <typename T>
+struct BodyVelocityMeasurement {
+  double t = 0.0;
+  Vec3<T> v_body = Vec3<T>::Zero();                 ///< [m/s]
+  Vec3<T> stddev = Vec3<T>::Constant(T(0.1));       ///< [m/s]
+};
+
+/// How one measurement type weighs its residual.
+template <typename T>
+struct ImqSettings {
+  ImqNorm norm = ImqNorm::Euclidean;
+  T c = T(1);               ///< soft threshold (measurement units, or std devs for Mahalanobis)
+  bool speed_based = false; ///< use the paper's speed-based threshold instead of c (Euclidean)
+};
+
+template <typename T>
+struct EskfSettings {
+  T accel_noise = T(2e-3);     ///< accelerometer white-noise density [m/s^2/sqrt(Hz)]
+  T gyro_noise = T(1e-4);      ///< gyro white-noise density [rad/s/sqrt(Hz)]
+  T accel_bias_rw = T(2e-4);   ///< accelerometer bias random walk [m/s^3/sqrt(Hz)]
+  T gyro_bias_rw = T(2e-6);    ///< gyro bias random walk [rad/s^2/sqrt(Hz)]
+  /// GNSS position error model: std dev per axis and correlation time.
+  Vec3<T> gnss_bias_sigma = Vec3<T>(T(0.006), T(0.006), T(0.012));  ///< [m]
+  T gnss_bias_tau = T(5.0);    ///< [s]
+  T max_imu_dt = T(0.02);      ///< longer IMU gaps are integrated in steps of this [s]
+  double history = 0.5;        ///< how far back a late measurement may refer [s]
+  double future_tolerance = 1e-6;  ///< a time stamp this far after the filter time is accepted [s]
+  /// Heading updates correct yaw (and what correlates with it) but never roll and pitch (ARS2).
+  bool heading_leaves_tilt = true;
+  ImqSettings<T> imq_position{ImqNorm::Euclidean, T(0.75), true};
+  ImqSettings<T> imq_velocity{ImqNorm::Euclidean, T(1.0), false};
+  ImqSettings<T> imq_heading{ImqNorm::Euclidean, T(kPi / 36.0), true};
+  ImqSettings<T> imq_wheel{ImqNorm::Euclidean, T(0.5), false};
+};
+
+/// Nominal state.
+template <typename T>
+struct NominalState {
+  Vec3<T> p = Vec3<T>::Zero();                        ///< CoG position, map ENU [m]
+  Vec3<T> v = Vec3<T>::Zero();                        ///< CoG velocity, map [m/s]
+  Eigen::Quaternion<T> q = Eigen::Quaternion<T>::Identity();  ///< q_map_body
+  Vec3<T> ba = Vec3<T>::Zero();                       ///< accelerometer bias [m/s^2]
+  Vec3<T> bg = Vec3<T>::Zero();                       ///< gyro bias [rad/s]
+  Vec3<T> b_gnss = Vec3<T>::Zero();                   ///< active receiver's position error [m]
+};
+
+enum class UpdateStatus { Fused, Rejected };
+
+/// Outcome of one measurement.
+template <typename T>
+struct UpdateResult {
+  UpdateStatus status = UpdateStatus::Rejected;
+  Reject reason = Reject::Count;  ///< set when rejected
+  T weight = T(0);                ///< IMQ weight w in (0, 1]
+  T nis = T(0);                   ///< r^T S^-1 r with the unweighted S
+  [[nodiscard]] bool fused() const { return status == UpdateStatus::Fused; }
+};
+
+template <typename T>
+class Eskf {
+ public:
+  static constexpr int kN = 18;  ///< error state: dp, dv, dtheta (global), dba, dbg, db_gnss
+  static constexpr int kP = 0, kV = 3, kTh = 6, kBa = 9, kBg = 12, kGb = 15;
+  static constexpr int kHistory = 256;  ///< stored nominal states (> history at 450 Hz)
+  using Cov = Eigen::Matrix<T, kN, kN>;
+  using ErrorVec = Eigen::Matrix<T, kN, 1>;
+
+  explicit Eskf(const EskfSettings<T>& s = {}) : s_(s) {
+    if (!(s.accel_noise > T(0)) || !(s.gyro_noise > T(0)) || !(s.accel_bias_rw >= T(0)) ||
+        !(s.gyro_bias_rw >= T(0)) || !(s.max_imu_dt > T(0)) || !(s.history > 0.0) ||
+        !(s.gnss_bias_sigma.array() > T(0)).all() || !(s.gnss_bias_tau > T(0)))
+      throw InputError("EskfSettings: noise densities, max_imu_dt, GNSS error sigma and tau must be > 0, bias random "
+                       "walks >= 0, history > 0");
+    for (const ImqSettings<T>* m : {&s.imq_position, &s.imq_velocity, &s.imq_heading, &s.imq_wheel})
+      if (!(m->c > T(0))) throw InputError("EskfSettings: every IMQ threshold c must be > 0");
+  }
+
+  /// Starts the filter at time t with a nominal state and its error covariance.
+  void init(double t, const NominalState<T>& x0, const Cov& P0) {
+    if (!std::isfinite(t) || !x0.p.allFinite() || !x0.v.allFinite() || !x0.q.coeffs().allFinite() ||
+        !P0.allFinite())
+      throw InputError("Eskf::init: non-finite time, state or covariance");
+    x_ = x0;
+    x_.q.normalize();
+    P_ = (T(0.5) * (P0 + P0.transpose())).eval();
+    t_ = t;
+    initialised_ = true;
+    omega_ = Vec3<T>::Zero();
+    f_ = Vec3<T>::Zero();
+    hist_n_ = 0;
+    hist_head_ = 0;
+    for (auto& l : last_t_) l = -1e300;
+    last_t_[static_cast<int>(Channel::Imu)] = t;
+    push_history();
+  }
+
+  [[nodiscard]] bool initialised() const { return initialised_; }
+  [[nodiscard]] double time() const { return t_; }
+  [[nodiscard]] const NominalState<T>& state() const { return x_; }
+  [[nodiscard]] const Cov& covariance() const { return P_; }
+  [[nodiscard]] Mat3<T> rotation() const { return x_.q.toRotationMatrix(); }
+  [[nodiscard]] T yaw() const { return yaw_of<T>(rotation()); }
+  [[nodiscard]] Vec3<T> euler() const { return euler_zyx<T>(rotation()); }
+  /// Bias-corrected angular rate of the last IMU sample, body frame [rad/s].
+  [[nodiscard]] const Vec3<T>& omega_body() const { return omega_; }
+  /// Bias-corrected specific force of the last IMU sample, body frame [m/s^2].
+  [[nodiscard]] const Vec3<T>& specific_force_body() const { return f_; }
+  [[nodiscard]] Vec3<T> velocity_body() const { return rotation().transpose() * x_.v; }
+  [[nodiscard]] const EskfSettings<T>& settings() const { return s_; }
+  [[nodiscard]] EskfSettings<T>& settings() { return s_; }
+
+  /// Rejections so far, by channel and reason.
+  [[nodiscard]] long long rejected(Channel c, Reject r) const {
+    return rejected_[static_cast<int>(c)][static_cast<int>(r)];
+  }
+  [[nodiscard]] long long fused(Channel c) const { return fused_[static_cast<int>(c)]; }
+  /// The last error-state correction (for output smoothing and tests).
+  [[nodiscard]] const ErrorVec& last_correction() const { return dx_; }
+
+  /// Propagates the nominal state and the error covariance to imu.t with the sample held over
+  /// (t, imu.t] (Sola 2017, sec. 5.4 and 7.2, global angular error).
+  UpdateResult<T> propagate(const ImuSample<T>& imu) {
+    UpdateResult<T> res;
+    if (!initialised_) return reject(res, Channel::Imu, Reject::NotInitialised);
+    if (!std::isfinite(imu.t) || !imu.gyro.allFinite() || !imu.accel.allFinite())
+      return reject(res, Channel::Imu, Reject::NonFinite);
+    if (imu.t < t_) return reject(res, Channel::Imu, Reject::TimeBackwards);
+    if (imu.t == t_) return reject(res, Channel::Imu, Reject::Duplicate);
+    double remaining = imu.t - t_;
+    const double hmax = static_cast<double>(s_.max_imu_dt);
+    while (remaining > 0.0) {
+      const double h = std::min(remaining, hmax);
+      step(imu.gyro, imu.accel, T(h));
+      remaining -= h;
+    }
+    t_ = imu.t;
+    last_t_[static_cast<int>(Channel::Imu)] = imu.t;
+    omega_ = imu.gyro - x_.bg;
+    f_ = imu.accel - x_.ba;
+    push_history();
+    ++fused_[static_cast<int>(Channel::Imu)];
+    res.status = UpdateStatus::Fused;
+    res.weight = T(1);
+    return res;
+  }
+
+  /// The error-state transition F over dt for the current nominal state and an IMU sample
+  /// (Sola 2017, sec. 7.2, global angular error): identity plus dp/dv = I dt,
+  /// dv/dtheta = -[R(a_m - b_a)]x dt, dv/dba = -R dt, dtheta/dbg = -R dt (R at mid-step), and
+  /// the GNSS error's decay. Second-order dt^2 terms (dp/dtheta, dp/dba) are dropped as in Sola.
+  [[nodiscard]] Cov transition_matrix(const Vec3<T>& gyro, const Vec3<T>& accel, T dt) const {
+    const Mat3<T> R = mid_rotation(gyro - x_.bg, dt);
+    Cov F = Cov::Identity();
+    F.template block<3, 3>(kP, kV) = Mat3<T>::Identity() * dt;
+    F.template block<3, 3>(kV, kTh) = -skew<T>(R * (accel - x_.ba)) * dt;
+    F.template block<3, 3>(kV, kBa) = -R * dt;
+    F.template block<3, 3>(kTh, kBg) = -R * dt;
+    F.template block<3, 3>(kGb, kGb) = Mat3<T>::Identity() * gnss_decay(dt);
+    return F;
+  }
+
+  /// Process noise over dt (Sola 2017, sec. 5.4.3, from noise densities: V_i = sigma_a^2 dt I).
+  [[nodiscard]] Eigen::Matrix<T, kN, 1> process_noise_diagonal(T dt) const {
+    Eigen::Matrix<T, kN, 1> q = Eigen::Matrix<T, kN, 1>::Zero();
+    q.template segment<3>(kV).setConstant(s_.accel_noise * s_.accel_noise * dt);
+    q.template segment<3>(kTh).setConstant(s_.gyro_noise * s_.gyro_noise * dt);
+    q.template segment<3>(kBa).setConstant(s_.accel_bias_rw * s_.accel_bias_rw * dt);
+    q.template segment<3>(kBg).setConstant(s_.gyro_bias_rw * s_.gyro_bias_rw * dt);
+    const T a = gnss_decay(dt);
+    q.template segment<3>(kGb) = s_.gnss_bias_sigma.array().square().matrix() * (T(1) - a * a);
+    return q;
+  }
+
+  /// R_map_body half a step ahead with the bias-corrected rate w_b.
+  [[nodiscard]] Mat3<T> mid_rotation(const Vec3<T>& w_b, T dt) const {
+    return (x_.q * quat_exp<T>(w_b * (dt / T(2)))).toRotationMatrix();
+  }
+
+  /// exp(-dt / tau) of the GNSS error's Gauss-Markov model.
+  [[nodiscard]] T gnss_decay(T dt) const {
+    using std::exp;
+    return exp(-dt / s_.gnss_bias_tau);
+  }
+
+  /// A new receiver became the source: its error is unrelated to the old one's, so the error
+  /// state restarts at zero with its prior variance and no correlation.
+  void reset_gnss_error() {
+    x_.b_gnss.setZero();
+    P_.template middleRows<3>(kGb).setZero();
+    P_.template middleCols<3>(kGb).setZero();
+    P_.template block<3, 3>(kGb, kGb) = s_.gnss_bias_sigma.array().square().matrix().asDiagonal();
+  }
+
+  // Measurement models h(x) with their error-state Jacobians H = dh/d(dx) (Sola 2017,
+  // sec. 6.1.1, global angular error: d(R a) = -[R a]x dtheta). Public for tests and tools.
+
+  /// GNSS antenna position: h = p + R l + b_gnss.
+  [[nodiscard]] static Vec3<T> h_position(const NominalState<T>& x, const Vec3<T>& lever_arm,
+                                          Eigen::Matrix<T, 3, kN>* H_h_dx = nullptr) {
+    const Vec3<T> Rl = x.q.toRotationMatrix() * lever_arm;
+    if (H_h_dx != nullptr) {
+      H_h_dx->setZero();
+      H_h_dx->template block<3, 3>(0, kP).setIdentity();
+      H_h_dx->template block<3, 3>(0, kTh) = -skew<T>(Rl);
+      H_h_dx->template block<3, 3>(0, kGb).setIdentity();
+    }
+    return x.p + Rl + x.b_gnss;
+  }
+
+  /// GNSS antenna velocity: h = v + R ((omega_m - b_g) x l), omega_m the raw (fused) gyro.
+  [[nodiscard]] static Vec3<T> h_velocity(const NominalState<T>& x, const Vec3<T>& gyro, const Vec3<T>& lever_arm,
+                                          Eigen::Matrix<T, 3, kN>* H_h_dx = nullptr) {
+    const Mat3<T> R = x.q.toRotationMatrix();
+    const Vec3<T> w_l = (gyro - x.bg).cross(lever_arm);
+    if (H_h_dx != nullptr) {
+      H_h_dx->setZero();
+      H_h_dx->template block<3, 3>(0, kV).setIdentity();
+      H_h_dx->template block<3, 3>(0, kTh) = -skew<T>(R * w_l);
+      H_h_dx->template block<3, 3>(0, kBg) = R * skew<T>(lever_arm);  // d(w x l)/d b_g = [l]x
+    }
+    return x.v + R * w_l;
+  }
+
+  /// Dual-antenna heading: h = yaw(R), with the exact yaw Jacobian of the global error.
+  [[nodiscard]] static T h_heading(const NominalState<T>& x, Eigen::Matrix<T, 1, kN>* H_h_dx = nullptr) {
+    Eigen::Matrix<T, 1, 3> J;
+    const T yaw = yaw_of<T>(x.q.toRotationMatrix(), &J);
+    if (H_h_dx != nullptr) {
+      H_h_dx->setZero();
+      H_h_dx->template block<1, 3>(0, kTh) = J;
+    }
+    return yaw;
+  }
+
+  /// Heading-frame velocity (forward, left, up) for single-track wheel odometry: the model is
+  /// planar, so h = Rz(yaw)^T v leaves roll and pitch out; dh/dyaw = (h_y, -h_x, 0).
+  [[nodiscard]] static Vec3<T> h_planar_velocity(const NominalState<T>& x, Eigen::Matrix<T, 3, kN>* H_h_dx = nullptr) {
+    using std::cos;
+    using std::sin;
+    Eigen::Matrix<T, 1, 3> J;
+    const T yaw = yaw_of<T>(x.q.toRotationMatrix(), &J);
+    const T c = cos(yaw), s = sin(yaw);
+    Mat3<T> Rzt;
+    Rzt << c, s, T(0), -s, c, T(0), T(0), T(0), T(1);
+    const Vec3<T> h = Rzt * x.v;
+    if (H_h_dx != nullptr) {
+      H_h_dx->setZero();
+      H_h_dx->template block<3, 3>(0, kV) = Rzt;
+      H_h_dx->template block<3, 3>(0, kTh) = Vec3<T>(h.y(), -h.x(), T(0)) * J;
+    }
+    return h;
+  }
+
+  /// GNSS antenna position update.
+  UpdateResult<T> update_position(const PositionMeasurement<T>& m) {
+    UpdateResult<T> res;
+    if (!check(res, Channel::Position, m.t, m.p_map.allFinite() && m.lever_arm.allFinite() && m.stddev.allFinite(),
+               (m.stddev.array() > T(0)).all()))
+      return res;
+    Eigen::Matrix<T, 3, kN> H;
+    const Vec3<T> r = m.p_map - h_position(past_state(m.t), m.lever_arm, &H);
+    const Mat3<T> Rm = m.stddev.array().square().matrix().asDiagonal();
+    T c = s_.imq_position.c;
+    if (s_.imq_position.speed_based)
+      c = imq_threshold_position<T>(x_.v.norm(), T(dt_since(Channel::Position, m.t)));
+    return finish<3>(Channel::Position, m.t, r, H, Rm, s_.imq_position, c, false);
+  }
+
+  /// GNSS antenna velocity update.
+  UpdateResult<T> update_velocity(const VelocityMeasurement<T>& m) {
+    UpdateResult<T> res;
+    if (!check(res, Channel::Velocity, m.t, m.v_map.allFinite() && m.lever_arm.allFinite() && m.stddev.allFinite(),
+               (m.stddev.array() > T(0)).all()))
+      return res;
+    Eigen::Matrix<T, 3, kN> H;
+    const Past past = past_at(m.t);
+    const Vec3<T> r = m.v_map - h_velocity(past_state(past), past.omega + x_.bg, m.lever_arm, &H);
+    const Mat3<T> Rm = m.stddev.array().square().matrix().asDiagonal();
+    return finish<3>(Channel::Velocity, m.t, r, H, Rm, s_.imq_velocity, s_.imq_velocity.c, false);
+  }
+
+  /// Dual-antenna heading update; with heading_leaves_tilt it corrects yaw but not roll/pitch.
+  UpdateResult<T> update_heading(const HeadingMeasurement<T>& m) {
+    UpdateResult<T> res;
+    if (!check(res, Channel::Heading, m.t, std::isfinite(static_cast<double>(m.yaw)) &&
+                                               std::isfinite(static_cast<double>(m.stddev)),
+               m.stddev > T(0)))
+      return res;
+    Eigen::Matrix<T, 1, kN> H;
+    Eigen::Matrix<T, 1, 1> r;
+    r(0) = wrap_angle(T(m.yaw - h_heading(past_state(m.t), &H)));
+    Eigen::Matrix<T, 1, 1> Rm;
+    Rm(0) = m.stddev * m.stddev;
+    T c = s_.imq_heading.c;
+    if (s_.imq_heading.speed_based) {
+      using std::abs;
+      c = imq_threshold_orientation<T>(abs(omega_.z()), T(dt_since(Channel::Heading, m.t)));
+    }
+    return finish<1>(Channel::Heading, m.t, r, H, Rm, s_.imq_heading, c, s_.heading_leaves_tilt);
+  }
+
+  /// Wheel-odometry update of the heading-frame velocity (see h_planar_velocity).
+  UpdateResult<T> update_planar_velocity(const BodyVelocityMeasurement<T>& m) {
+    UpdateResult<T> res;
+    if (!check(res, Channel::WheelOdometry, m.t, m.v_body.allFinite() && m.stddev.allFinite(),
+               (m.stddev.array() > T(0)).all()))
+      return res;
+    Eigen::Matrix<T, 3, kN> H;
+    const Vec3<T> r = m.v_body - h_planar_velocity(past_state(m.t), &H);
+    const Mat3<T> Rm = m.stddev.array().square().matrix().asDiagonal();
+    return finish<3>(Channel::WheelOdometry, m.t, r, H, Rm, s_.imq_wheel, s_.imq_wheel.c, false);
+  }
+
+  /// A generic weighted update with the Joseph form (public for tests and extensions).
+  /// K = P H^T (H P H^T + R/w^2)^-1, which equals w^2 Sigma_post H^T R^-1 (the paper's form);
+  /// rows of K in `frozen` (dtheta_x, dtheta_y) are zeroed when freeze_tilt is set. The Joseph
+  /// form (I-KH) P (I-KH)^T + K R K^T stays exact for that suboptimal gain (Sola 2017, eq. (276)
+  /// note; Bucy and Joseph 1968).
+  template <int M>
+  UpdateResult<T> weighted_update(const Eigen::Matrix<T, M, 1>& r, const Eigen::Matrix<T, M, kN>& H,
+                                  const Eigen::Matrix<T, M, M>& Rm, const ImqSettings<T>& imq, T c,
+                                  bool freeze_tilt) {
+    UpdateResult<T> res;
+    const Eigen::Matrix<T, kN, M> PHt = P_ * H.transpose();
+    const Eigen::Matrix<T, M, M> S0 = H * PHt + Rm;
+    Eigen::LLT<Eigen::Matrix<T, M, M>> llt0(S0);
+    if (llt0.info() != Eigen::Success) {
+      res.reason = Reject::BadCovariance;
+      return res;
+    }
+    res.nis = r.dot(llt0.solve(r));
+    T w = T(1);
+    if (imq.norm == ImqNorm::Euclidean) w = imq_weight<T>(r.squaredNorm(), c);
+    else if (imq.norm == ImqNorm::Mahalanobis) w = imq_weight<T>(res.nis, c);
+    res.weight = w;
+    const Eigen::Matrix<T, M, M> Rw = Rm / (w * w);
+    const Eigen::Matrix<T, M, M> S = H * PHt + Rw;
+    Eigen::LLT<Eigen::Matrix<T, M, M>> llt(S);
+    if (llt.info() != Eigen::Success) {
+      res.reason = Reject::BadCovariance;
+      return res;
+    }
+    Eigen::Matrix<T, kN, M> K = llt.solve(PHt.transpose()).transpose();
+    if (freeze_tilt) K.template middleRows<2>(kTh).setZero();
+    dx_ = K * r;
+    Cov IKH = Cov::Identity();
+    IKH.noalias() -= K * H;
+    Cov tmp;
+    tmp.noalias() = IKH * P_;
+    P_.noalias() = tmp * IKH.transpose();
+    P_.noalias() += K * Rw * K.transpose();
+    inject(dx_);
+    res.status = UpdateStatus::Fused;
+    return res;
+  }
+
+  /// Adds an error-state correction to the nominal state and resets the error (Sola 2017,
+  /// sec. 7.3: q <- Exp(dtheta) q for the global error, reset Jacobian I + [dtheta/2]x).
+  void inject(const ErrorVec& dx) {
+    x_.p += dx.template segment<3>(kP);
+    x_.v += dx.template segment<3>(kV);
+    const Vec3<T> dth = dx.template segment<3>(kTh);
+    x_.q = (quat_exp<T>(dth) * x_.q).normalized();
+    x_.ba += dx.template segment<3>(kBa);
+    x_.bg += dx.template segment<3>(kBg);
+    x_.b_gnss += dx.template segment<3>(kGb);
+    const Mat3<T> G = Mat3<T>::Identity() + T(0.5) * skew<T>(dth);
+    Eigen::Matrix<T, 3, kN> rows = G * P_.template middleRows<3>(kTh);
+    P_.template middleRows<3>(kTh) = rows;
+    Eigen::Matrix<T, kN, 3> cols = P_.template middleCols<3>(kTh) * G.transpose();
+    P_.template middleCols<3>(kTh) = cols;
+    P_ = (T(0.5) * (P_ + P_.transpose())).eval();  // eval: no aliasing
+    // The latest history entry is the present: keep it in step with the corrected state.
+    if (hist_n_ > 0) {
+      Past& h = hist_[(hist_head_ + kHistory - 1) % kHistory];
+      h.p = x_.p;
+      h.v = x_.v;
+      h.q = x_.q;
+    }
+    omega_ = omega_ - dx.template segment<3>(kBg);
+  }
+
+ private:
+  struct Past {
+    double t = 0.0;
+    Vec3<T> p = Vec3<T>::Zero(), v = Vec3<T>::Zero(), omega = Vec3<T>::Zero();
+    Eigen::Quaternion<T> q = Eigen::Quaternion<T>::Identity();
+  };
+
+  void step(const Vec3<T>& gyro, const Vec3<T>& accel, T dt) {
+    const Vec3<T> a_b = accel - x_.ba;
+    const Vec3<T> w_b = gyro - x_.bg;
+    // The specific force is rotated with the mid-step attitude: second order in dt for a
+    // turning car, where the start attitude leaves an O(v omega dt) velocity error per second.
+    const Mat3<T> R = mid_rotation(w_b, dt);
+    const Vec3<T> a_map = R * a_b + Vec3<T>(T(0), T(0), T(-kGravity));
+    // Nominal kinematics (Sola 2017, sec. 5.4.1).
+    x_.p += x_.v * dt + T(0.5) * a_map * dt * dt;
+    x_.v += a_map * dt;
+    x_.q = (x_.q * quat_exp<T>(w_b * dt)).normalized();
+    const T a_gb = gnss_decay(dt);
+    x_.b_gnss *= a_gb;
+    // P <- F P F^T + Q with F = I + A block-sparse (see transition_matrix): M = F P, then M F^T.
+    const Mat3<T> Avth = -skew<T>(R * a_b) * dt;
+    const Mat3<T> Avba = -R * dt;
+    const Mat3<T> Athbg = -R * dt;
+    Cov M = P_;
+    M.template middleRows<3>(kP) += dt * P_.template middleRows<3>(kV);
+    M.template middleRows<3>(kV).noalias() += Avth * P_.template middleRows<3>(kTh);
+    M.template middleRows<3>(kV).noalias() += Avba * P_.template middleRows<3>(kBa);
+    M.template middleRows<3>(kTh).noalias() += Athbg * P_.template middleRows<3>(kBg);
+    M.template middleRows<3>(kGb) *= a_gb;
+    P_ = M;
+    P_.template middleCols<3>(kP) += dt * M.template middleCols<3>(kV);
+    P_.template middleCols<3>(kV).noalias() += M.template middleCols<3>(kTh) * Avth.transpose();
+    P_.template middleCols<3>(kV).noalias() += M.template middleCols<3>(kBa) * Avba.transpose();
+    P_.template middleCols<3>(kTh).noalias() += M.template middleCols<3>(kBg) * Athbg.transpose();
+    P_.template middleCols<3>(kGb) *= a_gb;
+    P_.diagonal() += process_noise_diagonal(dt);
+    P_ = (T(0.5) * (P_ + P_.transpose())).eval();  // eval: no aliasing
+  }
+
+  void push_history() {
+    Past& h = hist_[hist_head_];
+    h.t = t_;
+    h.p = x_.p;
+    h.v = x_.v;
+    h.q = x_.q;
+    h.omega = omega_;
+    hist_head_ = (hist_head_ + 1) % kHistory;
+    hist_n_ = std::min(hist_n_ + 1, kHistory);
+  }
+
+  /// The nominal state at time t: the newest stored state at or before t, moved forward to t
+  /// at constant velocity and rate (t - t_k is below one IMU period).
+  [[nodiscard]] Past past_at(double t) const {
+    for (int i = 1; i <= hist_n_; ++i) {
+      const Past& h = hist_[(hist_head_ + kHistory - i) % kHistory];
+      if (h.t <= t) {
+        Past out = h;
+        const T dt = T(t - h.t);
+        out.p += h.v * dt;
+        out.q = (h.q * quat_exp<T>(h.omega * dt)).normalized();
+        out.t = t;
+        return out;
+      }
+    }
+    return hist_[(hist_head_ + kHistory - hist_n_) % kHistory];  // not reached: check() guards
+  }
+
+  /// The filter state at time t: the stored kinematics then, today's biases.
+  [[nodiscard]] NominalState<T> past_state(const Past& h) const {
+    NominalState<T> x = x_;
+    x.p = h.p;
+    x.v = h.v;
+    x.q = h.q;
+    return x;
+  }
+  [[nodiscard]] NominalState<T> past_state(double t) const { return past_state(past_at(t)); }
+
+  [[nodiscard]] double oldest_history() const {
+    return hist_n_ == 0 ? t_ : hist_[(hist_head_ + kHistory - hist_n_) % kHistory].t;
+  }
+
+  [[nodiscard]] double dt_since(Channel c, double t) const {
+    const double last = last_t_[static_cast<int>(c)];
+    return last < -1e299 ? 0.0 : t - last;
+  }
+
+  UpdateResult<T>& reject(UpdateResult<T>& res, Channel c, Reject r) {
+    res.status = UpdateStatus::Rejected;
+    res.reason = r;
+    ++rejected_[static_cast<int>(c)][static_cast<int>(r)];
+    return res;
+  }
+
+  /// Screens a measurement; on failure counts the reason and returns false.
+  bool check(UpdateResult<T>& res, Channel c, double t, bool finite, bool positive_std) {
+    Reject why = Reject::Count;
+    const double last = last_t_[static_cast<int>(c)];
+    if (!initialised_) why = Reject::NotInitialised;
+    else if (!finite || !std::isfinite(t)) why = Reject::NonFinite;
+    else if (!positive_std) why = Reject::BadCovariance;
+    else if (t == last) why = Reject::Duplicate;
+    else if (t < last) why = Reject::OutOfOrder;
+    else if (t > t_ + s_.future_tolerance) why = Reject::Future;
+    else if (t < t_ - s_.history || t < oldest_history()) why = Reject::Stale;
+    if (why == Reject::Count) return true;
+    reject(res, c, why);
+    return false;
+  }
+
+  template <int M>
+  UpdateResult<T> finish(Channel c, double t, const Eigen::Matrix<T, M, 1>& r,
+                         const Eigen::Matrix<T, M, kN>& H, const Eigen::Matrix<T, M, M>& Rm,
+                         const ImqSettings<T>& imq, T cth, bool freeze_tilt) {
+    UpdateResult<T> u = weighted_update<M>(r, H, Rm, imq, cth, freeze_tilt);
+    if (!u.fused()) {
+      ++rejected_[static_cast<int>(c)][static_cast<int>(u.reason)];
+      return u;
+    }
+    last_t_[static_cast<int>(c)] = t;
+    ++fused_[static_cast<int>(c)];
+    return u;
+  }
+
+  EskfSettings<T> s_;
+  NominalState<T> x_{};
+  Cov P_ = Cov::Identity();
+  ErrorVec dx_ = ErrorVec::Zero();
+  double t_ = 0.0;
+  bool initialised_ = false;
+  Vec3<T> omega_ = Vec3<T>::Zero(), f_ = Vec3<T>::Zero();
+  std::array<Past, kHistory> hist_{};
+  int hist_head_ = 0, hist_n_ = 0;
+  std::array<double, static_cast<int>(Channel::Count)> last_t_{};
+  std::array<std::array<long long, static_cast<int>(Reject::Count)>, static_cast<int>(Channel::Count)> rejected_{};
+  std::array<long long, static_cast<int>(Channel::Count)> fused_{};
+};
+
+}  // namespace ars::estimation

@@ -1,0 +1,121 @@
+#pragma once
+/// @file failover.hpp
+/// The paper's GNSS safety state machine (ARS2): NovAtel-Top is primary; NovAtel-Side takes over
+/// when Top has had no valid fix for 0.5 s; Top returns once it has been valid again for a hold
+/// time. After every switch the new source's std devs are inflated and ramped back over a blend
+/// time, so the filter walks to the new receiver instead of jumping (with IMQ, the paper's
+/// smoothing). Transitions are kept as events.
+#include <algorithm>
+#include <array>
+#include <cstddef>
+
+#include "ars/core/error.hpp"
+
+namespace ars::estimation {
+
+enum class GnssSource { Top = 0, Side = 1, None = 2 };
+
+[[nodiscard]] inline const char* to_string(GnssSource s) {
+  switch (s) {
+    case GnssSource::Top: return "top";
+    case GnssSource::Side: return "side";
+    case GnssSource::None: return "none";
+  }
+  return "unknown";
+}
+
+struct FailoverSettings {
+  double takeover_after = 0.5;  ///< no valid primary fix for this long: switch [s] (paper)
+  double return_hold = 1.0;     ///< the primary must be valid this long before it returns [s]
+  double blend_time = 1.5;      ///< std-dev inflation ramps back to 1 over this [s]
+  double inflation = 10.0;      ///< std-dev factor right after a switch [-]
+};
+
+struct FailoverEvent {
+  double t = 0.0;  ///< [s]
+  GnssSource from = GnssSource::Top, to = GnssSource::Top;
+  const char* reason = "";
+};
+
+class GnssFailover {
+ public:
+  static constexpr std::size_t kMaxEvents = 64;
+
+  explicit GnssFailover(const FailoverSettings& s = {}) : s_(s) {
+    if (!(s.takeover_after > 0) || !(s.return_hold >= 0) || !(s.blend_time >= 0) || !(s.inflation >= 1))
+      throw InputError("FailoverSettings: takeover_after > 0, return_hold >= 0, blend_time >= 0, inflation >= 1");
+  }
+
+  /// Reports a fix of a receiver (valid: a usable solution with finite values).
+  void report(GnssSource rx, double t, bool valid) {
+    Rx& r = rx_[static_cast<std::size_t>(rx)];
+    if (valid) {
+      if (!r.ever || t - r.last_valid > s_.takeover_after) r.valid_since = t;
+      r.last_valid = t;
+      r.ever = true;
+    }
+  }
+
+  /// Advances the state machine to time t (call at least at the fix rate).
+  void tick(double t) {
+    if (!started_) {  // the first call starts every receiver's clock: no loss before any fix
+      started_ = true;
+      t0_ = t;
+    }
+    const bool top_ok = ok(GnssSource::Top, t);
+    const bool side_ok = ok(GnssSource::Side, t);
+    const Rx& top = rx_[0];
+    switch (active_) {
+      case GnssSource::Top:
+        if (!top_ok) switch_to(side_ok ? GnssSource::Side : GnssSource::None, t, "top_lost");
+        break;
+      case GnssSource::Side:
+        if (top_ok && t - top.valid_since >= s_.return_hold) switch_to(GnssSource::Top, t, "top_back");
+        else if (!side_ok) switch_to(GnssSource::None, t, "side_lost");
+        break;
+      case GnssSource::None:
+        if (top_ok && t - top.valid_since >= s_.return_hold) switch_to(GnssSource::Top, t, "top_back");
+        else if (side_ok) switch_to(GnssSource::Side, t, "side_takeover");
+        break;
+    }
+  }
+
+  /// The std-dev factor for a fix of rx at t: 0 when rx is not the active source, else >= 1.
+  [[nodiscard]] double std_scale(GnssSource rx, double t) const {
+    if (rx != active_) return 0.0;
+    if (s_.blend_time <= 0.0 || !switched_) return 1.0;
+    const double a = std::clamp((t - t_switch_) / s_.blend_time, 0.0, 1.0);
+    return 1.0 + (s_.inflation - 1.0) * (1.0 - a);
+  }
+
+  [[nodiscard]] GnssSource active() const { return active_; }
+  [[nodiscard]] std::size_t num_events() const { return n_events_; }
+  [[nodiscard]] const FailoverEvent& event(std::size_t i) const { return events_.at(i); }
+
+ private:
+  struct Rx {
+    double last_valid = -1e300, valid_since = 0.0;
+    bool ever = false;
+  };
+  [[nodiscard]] bool ok(GnssSource rx, double t) const {
+    const Rx& r = rx_[static_cast<std::size_t>(rx)];
+    return t - (r.ever ? r.last_valid : t0_) <= s_.takeover_after;
+  }
+  void switch_to(GnssSource to, double t, const char* why) {
+    if (to == active_) return;
+    if (n_events_ < kMaxEvents) events_[n_events_++] = {t, active_, to, why};
+    active_ = to;
+    t_switch_ = t;
+    switched_ = true;
+  }
+
+  FailoverSettings s_;
+  std::array<Rx, 2> rx_{};
+  GnssSource active_ = GnssSource::Top;
+  double t_switch_ = 0.0, t0_ = 0.0;
+  bool switched_ = false, started_ = false;
+  std::array<FailoverEvent, kMaxEvents> events_{};
+  std::size_t n_events_ = 0;
+};
+
+}  // namespace ars::estimation

@@ -1,0 +1,315 @@
+#pragma once
+/// @file sim_estimator.hpp
+/// The ESKF in the simulator's loop: the sensor models of ars/sim/sensors.hpp run as simulator
+/// tasks (three IMUs, Top and Side GNSS, wheel speeds), the IMUs are fused and propagate the
+/// filter, GNSS fixes go through the failover state machine, wheel odometry through the
+/// single-track model; `filter` then replaces the ground truth in the driver's observation by
+/// the (output-smoothed) estimate and scores it against the truth. This header links the
+/// estimation module to ars/sim and is meant for the scenario tool and closed-loop tests.
+#include <Eigen/Core>
+#include <array>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <string>
+
+#include "ars/core/error.hpp"
+#include "ars/estimation/eskf.hpp"
+#include "ars/estimation/failover.hpp"
+#include "ars/estimation/imu_fusion.hpp"
+#include "ars/estimation/metrics.hpp"
+#include "ars/estimation/output_smoother.hpp"
+#include "ars/estimation/wheel_odometry.hpp"
+#include "ars/sim/sensors.hpp"
+#include "ars/sim/simulator.hpp"
+#include "ars/track/track.hpp"
+
+namespace ars::estimation {
+
+struct SimEstimatorConfig {
+  bool wheel_odometry = true;       ///< fuse single-track wheel odometry (ARS2) or not (ARS1)
+  bool imq = true;                  ///< false: w == 1 on every update (plain Kalman)
+  /// How GNSS position residuals are weighed: the paper's Euclidean norm with its speed-based
+  /// threshold, or the Mahalanobis norm with c = imq_sigma std devs.
+  ImqNorm gnss_position_norm = ImqNorm::Mahalanobis;
+  double imq_sigma = 3.0;           ///< [std devs] threshold for Mahalanobis weighting
+  double outlier_prob = 0.0;        ///< multipath jumps on both receivers [-]
+  double denial_s = -1.0;           ///< GNSS denial (both receivers) starts at this arc length [m]; < 0: none
+  double denial_after = 5.0;        ///< ... at the first pass after this time [s]
+  double denial_duration = 6.0;     ///< [s]
+  double top_outage_start = -1.0;   ///< Top receiver silent from this time [s]; < 0: never
+  double top_outage_duration = 4.0; ///< [s]
+  double warmup = 3.0;              ///< metrics start after this [s]
+  bool smooth_output = true;        ///< rate-limit corrections in the controller's view
+  EskfSettings<double> eskf{};
+  FailoverSettings failover{};
+  OutputSmootherSettings smoother{};
+  sim::WheelSpeedSpec wheels{};
+};
+
+/// What a run scored (after the warm-up).
+struct SimEstimatorMetrics {
+  ErrorStats pos;              ///< horizontal position error of the controller's view [m]
+  ErrorStats yaw;              ///< [rad]
+  double max_step_10ms = 0.0;  ///< largest change of the position error between control ticks [m]
+  double failover_step = 0.0;  ///< the same within 3 s after a receiver switch [m]
+  NeesStats nees{chi2_band_95(3)};  ///< filter position NEES (3 dof)
+  JerkMeter jerk{0.01};        ///< of the controller's view
+  JerkMeter raw_jerk{0.01};    ///< of the filter's own estimate (no output smoothing)
+  JerkMeter truth_jerk{0.01};  ///< of the ground truth, for reference
+  long long uninitialised_ticks = 0;
+};
+
+class SimEstimator {
+ public:
+  static constexpr int kImus = 3;
+
+  /// Adds the sensor tasks to `sim` (which must outlive this object, as must `track`).
+  SimEstimator(sim::Simulator& sim, const track::Track& track, const model::DynamicSingleTrack& model,
+               const SimEstimatorConfig& cfg, std::uint64_t seed)
+      : cfg_(cfg), sim_(sim), track_(track), params_(model.params()), rear_tyre_(model.rear_tyre()),
+        eskf_(tuned(cfg)), fusion_(mounts()), failover_(cfg.failover), smoother_(cfg.smoother),
+        top_(sim::gnss_top(), sim::detail::sensor_seed(seed, 11)),
+        side_(sim::gnss_side(), sim::detail::sensor_seed(seed, 12)),
+        wheels_(cfg.wheels, model.params(), sim::detail::sensor_seed(seed, 21)),
+        imus_{sim::ImuModel(sim::novatel_imu("novatel_top", Eigen::Vector3d(-0.2, 0.0, 0.3)), sim::detail::sensor_seed(seed, 31)),
+              sim::ImuModel(sim::novatel_imu("novatel_side", Eigen::Vector3d(0.3, 0.2, 0.1)), sim::detail::sensor_seed(seed, 32)),
+              sim::ImuModel(sim::vectornav_imu(Eigen::Vector3d(0.1, -0.1, 0.05)), sim::detail::sensor_seed(seed, 33))} {
+    if (!(cfg.denial_duration >= 0) || !(cfg.top_outage_duration >= 0) || cfg.outlier_prob < 0 || cfg.outlier_prob > 1 ||
+        !(cfg.imq_sigma > 0))
+      throw InputError("SimEstimatorConfig: durations >= 0, outlier_prob in [0, 1], imq_sigma > 0");
+    for (auto* rx : {&top_, &side_}) {
+      rx->spec().outlier_prob = cfg.outlier_prob;
+      rx->spec().outages.reserve(4);
+    }
+    if (cfg.top_outage_start >= 0)
+      top_.spec().outages.emplace_back(cfg.top_outage_start, cfg.top_outage_start + cfg.top_outage_duration);
+    for (int i = 0; i < kImus; ++i)
+      sim.add_task(imus_[static_cast<std::size_t>(i)].spec().rate_hz, [this, i](const sim::Simulator& s) { on_imu(i, s); });
+    sim.add_task(top_.spec().rate_hz, [this](const sim::Simulator& s) { on_gnss_epoch(s); });
+    sim.add_task(cfg.wheels.rate_hz, [this](const sim::Simulator& s) { on_wheels(s); });
+  }
+  SimEstimator(const SimEstimator&) = delete;
+  SimEstimator& operator=(const SimEstimator&) = delete;
+
+  /// Replaces the truth in the driver's observation by the estimate and scores the estimate.
+  void filter(sim::EgoObservation& o) {
+    using model::DynState;
+    if (!eskf_.initialised()) {
+      ++m_.uninitialised_ticks;  // on the grid before the first fix: the known start pose
+      return;
+    }
+    if (last_filter_t_ >= 0 && cfg_.smooth_output) smoother_.step(o.t - last_filter_t_);
+    last_filter_t_ = o.t;
+    const NominalState<double>& x = eskf_.state();
+    const double yaw = eskf_.yaw();
+    const Eigen::Vector2d p_out = x.p.head<2>() + smoother_.position_offset();
+    const double yaw_out = wrap_angle(yaw + smoother_.yaw_offset());
+    const double c = std::cos(yaw), s = std::sin(yaw);
+    const double vx = c * x.v.x() + s * x.v.y(), vy = -s * x.v.x() + c * x.v.y();
+    const Eigen::Vector3d e = eskf_.euler();
+    const Eigen::Vector3d& w = eskf_.omega_body();
+    const double yaw_rate = (std::sin(e.x()) * w.y() + std::cos(e.x()) * w.z()) / std::cos(e.y());
+
+    // Score against the truth still in the observation.
+    const Eigen::Vector2d p_true(o.x[DynState::X], o.x[DynState::Y]);
+    if (o.t >= cfg_.warmup) {
+      const Eigen::Vector2d err = p_out - p_true;
+      m_.pos.add(err.norm());
+      m_.yaw.add(wrap_angle(yaw_out - o.x[DynState::psi]));
+      if (have_prev_err_) {
+        const double step = (err - prev_err_).norm();
+        m_.max_step_10ms = std::max(m_.max_step_10ms, step);
+        if (failover_.num_events() > 0 && o.t - failover_.event(failover_.num_events() - 1).t <= 3.0)
+          m_.failover_step = std::max(m_.failover_step, step);
+      }
+      prev_err_ = err;
+      have_prev_err_ = true;
+      const Eigen::Vector3d e3 = x.p - Eigen::Vector3d(p_true.x(), p_true.y(), 0.0);
+      m_.nees.add(nees<3>(e3, eskf_.covariance().block<3, 3>(0, 0)));
+      m_.jerk.add(p_out, yaw_out);
+      m_.raw_jerk.add(x.p.head<2>(), yaw);
+      m_.truth_jerk.add(p_true, o.x[DynState::psi]);
+    }
+
+    o.x[DynState::X] = p_out.x();
+    o.x[DynState::Y] = p_out.y();
+    o.x[DynState::psi] = yaw_out;
+    o.x[DynState::vx] = vx;
+    o.x[DynState::vy] = vy;
+    o.x[DynState::r] = yaw_rate;
+    if (have_wheels_) {
+      const double R = params_.wheel_radius;
+      o.x[DynState::omega_f] = 0.5 * (wheel_.speed[0] + wheel_.speed[1]) / R;
+      o.x[DynState::omega_r] = 0.5 * (wheel_.speed[2] + wheel_.speed[3]) / R;
+      o.x[DynState::delta] = wheel_.steer;
+    }
+    o.frenet = track_.project(p_out, yaw_out, s_hint_ >= 0 ? std::optional<double>(s_hint_) : std::nullopt);
+    s_hint_ = o.frenet.s;
+  }
+
+  [[nodiscard]] const SimEstimatorMetrics& metrics() const { return m_; }
+  [[nodiscard]] const Eskf<double>& eskf() const { return eskf_; }
+  [[nodiscard]] const GnssFailover& failover() const { return failover_; }
+  [[nodiscard]] const SimEstimatorConfig& config() const { return cfg_; }
+  [[nodiscard]] double denial_start() const { return denial_t0_; }
+  [[nodiscard]] long long gnss_outliers_sent() const { return outliers_sent_; }
+
+  /// Rejected samples per reason, over every channel and the IMU fusion.
+  [[nodiscard]] std::map<std::string, long long> rejected_counts() const {
+    std::map<std::string, long long> out;
+    for (int r = 0; r < static_cast<int>(Reject::Count); ++r) {
+      long long n = fusion_.rejected(static_cast<Reject>(r));
+      for (int ch = 0; ch < static_cast<int>(Channel::Count); ++ch)
+        n += eskf_.rejected(static_cast<Channel>(ch), static_cast<Reject>(r));
+      out[to_string(static_cast<Reject>(r))] = n;
+    }
+    return out;
+  }
+
+ private:
+  static EskfSettings<double> tuned(const SimEstimatorConfig& cfg) {
+    EskfSettings<double> s = cfg.eskf;
+    if (!cfg.imq) {
+      for (auto* m : {&s.imq_position, &s.imq_velocity, &s.imq_heading, &s.imq_wheel}) m->norm = ImqNorm::Off;
+    } else if (cfg.gnss_position_norm == ImqNorm::Mahalanobis) {
+      s.imq_position = {ImqNorm::Mahalanobis, cfg.imq_sigma, false};
+    } else {
+      s.imq_position = {cfg.gnss_position_norm, s.imq_position.c, true};
+    }
+    return s;
+  }
+
+  static std::array<ImuMount<double>, kImus> mounts() {
+    // The filter knows each unit's mount (calibrated); weights are inverse accelerometer variances.
+    const sim::ImuSpec a = sim::novatel_imu("novatel_top", Eigen::Vector3d(-0.2, 0.0, 0.3));
+    const sim::ImuSpec b = sim::novatel_imu("novatel_side", Eigen::Vector3d(0.3, 0.2, 0.1));
+    const sim::ImuSpec v = sim::vectornav_imu(Eigen::Vector3d(0.1, -0.1, 0.05));
+    std::array<ImuMount<double>, kImus> m;
+    std::size_t i = 0;
+    for (const auto* s : {&a, &b, &v}) m[i++] = {s->R_body_imu, s->lever_arm, 1.0 / (s->accel_noise * s->accel_noise * s->rate_hz)};
+    return m;
+  }
+
+  const sim::TruthKinematics& truth(const sim::Simulator& s) {
+    if (truth_t_ != s.time()) {
+      truth_ = sim::truth_kinematics(s);
+      truth_t_ = s.time();
+    }
+    return truth_;
+  }
+
+  void on_imu(int i, const sim::Simulator& s) {
+    const sim::ImuReading r = imus_[static_cast<std::size_t>(i)].sample(truth(s));
+    const auto fused = fusion_.add(i, r.t, r.gyro, r.accel);
+    if (fused && eskf_.initialised() && fused->t > eskf_.time()) (void)eskf_.propagate(*fused);
+    drain(s.time());
+  }
+
+  void on_gnss_epoch(const sim::Simulator& s) {
+    const sim::TruthKinematics& k = truth(s);
+    if (cfg_.denial_s >= 0 && denial_t0_ < 0 && k.t >= cfg_.denial_after) {
+      const double ds = track_.wrap_s(s.frenet().s - cfg_.denial_s);
+      if (ds < 30.0) {  // the first epoch past the trigger point (one epoch covers < 5 m at 90 m/s)
+        denial_t0_ = k.t;
+        for (auto* rx : {&top_, &side_}) rx->spec().outages.emplace_back(k.t, k.t + cfg_.denial_duration);
+      }
+    }
+    top_.sample(k);
+    side_.sample(k);
+  }
+
+  void on_wheels(const sim::Simulator& s) {
+    wheel_ = wheels_.sample(s);
+    have_wheels_ = true;
+    if (!cfg_.wheel_odometry || !eskf_.initialised() || wheel_.t > eskf_.time()) return;
+    WheelOdometrySettings<double> ws;
+    ws.lf = params_.lf;
+    ws.lr = params_.lr;
+    ws.mass = params_.mass;
+    // Rear cornering stiffness at the present rear load (static plus downforce), by a secant.
+    const double v = eskf_.state().v.norm();
+    const double Fz_r = params_.static_load_rear() + 0.5 * params_.rho_air * v * v * params_.cl_a_rear;
+    constexpr double a_small = 0.01;  // [rad], inside the linear range
+    ws.rear_cornering_stiffness = std::max(1e3, rear_tyre_.forces(0.0, a_small, Fz_r).Fy / a_small);
+    const auto m = wheel_odometry<double>(ws, wheel_.t, wheel_.speed, wheel_.steer, eskf_.omega_body().z(),
+                                          eskf_.specific_force_body().y());
+    absorb(eskf_.update_planar_velocity(m));
+  }
+
+  void absorb(const UpdateResult<double>& u) {
+    if (!u.fused()) return;
+    const auto& dx = eskf_.last_correction();
+    smoother_.absorb(dx.segment<2>(Eskf<double>::kP), dx(Eskf<double>::kTh + 2));
+  }
+
+  void drain(double t_now) {
+    sim::GnssFix f;
+    for (int rxi = 0; rxi < 2; ++rxi) {
+      sim::GnssReceiver& rx = rxi == 0 ? top_ : side_;
+      const GnssSource src = rxi == 0 ? GnssSource::Top : GnssSource::Side;
+      while (rx.poll(t_now, f)) {
+        const bool valid = f.solution != sim::GnssSolution::None && f.p_map.allFinite() && f.v_map.allFinite();
+        failover_.report(src, f.t, valid);
+        outliers_sent_ += f.outlier ? 1 : 0;
+        if (!eskf_.initialised()) {
+          if (src == GnssSource::Top && valid) init_from(f, rx.spec().lever_arm);
+          continue;
+        }
+        const double k = failover_.std_scale(src, f.t);
+        if (k <= 0.0) continue;
+        const Eigen::Vector3d l = rx.spec().lever_arm;
+        absorb(eskf_.update_position({f.t, f.p_map, l, k * f.p_std}));
+        absorb(eskf_.update_velocity({f.t, f.v_map, l, k * f.v_std}));
+        absorb(eskf_.update_heading({f.t, f.heading, k * f.heading_std}));
+      }
+    }
+    failover_.tick(t_now);
+    if (failover_.num_events() != seen_events_) {
+      seen_events_ = failover_.num_events();
+      if (eskf_.initialised()) eskf_.reset_gnss_error();
+    }
+  }
+
+  void init_from(const sim::GnssFix& f, const Eigen::Vector3d& lever) {
+    NominalState<double> x0;
+    x0.q = Eigen::Quaterniond(Eigen::AngleAxisd(f.heading, Eigen::Vector3d::UnitZ()));
+    x0.p = f.p_map - x0.q.toRotationMatrix() * lever;
+    x0.v = f.v_map;
+    Eskf<double>::Cov P0 = Eskf<double>::Cov::Zero();
+    Eigen::Matrix<double, Eskf<double>::kN, 1> d;
+    d << f.p_std.array().square().matrix() * 4.0, Eigen::Vector3d::Constant(0.1 * 0.1),
+        Eigen::Vector3d(0.03 * 0.03, 0.03 * 0.03, 4.0 * f.heading_std * f.heading_std),
+        Eigen::Vector3d::Constant(0.05 * 0.05), Eigen::Vector3d::Constant(1e-3 * 1e-3),
+        eskf_.settings().gnss_bias_sigma.array().square().matrix();
+    P0.diagonal() = d;
+    eskf_.init(f.t, x0, P0);
+  }
+
+  SimEstimatorConfig cfg_;
+  sim::Simulator& sim_;
+  const track::Track& track_;
+  model::VehicleParams params_;
+  model::AxleTyre rear_tyre_;
+  Eskf<double> eskf_;
+  ImuFusion<double, kImus> fusion_;
+  GnssFailover failover_;
+  OutputSmoother smoother_;
+  sim::GnssReceiver top_, side_;
+  sim::WheelSpeedSensor wheels_;
+  std::array<sim::ImuModel, kImus> imus_;
+  sim::TruthKinematics truth_{};
+  double truth_t_ = -1.0;
+  sim::WheelSpeedReading wheel_{};
+  bool have_wheels_ = false;
+  double last_filter_t_ = -1.0;
+  double s_hint_ = -1.0;
+  double denial_t0_ = -1.0;
+  long long outliers_sent_ = 0;
+  std::size_t seen_events_ = 0;
+  Eigen::Vector2d prev_err_ = Eigen::Vector2d::Zero();
+  bool have_prev_err_ = false;
+  SimEstimatorMetrics m_{};
+};
+
+}  // namespace ars::estimation

@@ -1,0 +1,138 @@
+// The estimator in the loop (issue 4, checks): the PP race driver drives LVMS at up to 260 km/h
+// on the ESKF's estimate, with RTK GNSS, denial, multipath outliers and a receiver failover.
+// Each run is 22-30 simulated seconds; every figure is scored against the simulator's truth.
+#include <catch2/catch.hpp>
+
+#include <iostream>
+#include <memory>
+
+#include "ars/estimation/sim_estimator.hpp"
+#include "ars/sim/race_driver.hpp"
+#include "ars/track/embedded.hpp"
+
+using namespace ars;
+using estimation::SimEstimator;
+using estimation::SimEstimatorConfig;
+using estimation::SimEstimatorMetrics;
+
+namespace {
+
+struct Outcome {
+  SimEstimatorMetrics m;
+  sim::RunStatus status;
+  std::size_t failover_events;
+  long long outliers;
+  double top_speed_kph;
+};
+
+/// As the scenario tool's estimation runs: rolling start on the line at up to 240 km/h.
+Outcome run(const SimEstimatorConfig& cfg, double t_max, std::uint64_t seed = 7) {
+  const track::Track tr = track::lvms();
+  const model::DynamicSingleTrack model;
+  sim::SimSettings ss;
+  ss.t_max = t_max;
+  ss.laps = 0;
+  ss.seed = seed;
+  sim::Simulator simulator(tr, model, ss);
+  planning::SpeedProfileSettings ps;
+  ps.mu = 0.6;
+  ps.v_max = 260.0 / 3.6;
+  const auto profile = sim::centreline_speed_profile(tr, model.params(), ps);
+  const double s0 = tr.length() - 1.0;
+  const double v0 = std::min(240.0 / 3.6, profile.speed_at(0.0, tr.length()));
+  simulator.set_ego(model.rolling_state(tr.position(s0).x(), tr.position(s0).y(), tr.heading(s0), v0), 1);
+  sim::RaceDriverSettings ds;
+  ds.longitudinal.v_max = ps.v_max;
+  sim::RaceDriver<track::Track> driver(tr, profile, model.params(), ds);
+  SimEstimator est(simulator, tr, model, cfg, seed);
+  sim::EgoObservation seen;
+  double vmax = 0;
+  const auto status = simulator.run([&](const sim::EgoObservation& o) {
+    vmax = std::max(vmax, std::hypot(o.x[model::DynState::vx], o.x[model::DynState::vy]));
+    seen = o;
+    est.filter(seen);
+    return driver(seen);
+  });
+  return {est.metrics(), status, est.failover().num_events(), est.gnss_outliers_sent(), 3.6 * vmax};
+}
+
+void report(const char* name, const Outcome& o) {
+  std::cout << name << ": rmse " << o.m.pos.rmse() << " m, max " << o.m.pos.max << " m, step10ms "
+            << o.m.max_step_10ms << " m, nees in band " << o.m.nees.fraction_inside() << " (mean "
+            << o.m.nees.mean() << "), heading jerk " << o.m.jerk.heading_jerk() * 180 / kPi
+            << " deg/s^3, position jerk " << o.m.jerk.position_jerk() << " m/s^3 (raw filter "
+            << o.m.raw_jerk.heading_jerk() * 180 / kPi << " deg/s^3, " << o.m.raw_jerk.position_jerk()
+            << " m/s^3), top "
+            << o.top_speed_kph << " km/h\n";
+}
+
+}  // namespace
+
+TEST_CASE("Closed loop on LVMS: RTK accuracy, consistency, outliers, denial, failover, jerk", "[closed_loop]") {
+  SimEstimatorConfig clean;
+  const Outcome c = run(clean, 30.0);
+  report("clean", c);
+  REQUIRE(c.status == sim::RunStatus::TimeLimit);  // drove the whole 30 s on the estimate
+  CHECK(c.top_speed_kph >= 250.0);
+  // Issue target: position RMSE <= 5 cm with RTK (1 cm fixed-solution receivers).
+  CHECK(c.m.pos.rmse() <= 0.05);
+  // NEES of the 3D position: a consistent filter puts 95% of samples in the two-sided 95%
+  // chi^2(3) band [0.216, 9.35]; one run's samples are time-correlated, so allow 5 points.
+  CHECK(c.m.nees.fraction_inside() >= 0.90);
+  CHECK(c.m.nees.mean() <= 9.35);
+
+  SECTION("5% multipath outliers of 2-20 m") {
+    SimEstimatorConfig o = clean;
+    o.outlier_prob = 0.05;
+    const Outcome imq = run(o, 30.0);
+    o.imq = false;
+    const Outcome plain = run(o, 30.0);
+    report("outliers imq", imq);
+    report("outliers w==1", plain);
+    CHECK(imq.outliers > 30);  // ~5% of 600 fixes per receiver actually sent
+    // Issue target: RMSE rises by no more than 20% over the clean run...
+    CHECK(imq.m.pos.rmse() <= 1.2 * c.m.pos.rmse());
+    // ...while the same filter with w == 1 degrades far more (here: at least 5x).
+    CHECK(plain.m.pos.rmse() >= 5.0 * c.m.pos.rmse());
+  }
+  SECTION("6 s total GNSS denial on the back straight and in turn 1") {
+    for (const double s_start : {1030.0, 450.0}) {
+      SimEstimatorConfig d = clean;
+      d.denial_s = s_start;
+      const Outcome r = run(d, s_start > 1000 ? 30.0 : 22.0);
+      report(s_start > 1000 ? "denial straight" : "denial turn", r);
+      REQUIRE(r.status == sim::RunStatus::TimeLimit);
+      // Issue targets: max deviation <= 0.3 m (the paper saw ~0.5 m) and a smooth return, no
+      // step of the position error over 5 cm between 10 ms control ticks.
+      CHECK(r.m.pos.max <= 0.3);
+      CHECK(r.m.max_step_10ms <= 0.05);
+    }
+  }
+  SECTION("Top silent for 5 s: Side after 0.5 s, Top back, no step over 0.1 m") {
+    SimEstimatorConfig f = clean;
+    f.top_outage_start = 10.0;
+    f.top_outage_duration = 5.0;
+    const Outcome r = run(f, 25.0);
+    report("failover", r);
+    CHECK(r.failover_events == 2);
+    CHECK(r.m.failover_step <= 0.1);
+    CHECK(r.m.pos.rmse() <= 0.05);
+  }
+  SECTION("Heading and position jerk, GNSS-INS alone and with wheel odometry") {
+    SimEstimatorConfig w = clean;
+    w.wheel_odometry = false;
+    const Outcome ins = run(w, 30.0);
+    report("gnss-ins (no wheel odometry)", ins);
+    std::cout << "paper: 407.6 -> 305.56 deg/s^3, 1387.17 -> 774.16 m/s^3 (ARS1 -> ARS2)\n"
+              << "here: " << ins.m.jerk.heading_jerk() * 180 / kPi << " -> " << c.m.jerk.heading_jerk() * 180 / kPi
+              << " deg/s^3, " << ins.m.jerk.position_jerk() << " -> " << c.m.jerk.position_jerk()
+              << " m/s^3 (controller's view); raw filter " << ins.m.raw_jerk.heading_jerk() * 180 / kPi << " -> "
+              << c.m.raw_jerk.heading_jerk() * 180 / kPi << " deg/s^3, " << ins.m.raw_jerk.position_jerk() << " -> "
+              << c.m.raw_jerk.position_jerk() << " m/s^3; truth " << c.m.truth_jerk.heading_jerk() * 180 / kPi << " deg/s^3, "
+              << c.m.truth_jerk.position_jerk() << " m/s^3\n";
+    // The estimate can be no smoother than the motion it tracks, and must stay the same order.
+    CHECK(ins.m.jerk.position_jerk() >= 0.9 * c.m.truth_jerk.position_jerk());
+    CHECK(c.m.jerk.position_jerk() <= 3.0 * c.m.truth_jerk.position_jerk());
+    CHECK(ins.m.pos.rmse() <= 0.05);
+  }
+}
