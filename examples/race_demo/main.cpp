@@ -12,7 +12,7 @@ int main(int argc, char** argv) {
   try {
     ars::sim::Scenario sc = find_scenario("demo_lvms");
     sc.controller = "lmpc";  // default controller
-    sc.estimator = false;  // default estimator
+    sc.estimator = true;  // default estimator
     std::string out = "out";
     bool json = false;
     Args args(argc, argv);

@@ -238,7 +238,7 @@ class SimEstimator {
   }
 
   void absorb(const UpdateResult<double>& u) {
-    if (!u.fused()) return;
+    if (!u.fused() || !cfg_.smooth_output) return;
     const auto& dx = eskf_.last_correction();
     smoother_.absorb(dx.segment<2>(Eskf<double>::kP), dx(Eskf<double>::kTh + 2));
   }
