@@ -31,7 +31,7 @@ void BM_LmpcStepWarm(benchmark::State& state) {
   int i = 0, optimal = 0, iters = 0;
   for (auto _ : state) {
     o.s = 600.0 + 0.7 * (i % 400);
-    o.e_y = 0.2 * std::sin(0.05 * i);
+    o.e_y = 0.01 * static_cast<double>(state.range(1)) * std::sin(0.05 * i);
     o.r = 70.0 * tr.curvature(o.s);
     const auto& r = mpc.step(tr, o, [](double) { return 70.0; });
     benchmark::DoNotOptimize(r.delta);
@@ -42,7 +42,9 @@ void BM_LmpcStepWarm(benchmark::State& state) {
   state.counters["optimal_share"] = benchmark::Counter(optimal, benchmark::Counter::kAvgIterations);
   state.counters["qp_iterations"] = benchmark::Counter(iters, benchmark::Counter::kAvgIterations);
 }
-BENCHMARK(BM_LmpcStepWarm)->Arg(20)->Arg(40)->Unit(benchmark::kMicrosecond);
+// Args: N, e_y amplitude [cm]. 20 cm stays unconstrained; 300 cm drives the steering onto its
+// rate bounds, so the warm-started active set matters.
+BENCHMARK(BM_LmpcStepWarm)->Args({20, 20})->Args({40, 20})->Args({40, 300})->Unit(benchmark::kMicrosecond);
 
 void BM_PurePursuitStep(benchmark::State& state) {
   const control::PurePursuit pp{};
