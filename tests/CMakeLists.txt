@@ -48,6 +48,27 @@ if(TARGET ars-sim)
   foreach(sc ${_race_scenarios} ${_control_scenarios} ${_estimation_scenarios} ${_perception_scenarios})
     add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
   endforeach()
+  # Control (issue 6): the closed-loop figures on the JSON, one ordered regex per scenario (a
+  # pass regex replaces the exit-code check, so it starts with the completed status). _f1 is a
+  # number with |x| < 1, _f04 |x| < 0.4, _f05 |x| < 0.5; tiny values may print as 1e-05.
+  set(_e "|-?[0-9.]+e-[0-9]+")
+  set(_f1 "(-?0\\.[0-9]+${_e})")
+  set(_f04 "(-?0\\.[0-3][0-9]*${_e})")
+  set(_f05 "(-?0\\.[0-4][0-9]*${_e})")
+  set(_ok "\"status\":\"completed\"")
+  set_tests_properties(scenario:pp_ims_205 PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"cte_min_m\":${_f1},\"cte_max_m\":${_f1},")
+  set_tests_properties(scenario:lmpc_lvms_260 PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"cte_min_m\":${_f04},\"cte_max_m\":${_f04},\"heading_err_max_deg\":${_f1},")
+  set_tests_properties(scenario:lmpc_road PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"top_speed_kph\":(19[0-9]|2[0-9][0-9])[.,].*\"cte_min_m\":${_f05},\"cte_max_m\":${_f05},")
+  set_tests_properties(scenario:abs_straight PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"stop_distance_ratio_bias_limited\":(1\\.0[0-4][0-9]*|0\\.9[89][0-9]*),\"max_slip_ratio\":(0\\.[0-2][0-9]*${_e}),\"slip_rms_err\":(0\\.0[0-2][0-9]*|0\\.03,${_e})")
+  set_tests_properties(scenario:mpc_failover PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"controller_switches\":[1-9][0-9]*,\"max_cte_step_m\":(0\\.[0-2][0-9]*${_e}),")
+  set_tests_properties(scenario:lvrc_spin_ars2 PROPERTIES PASS_REGULAR_EXPRESSION "${_ok}.*\"spun\":true")
+  set_tests_properties(scenario:lvrc_spin_ars PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"spun\":false,\"left_track\":false")
   add_test(NAME scenario:list COMMAND ars-sim list)
   set_tests_properties(scenario:list PROPERTIES PASS_REGULAR_EXPRESSION "demo_lvms")
   add_test(NAME scenario:bad_name COMMAND ars-sim run no_such_scenario)
