@@ -10,6 +10,7 @@
 #include "ars/core/rng.hpp"
 #include "ars/perception/pipeline.hpp"
 #include "ars/perception/tracker.hpp"
+#include "ars/sim/race_driver.hpp"
 #include "ars/sim/radar.hpp"
 #include "ars/track/embedded.hpp"
 

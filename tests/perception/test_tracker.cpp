@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "ars/core/rng.hpp"
+#include "ars/core/scalar.hpp"
 #include "ars/estimation/ukf.hpp"
 #include "ars/perception/tracker.hpp"
 
@@ -32,7 +33,8 @@ TEST_CASE("Singer model mean propagation equals the integrated ODE", "[perceptio
   CHECK((m.predict(x0, T) - x).norm() < 1e-9);
   const estimation::SingerAcceleration slow(5.0, 1e7);
   const estimation::ConstantAcceleration ca(5.0);
-  CHECK((slow.predict(x0, T) - ca.predict(x0, T)).norm() < 1e-6);
+  // tau = 1e7 s: the decay terms differ from CA's at O(T / tau) ~ 1e-7 relative.
+  CHECK((slow.predict(x0, T) - ca.predict(x0, T)).norm() < 1e-5);
   CHECK((m.Q(T) - ca.Q(T)).norm() == 0.0);
   CHECK_THROWS_AS(estimation::SingerAcceleration(1.0, 0.0), InputError);
 }
@@ -87,10 +89,10 @@ TEST_CASE("a constant-velocity car is confirmed, tracked and keeps its id", "[pe
         // confirm_hits = 4 updates.
         CHECK(k >= 3);
         if (k > 30) {
-          // After 1.5 s: position noise 0.1 m per frame filtered -> a few cm; 0.3 m and
-          // 0.3 m/s bounds are > 3 sigma of the filtered estimate.
+          // After 1.5 s: the position within 0.3 m (cluster noise 0.1 m per frame, filtered),
+          // the velocity within the issue's 0.5 m/s (the filter is tuned loose, for maneuvers).
           CHECK((tr.position() - p).norm() < 0.3);
-          CHECK((tr.velocity() - v).norm() < 0.3);
+          CHECK((tr.velocity() - v).norm() < 0.5);
           CHECK(!tr.stopping);
         }
       }
@@ -136,7 +138,7 @@ TEST_CASE("a track survives a 2 s gap out of view and re-associates", "[percepti
   Rng rng(11);
   const Eigen::Vector2d v(18.0, 2.0);
   perception::EgoKinematics ego;
-  const auto truth = [&](double t) { return Eigen::Vector2d(30.0, -10.0) + t * v; };
+  const auto truth = [&](double t) -> Eigen::Vector2d { return Eigen::Vector2d(30.0, -10.0) + t * v; };
   int id = -1;
   for (int k = 0; k <= 120; ++k) {
     const double t = 0.05 * k;

@@ -381,10 +381,15 @@ struct SingerAcceleration {
   }
 
   [[nodiscard]] State predict(const State& x, double dt) const {
-    const double e = std::exp(-dt / tau);
-    const double g = tau * (1.0 - e);
+    const double r = dt / tau;
+    const double e = std::exp(-r);
+    const double g = -tau * std::expm1(-r);  // tau (1 - e) without cancellation
+    // dt - g = tau (r + expm1(-r)) cancels for small r: its Taylor series there (next term
+    // r^7 / 5040, relative 4e-14 at r = 1e-2).
+    const double h = r < 1e-2 ? r * r * (0.5 - r * (1.0 / 6 - r * (1.0 / 24 - r * (1.0 / 120 - r / 720))))
+                              : r + std::expm1(-r);
     State y = x;
-    y.head<2>() += dt * x.segment<2>(2) + tau * (dt - g) * x.segment<2>(4);
+    y.head<2>() += dt * x.segment<2>(2) + tau * tau * h * x.segment<2>(4);
     y.segment<2>(2) += g * x.segment<2>(4);
     y.segment<2>(4) *= e;
     return y;
