@@ -224,9 +224,12 @@ RunResult run_lvrc(const sim::Scenario& sc) {
   sim::RaceDriverSettings ds = driver_settings(*ctx);
   ds.lmpc = true;
   ds.abs = true;
-  if (!ars) {
-    ds.gear_protection = false;
-    ds.lmpc_settings.tyre_linearisation = false;
+  // Each protection can be toggled alone (params abs_tuned, gear_protection, grip_aware_lmpc;
+  // default: the mode's) to see which one the outcome hangs on.
+  const bool abs_tuned = param(sc, "abs_tuned", ars ? 1.0 : 0.0) != 0.0;
+  ds.gear_protection = param(sc, "gear_protection", ars ? 1.0 : 0.0) != 0.0;
+  ds.lmpc_settings.tyre_linearisation = param(sc, "grip_aware_lmpc", ars ? 1.0 : 0.0) != 0.0;
+  if (!abs_tuned) {
     ds.abs_settings.lambda_target = 0.03;
     ds.abs_settings.feed_forward = false;
     ds.abs_settings.kp_per_speed = 2.0e4;
