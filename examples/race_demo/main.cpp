@@ -1,5 +1,7 @@
-// ars-race-demo: the closed-loop race demo. By default two laps of LVMS with a pure-pursuit and
-// PID driver on the centreline, a summary table, and plots in out/.
+// ars-race-demo: the closed-loop race demo. By default two laps of LVMS: the banking-aware lateral
+// LMPC under the control manager (pure pursuit as its backup) and the throttle/brake PID on the
+// centreline, driving on the ESKF's estimate from the simulated GNSS, IMUs and wheel speeds; a
+// summary table, and plots in out/.
 //   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N]
 //                 [--controller pp|lmpc] [--estimator on|off] [--out DIR] [--json]
 #include <iostream>
