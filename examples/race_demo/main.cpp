@@ -5,6 +5,7 @@
 //   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N]
 //                 [--controller pp|lmpc] [--estimator on|off] [--out DIR] [--json]
 #include <iostream>
+#include <optional>
 
 #include "cli.hpp"
 #include "scenario_runner.hpp"
@@ -58,7 +59,15 @@ int main(int argc, char** argv) {
     sc.t_max = std::max(sc.t_max, 120.0 * sc.laps);
     const RunResult r = run_scenario(sc);
     print_summary(r.summary, json);
-    const auto files = write_outputs(r, out);
+    // The cross-track-error plot compares LMPC with pure pursuit on the same laps (the paper's
+    // "Cross-Track Errors" figure): a second, pure-pursuit run for it.
+    std::optional<RunResult> pp;
+    if (sc.controller != "pp") {
+      ars::sim::Scenario sp = sc;
+      sp.controller = "pp";
+      pp = run_scenario(sp);
+    }
+    const auto files = write_outputs(r, out, pp ? &*pp : nullptr);
     std::cerr << "plots and log written to " << std::filesystem::absolute(out).string() << "/:";
     for (const auto& f : files) std::cerr << " " << f.filename().string();
     std::cerr << "\n";

@@ -167,6 +167,7 @@ RunResult summarize(const RaceContext& ctx, sim::RunStatus status) {
   s.scenario = ctx.scenario.name;
   s.seed = ctx.scenario.seed;
   s.track = ctx.track.name();
+  s.controller = ctx.scenario.controller;
   s.status = sim::to_string(status);
   const auto& ev = simulator.events();
   s.lap_times_s = ev.lap_times;
@@ -227,7 +228,7 @@ void Summary::set_counts(const std::string& key, const std::map<std::string, lon
 std::string to_json(const Summary& s) {
   std::ostringstream o;
   o << "{\"scenario\":" << quoted(s.scenario) << ",\"seed\":" << s.seed << ",\"track\":" << quoted(s.track)
-    << ",\"status\":" << quoted(s.status) << ",\"lap_times_s\":[";
+    << ",\"controller\":" << quoted(s.controller) << ",\"status\":" << quoted(s.status) << ",\"lap_times_s\":[";
   for (std::size_t i = 0; i < s.lap_times_s.size(); ++i) o << (i ? "," : "") << num(s.lap_times_s[i]);
   o << "],\"top_speed_kph\":" << num(s.top_speed_kph) << ",\"cte_min_m\":" << num(s.cte_min_m)
     << ",\"cte_max_m\":" << num(s.cte_max_m) << ",\"heading_err_max_deg\":" << num(s.heading_err_max_deg)
@@ -247,6 +248,7 @@ std::string to_table(const Summary& s) {
     o << buf;
   };
   o << "scenario " << s.scenario << " on " << s.track << " (seed " << s.seed << "): " << s.status << "\n";
+  if (!s.controller.empty()) row("controller", s.controller);
   for (std::size_t i = 0; i < s.lap_times_s.size(); ++i)
     row(("lap " + std::to_string(i + 1) + " time [s]").c_str(), num(s.lap_times_s[i]));
   row("top speed [km/h]", num(s.top_speed_kph));
@@ -267,7 +269,8 @@ void print_summary(const Summary& s, bool json) {
   std::cout << (json ? to_json(s) + "\n" : to_table(s)) << std::flush;
 }
 
-std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::filesystem::path& dir) {
+std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::filesystem::path& dir,
+                                                 const RunResult* compare) {
   std::filesystem::create_directories(dir);
   std::vector<std::filesystem::path> files;
   const auto add = [&](const std::filesystem::path& f) { files.push_back(f); return f; };
@@ -305,8 +308,18 @@ std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::
     f.save_svg(add(dir / file));
   };
   scatter("Speed along the lap", "s [m]", "speed [km/h]", s, v, "speed", false, "speed_vs_s.svg");
-  scatter("Cross-track error vs speed", "speed [km/h]", "cross-track error [m]", v, d, "pure pursuit", false,
-          "cte_vs_speed.svg");
+  {
+    const auto label = [](const Summary& sm) {
+      return sm.controller == "lmpc" ? std::string("LMPC") : sm.controller == "pp" ? std::string("pure pursuit") : sm.controller;
+    };
+    plot::Figure f;
+    f.title = "Cross-track error vs speed";
+    f.xlabel = "speed [km/h]";
+    f.ylabel = "cross-track error [m]";
+    if (compare) f.scatter(compare->log.column("speed_kph"), compare->log.column("d"), label(compare->summary), "#d62728", 1.2);
+    f.scatter(v, d, label(r.summary), "", 1.2);
+    f.save_svg(add(dir / "cte_vs_speed.svg"));
+  }
   scatter("g-g diagram", "a_y [m/s^2]", "a_x [m/s^2]", ay, ax, "driven", true, "gg.svg");
   return files;
 }

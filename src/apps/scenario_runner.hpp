@@ -20,6 +20,7 @@ struct Summary {
   std::string scenario;
   std::uint64_t seed = 0;
   std::string track;
+  std::string controller;  ///< the race driver's lateral controller ("pp", "lmpc"), or the kind's own
   std::string status;
   std::vector<double> lap_times_s;
   double top_speed_kph = 0.0;
@@ -106,7 +107,10 @@ struct ScenarioModule {
 [[nodiscard]] std::string to_table(const Summary& s);
 /// Prints the summary to stdout: one JSON object, or the table.
 void print_summary(const Summary& s, bool json);
-/// Writes log.csv, summary.json and the SVG plots into dir; returns the written files.
-std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::filesystem::path& dir);
+/// Writes log.csv, summary.json and the SVG plots into dir; returns the written files. With
+/// `compare` (the same scenario under another controller), the cross-track-error plot shows both,
+/// as the paper's "Cross-Track Errors" figure does for PP and LMPC.
+std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::filesystem::path& dir,
+                                                 const RunResult* compare = nullptr);
 
 }  // namespace ars::apps
