@@ -59,14 +59,8 @@ namespace {
 
 sim::Scenario race(std::string name, std::string description, std::string track, std::string controller,
                    int laps, double vmax_kph) {
-  sim::Scenario s;
-  s.name = std::move(name);
-  s.description = std::move(description);
-  s.kind = "race";
+  sim::Scenario s = make_scenario(std::move(name), std::move(description), std::move(track), laps, vmax_kph);
   s.controller = std::move(controller);
-  s.track = std::move(track);
-  s.laps = laps;
-  s.vmax_kph = vmax_kph;
   return s;
 }
 

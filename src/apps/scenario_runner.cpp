@@ -18,9 +18,8 @@
 
 namespace ars::apps {
 
-namespace {
-
-sim::Scenario make(std::string name, std::string description, std::string track, int laps, double vmax_kph) {
+sim::Scenario make_scenario(std::string name, std::string description, std::string track, int laps,
+                           double vmax_kph) {
   sim::Scenario s;
   s.name = std::move(name);
   s.description = std::move(description);
@@ -29,8 +28,6 @@ sim::Scenario make(std::string name, std::string description, std::string track,
   s.vmax_kph = vmax_kph;
   return s;
 }
-
-}  // namespace
 
 model::VehicleParams load_vehicle(const std::string& preset_or_file) {
   if (preset_or_file == "av24") return model::av24();
@@ -73,11 +70,11 @@ RunResult run_race(const sim::Scenario& sc) {
 const std::vector<sim::Scenario>& builtin_scenarios() {
   static const std::vector<sim::Scenario> all = [] {
     std::vector<sim::Scenario> v;
-    v.push_back(make("demo_lvms", "The race demo: two laps of LVMS, pure pursuit and PID on the centreline", "lvms", 2, 250.0));
-    v.push_back(make("ims_time_trial", "Two laps of IMS at up to 205 km/h, as ARS1's time trials (paper)", "ims", 2, 205.0));
-    v.push_back(make("road_lap", "Two laps of the embedded road course at up to 195 km/h", "road", 2, 195.0));
+    v.push_back(make_scenario("demo_lvms", "The race demo: two laps of LVMS, pure pursuit and PID on the centreline", "lvms", 2, 250.0));
+    v.push_back(make_scenario("ims_time_trial", "Two laps of IMS at up to 205 km/h, as ARS1's time trials (paper)", "ims", 2, 205.0));
+    v.push_back(make_scenario("road_lap", "Two laps of the embedded road course at up to 195 km/h", "road", 2, 195.0));
     {
-      sim::Scenario s = make("lvms_follow", "LVMS with a slower opponent on a parallel line (contact and limits counted)", "lvms", 2, 230.0);
+      sim::Scenario s = make_scenario("lvms_follow", "LVMS with a slower opponent on a parallel line (contact and limits counted)", "lvms", 2, 230.0);
       sim::OpponentSpec o;
       o.s0 = 150.0;
       o.lateral_offset = 4.0;

@@ -94,6 +94,10 @@ struct ScenarioModule {
 /// Vehicle parameters by preset name ("av24") or YAML file (needs ars::io); throws InputError.
 [[nodiscard]] model::VehicleParams load_vehicle(const std::string& preset_or_file);
 
+/// A scenario of kind "race" with the common fields set (the rest at their defaults).
+[[nodiscard]] sim::Scenario make_scenario(std::string name, std::string description, std::string track, int laps,
+                                          double vmax_kph);
+
 /// Built-in scenarios, in listing order.
 [[nodiscard]] const std::vector<sim::Scenario>& builtin_scenarios();
 /// A built-in scenario by name, or a YAML scenario file path; throws InputError otherwise.

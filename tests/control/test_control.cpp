@@ -8,18 +8,12 @@
 #include "ars/control/longitudinal.hpp"
 #include "ars/control/pure_pursuit.hpp"
 #include "ars/track/track.hpp"
+#include "track_fixtures.hpp"
 
 using namespace ars;
 
 namespace {
-track::Track circle(double R, int n = 400) {
-  std::vector<track::Station> st;
-  for (int i = 0; i < n; ++i) {
-    const double a = 2 * kPi * i / n;
-    st.push_back({R * std::cos(a), R * std::sin(a), 5.0, 5.0, 0.0});
-  }
-  return track::Track(st, "circle");
-}
+track::Track circle(double R, int n = 400) { return test::circle_track(R, 5.0, n); }
 }  // namespace
 
 TEST_CASE("pure pursuit on a circle steers the Ackermann angle atan(L/R)", "[control][pure_pursuit]") {

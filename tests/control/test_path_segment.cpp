@@ -8,19 +8,12 @@
 #include "alloc_counter.hpp"
 #include "ars/control/path_segment.hpp"
 #include "ars/track/track.hpp"
+#include "track_fixtures.hpp"
 
 using namespace ars;
 
 namespace {
-track::Track circle(double R) {
-  std::vector<track::Station> st;
-  const int n = 2000;
-  for (int i = 0; i < n; ++i) {
-    const double t = 2 * kPi * i / n;
-    st.push_back({R * std::cos(t), R * std::sin(t), 6.0, 6.0, 0.0});
-  }
-  return track::Track(st, "circle");
-}
+track::Track circle(double R) { return test::circle_track(R, 6.0, 2000); }
 }  // namespace
 
 TEST_CASE("path segment on a circle matches the closed form in the vehicle frame", "[control][segment]") {
