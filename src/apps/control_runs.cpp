@@ -110,12 +110,7 @@ RunResult run_abs(const sim::Scenario& sc) {
   const model::DynamicSingleTrack dst(load_vehicle(sc.vehicle));
   const model::VehicleParams& p = dst.params();
   RaceContext ctx{sc, Track(build_loop(pieces), "straight"), dst, {}, nullptr};
-  sim::SimSettings ss;
-  ss.dt = sc.dt;
-  ss.control_rate_hz = sc.control_rate_hz;
-  ss.actuation_latency = sc.actuation_latency;
-  ss.seed = sc.seed;
-  ss.t_max = sc.t_max;
+  sim::SimSettings ss = sim_settings(sc);
   ss.laps = 0;
   ctx.sim = std::make_unique<sim::Simulator>(ctx.track, ctx.model, ss);
   planning::SpeedProfileSettings ps;

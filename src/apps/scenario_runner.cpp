@@ -100,13 +100,7 @@ sim::Scenario find_scenario(const std::string& name_or_file) {
   throw InputError("unknown scenario '" + name_or_file + "' (built-in: " + names + "; or a YAML scenario file)");
 }
 
-std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
-  auto ctx = std::unique_ptr<RaceContext>(
-      new RaceContext{sc, track::load(sc.track), model::DynamicSingleTrack(load_vehicle(sc.vehicle)), {}, nullptr});
-  const auto& track = ctx->track;
-  const auto& model = ctx->model;
-  const auto& p = model.params();
-
+sim::SimSettings sim_settings(const sim::Scenario& sc) {
   sim::SimSettings ss;
   ss.dt = sc.dt;
   ss.control_rate_hz = sc.control_rate_hz;
@@ -114,7 +108,17 @@ std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
   ss.seed = sc.seed;
   ss.t_max = sc.t_max;
   ss.laps = sc.laps;
-  ctx->sim = std::make_unique<sim::Simulator>(track, model, ss);
+  return ss;
+}
+
+std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
+  auto ctx = std::unique_ptr<RaceContext>(
+      new RaceContext{sc, track::load(sc.track), model::DynamicSingleTrack(load_vehicle(sc.vehicle)), {}, nullptr});
+  const auto& track = ctx->track;
+  const auto& model = ctx->model;
+  const auto& p = model.params();
+
+  ctx->sim = std::make_unique<sim::Simulator>(track, model, sim_settings(sc));
 
   planning::SpeedProfileSettings ps;
   ps.mu = sc.mu;

@@ -59,6 +59,8 @@ struct RaceContext {
   std::unique_ptr<sim::Simulator> sim;
 };
 [[nodiscard]] std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc);
+/// The simulator settings a scenario asks for (step, rates, latency, seed, stop conditions).
+[[nodiscard]] sim::SimSettings sim_settings(const sim::Scenario& sc);
 /// The common summary keys of a finished run (laps, speeds, errors, events) and its log.
 [[nodiscard]] RunResult summarize(const RaceContext& ctx, sim::RunStatus status);
 
