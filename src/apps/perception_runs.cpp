@@ -1,7 +1,10 @@
 // Perception module of the scenario tool: radar opponent tracking experiments (issue:
-// perception). The race driver (pure pursuit) drives the ego car on ground truth; the simulated
-// front and rear ARS548 radars, the detection pipeline and the UKF tracker run as a 20 Hz task,
-// and the run reports the tracking errors against the opponents' true states.
+// perception). With `estimator: true` (the built-in radar scenarios) the ESKF of the estimation
+// module runs in the loop and both the race driver (pure pursuit) and the perception see the
+// ego estimate; the simulated front and rear ARS548 radars, the detection pipeline and the UKF
+// tracker run as a 20 Hz task, and the run reports the tracking errors against the opponents'
+// true states (the ground truth is used for nothing else).
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <string>
@@ -57,9 +60,37 @@ RunResult run_radar(const sim::Scenario& sc_in) {
     ctx->sim->set_ego(ctx->model.rolling_state(p0.x(), p0.y(), trk.heading(s_ego), v0), 2);
   }
   DriverBundle driver = make_race_driver(*ctx);
+  // The estimator after the ego is placed: it starts from the known start pose. Its sensor tasks
+  // are added before the perception task, so on a shared tick they have run first.
+  EstimatorBundle est;
+  if (sc.estimator) est = attach_estimator(*ctx);
   auto perception = std::make_unique<sim::RadarPerception>(ctx->track, ps);
+  // The latest estimate the driver got: the simulator runs its tasks before the driver on a
+  // shared tick, so at a radar frame this is the estimate of the previous control tick, and it
+  // is moved forward to the frame's time (perception::predict_ego, one control period).
+  sim::EgoObservation seen;
+  bool have_estimate = false;
+  if (est.filter) {
+    perception->set_ego_source(
+        [&](const sim::Simulator& x, bool& fallback) {
+          if (!have_estimate) {
+            fallback = true;
+            return sim::ground_truth_ego(x);
+          }
+          return perception::predict_ego(sim::ego_kinematics(seen), x.time() - seen.t);
+        },
+        "estimate");
+  }
   perception->attach(*ctx->sim);
-  sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) { return driver.drive(o); });
+  sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+    if (!est.filter) return driver.drive(o);
+    seen = o;
+    est.filter(seen);
+    // Before its first GNSS fix the estimator leaves the truth in the observation: not an estimate.
+    using S = model::DynState;
+    have_estimate = seen.x[S::X] != o.x[S::X] || seen.x[S::Y] != o.x[S::Y] || seen.x[S::psi] != o.x[S::psi];
+    return driver.drive(seen);
+  });
   // These runs are time-boxed experiments: reaching t_max is their normal end.
   if (status == sim::RunStatus::TimeLimit) status = sim::RunStatus::Completed;
   RunResult r = summarize(*ctx, status);
@@ -67,6 +98,13 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   const sim::RadarRunMetrics& m = perception->metrics();
   Summary& s = r.summary;
   using M = sim::RadarRunMetrics;
+  // Summary has no string setter (scenario_runner is shared): the value is JSON-encoded here.
+  s.extra.emplace_back("ego_source", "\"" + perception->ego_source_name() + "\"");
+  s.set("ego_pos_err_mean_m", M::mean(m.ego_pos_err));
+  s.set("ego_pos_err_max_m", m.ego_pos_err.empty() ? 0.0 : *std::max_element(m.ego_pos_err.begin(), m.ego_pos_err.end()));
+  s.set("ego_yaw_err_max_deg", m.ego_yaw_err_max * 180.0 / kPi);
+  s.set("ego_speed_err_max_mps", m.ego_speed_err_max);
+  s.set_int("ego_fallback_cycles", m.ego_fallback_cycles);
   s.set("opp_dist_err_mean_m", M::mean(m.dist_err));
   s.set("opp_dist_err_std_m", M::stddev(m.dist_err));
   s.set("opp_vel_err_mean_mps", M::mean(m.vel_err));
@@ -116,6 +154,7 @@ sim::Scenario radar_scenario(std::string name, std::string description, std::str
   s.laps = 0;
   s.t_max = t_max;
   s.vmax_kph = vmax_kph;
+  s.estimator = true;  // perception on the ego estimate (ESKF), as on the car
   return s;
 }
 

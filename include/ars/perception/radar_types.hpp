@@ -86,6 +86,19 @@ struct EgoKinematics {
   double yaw_rate = 0.0;    ///< [rad/s]
 };
 
+/// The ego kinematics moved forward by dt at constant body-frame velocity and yaw rate (the
+/// heading at mid-interval rotates the displacement), for a radar frame time-stamped between
+/// two ego estimates. dt is small (one control period, ~10 ms), so second order is enough.
+[[nodiscard]] inline EgoKinematics predict_ego(const EgoKinematics& e, double dt) {
+  EgoKinematics out = e;
+  const double psi_mid = e.psi + 0.5 * e.yaw_rate * dt;
+  const double c = std::cos(psi_mid), s = std::sin(psi_mid);
+  out.x += (c * e.vx - s * e.vy) * dt;
+  out.y += (s * e.vx + c * e.vy) * dt;
+  out.psi = e.psi + e.yaw_rate * dt;
+  return out;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Transforms.
 

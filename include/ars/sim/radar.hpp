@@ -17,12 +17,15 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "ars/core/error.hpp"
 #include "ars/core/rng.hpp"
+#include "ars/core/scalar.hpp"
 #include "ars/perception/pipeline.hpp"
 #include "ars/perception/radar_types.hpp"
 #include "ars/perception/tracker.hpp"
@@ -251,6 +254,12 @@ struct RadarRunMetrics {
   int ghosts_outside = 0;         ///< ... whose measured position is outside the track
   int ghosts_outside_kept = 0;    ///< ... that passed the boundary gate (must be 0)
   int max_frame_detections = 0;
+  /// The ego source's error against the simulator's truth at each perception cycle (what the
+  /// pipeline's transforms and the tracker's ego-motion compensation inherit).
+  std::vector<double> ego_pos_err;  ///< [m]
+  double ego_yaw_err_max = 0.0;     ///< [rad]
+  double ego_speed_err_max = 0.0;   ///< [m/s] |v_source| - |v_true|
+  int ego_fallback_cycles = 0;      ///< cycles the source had no estimate and gave the truth
   double min_range = std::numeric_limits<double>::infinity(), max_range = 0.0;  ///< sampled [m]
   double min_speed = std::numeric_limits<double>::infinity(), max_speed = 0.0;  ///< [m/s]
   perception::PipelineCounts totals{};
@@ -279,8 +288,30 @@ struct RadarPerceptionSettings {
   double false_track_distance = 8.0;  ///< confirmed farther than this from every opponent: false [m]
 };
 
+/// The ego car's pose and velocity from the simulator's ground truth.
+[[nodiscard]] inline perception::EgoKinematics ground_truth_ego(const Simulator& sim) {
+  using model::DynState;
+  const EgoState& x = sim.ego();
+  return {x[DynState::X], x[DynState::Y], x[DynState::psi], x[DynState::vx], x[DynState::vy], x[DynState::r]};
+}
+
+/// The ego kinematics a stack publishes (e.g. the state estimate in an EgoObservation).
+[[nodiscard]] inline perception::EgoKinematics ego_kinematics(const EgoObservation& o) {
+  using model::DynState;
+  return {o.x[DynState::X], o.x[DynState::Y], o.x[DynState::psi], o.x[DynState::vx], o.x[DynState::vy],
+          o.x[DynState::r]};
+}
+
+/// Where the perception task takes the ego pose and velocity from (issue: "the ego state from
+/// the simulator's ground truth until the estimation issue lands, then the estimate"). It is
+/// called once per perception cycle; `fallback` is set when it had to return the ground truth
+/// (no estimate yet), so the run can report it.
+using EgoSource = std::function<perception::EgoKinematics(const Simulator&, bool& fallback)>;
+
 /// Front and rear ARS548 radars, the pipeline (gated by the simulator's track) and the tracker,
-/// run as a 20 Hz task on the ground-truth ego state, with the metrics above.
+/// run as a 20 Hz task, with the metrics above. The radar model always reads the ground truth
+/// (it is the world); the pipeline and the tracker see the ego through the ego source (ground
+/// truth unless set_ego_source() says otherwise); the metrics compare with the ground truth.
 class RadarPerception {
  public:
   RadarPerception(const track::Track& trk, const RadarPerceptionSettings& s = {})
@@ -295,6 +326,14 @@ class RadarPerception {
   void attach(Simulator& sim) {
     sim.add_task(s_.radar.rate_hz, [this](const Simulator& x) { cycle(x); });
   }
+
+  /// Replaces the ego source; `name` is what ego_source_name() reports ("estimate", ...).
+  void set_ego_source(EgoSource source, std::string name) {
+    if (!source) throw InputError("RadarPerception::set_ego_source: empty source");
+    ego_source_ = std::move(source);
+    ego_source_name_ = std::move(name);
+  }
+  [[nodiscard]] const std::string& ego_source_name() const { return ego_source_name_; }
 
   [[nodiscard]] const RadarRunMetrics& metrics() const { return m_; }
   [[nodiscard]] const perception::OpponentTracker& tracker() const { return tracker_; }
@@ -321,10 +360,9 @@ class RadarPerception {
   }
 
   void cycle(const Simulator& sim) {
-    using model::DynState;
-    const EgoState& x = sim.ego();
-    const perception::EgoKinematics ego{x[DynState::X], x[DynState::Y], x[DynState::psi],
-                                        x[DynState::vx], x[DynState::vy], x[DynState::r]};
+    bool fallback = false;
+    const perception::EgoKinematics ego = ego_source_ ? ego_source_(sim, fallback) : ground_truth_ego(sim);
+    score_ego(ego, ground_truth_ego(sim), fallback);
     const track::Track& trk = sim.track();
     for (int sensor = 0; sensor < 2; ++sensor) {
       model_.measure(sim, sensor, frame_);
@@ -335,6 +373,14 @@ class RadarPerception {
       tracker_.step(sim.time(), meas, sensor, ego);
     }
     evaluate(sim);
+  }
+
+  void score_ego(const perception::EgoKinematics& e, const perception::EgoKinematics& truth, bool fallback) {
+    if (fallback) ++m_.ego_fallback_cycles;
+    m_.ego_pos_err.push_back(std::hypot(e.x - truth.x, e.y - truth.y));
+    m_.ego_yaw_err_max = std::max(m_.ego_yaw_err_max, std::abs(wrap_angle(e.psi - truth.psi)));
+    m_.ego_speed_err_max =
+        std::max(m_.ego_speed_err_max, std::abs(std::hypot(e.vx, e.vy) - std::hypot(truth.vx, truth.vy)));
   }
 
   void accumulate(const perception::PipelineCounts& c) {
@@ -432,6 +478,8 @@ class RadarPerception {
   perception::OpponentTracker tracker_;
   perception::RadarFrame frame_;
   RadarRunMetrics m_;
+  EgoSource ego_source_;
+  std::string ego_source_name_ = "ground_truth";
   std::vector<int> last_id_;
   std::vector<bool> was_stopping_;
   std::vector<std::uint8_t> kept_;
