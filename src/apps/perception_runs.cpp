@@ -81,6 +81,8 @@ RunResult run_radar(const sim::Scenario& sc_in) {
         },
         "estimate");
   }
+  // Corner braking is not a stop: the braking the ego's own speed profile demands is expected.
+  perception->set_expected_braking(sim::profile_braking(ctx->track, ctx->profile));
   perception->attach(*ctx->sim);
   sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
     if (!est.filter) return driver.drive(o);
@@ -109,6 +111,15 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   s.set("opp_dist_err_std_m", M::stddev(m.dist_err));
   s.set("opp_vel_err_mean_mps", M::mean(m.vel_err));
   s.set("opp_vel_err_std_mps", M::stddev(m.vel_err));
+  // The same samples split by whether the track had a detection that cycle or was coasting.
+  s.set_int("measured_samples", static_cast<long long>(m.vel_err_measured.size()));
+  s.set("opp_dist_err_measured_mean_m", M::mean(m.dist_err_measured));
+  s.set("opp_vel_err_measured_mean_mps", M::mean(m.vel_err_measured));
+  s.set("opp_vel_err_measured_std_mps", M::stddev(m.vel_err_measured));
+  s.set_int("coast_samples", static_cast<long long>(m.vel_err_coast.size()));
+  s.set("opp_dist_err_coast_mean_m", M::mean(m.dist_err_coast));
+  s.set("opp_vel_err_coast_mean_mps", M::mean(m.vel_err_coast));
+  s.set("opp_vel_err_coast_std_mps", M::stddev(m.vel_err_coast));
   s.set_int("false_tracks_confirmed", m.false_tracks_confirmed);
   s.set_int("track_losses", m.track_losses);
   s.set("stop_detect_delay_s", m.stop_detect_delay);
@@ -178,6 +189,17 @@ std::vector<ScenarioModule> perception_modules() {
                             "Radar tracking of two opponents on LVMS: overtaken ahead, then behind (30 s)",
                             "lvms", 30.0, 250.0);
     s.opponents = {opponent("slow", 60.0, 4.0, 0.7), opponent("fast", 250.0, -4.0, 0.8)};
+    m.scenarios.push_back(s);
+  }
+  {
+    // The upper end, 80 m/s: an opponent on 1.11 x the ego's 260 km/h-capped profile
+    // (80 m/s where the ego is at its 72 m/s cap) starts 250 m behind, closes in the rear radar,
+    // overtakes on the outside line and pulls away in the front radar.
+    auto s = radar_scenario("radar_h2h_fast",
+                            "Radar tracking of an opponent at up to 80 m/s overtaking the ego car on LVMS (40 s)",
+                            "lvms", 40.0, 260.0);
+    s.start_speed_kph = 240.0;
+    s.opponents = {opponent("overtaker", -250.0, 4.0, 1.11)};
     m.scenarios.push_back(s);
   }
   {

@@ -53,8 +53,9 @@ struct Run {
     o.stop_decel = 8.0;
     sim->add_opponent(o, profile);
   }
-  const sim::RadarRunMetrics& go() {
+  const sim::RadarRunMetrics& go(sim::EgoSource source = {}) {
     perception = std::make_unique<sim::RadarPerception>(track);
+    if (source) perception->set_ego_source(std::move(source), "test");
     perception->attach(*sim);
     const auto status = sim->run([&](const sim::EgoObservation& o) { return (*driver)(o); });
     REQUIRE(status == sim::RunStatus::TimeLimit);
@@ -140,4 +141,30 @@ TEST_CASE("an opponent braking to a stop is flagged within 0.5 s", "[perception]
   CHECK(m.false_stop_flags == 0);
   CHECK(m.false_tracks_confirmed == 0);
   CHECK(m.min_speed == 0.0);  // it did stop
+}
+
+TEST_CASE("the pipeline and tracker see the ego through the ego source", "[perception][closed_loop]") {
+  // An ego source 2 m to the left of the true pose: every detection lands 2 m off in the map, so
+  // the tracks do too, while the radar model (the world) still reads the truth.
+  Run r("lvms", 250.0, 12.0, 100.0);
+  r.opponent(60.0, 4.0, 0.7);
+  const M& m = r.go([](const sim::Simulator& x, bool&) {
+    perception::EgoKinematics e = sim::ground_truth_ego(x);
+    e.x -= 2.0 * std::sin(e.psi);
+    e.y += 2.0 * std::cos(e.psi);
+    return e;
+  });
+  CHECK(r.perception->ego_source_name() == "test");
+  CHECK(M::mean(m.ego_pos_err) == Approx(2.0).margin(1e-9));
+  CHECK(m.ego_fallback_cycles == 0);
+  // Tracks sit ~2 m beside the car (the 5 m match radius still finds them).
+  REQUIRE(m.tracked_samples > 100);
+  CHECK(M::mean(m.dist_err) > 1.5);
+  CHECK(M::mean(m.dist_err) < 2.5);
+}
+
+TEST_CASE("the ego source must be callable", "[perception][closed_loop]") {
+  sim::RadarPerception p(track::embedded("lvms"));
+  CHECK(p.ego_source_name() == "ground_truth");
+  CHECK_THROWS_AS(p.set_ego_source({}, "none"), InputError);
 }

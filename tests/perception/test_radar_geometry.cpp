@@ -275,3 +275,44 @@ TEST_CASE("radar model: the returns' mean matches the visible-face model", "[per
   const Eigen::Vector2d expect = op.p + Eigen::Vector2d(c * off.x() - sn * off.y(), sn * off.x() + c * off.y());
   CHECK((mean - expect).norm() < 0.1);
 }
+
+TEST_CASE("predict_ego follows a constant turn", "[perception][transforms]") {
+  // Exact constant-turn motion from (0, 0, psi0) at v along the body x axis: the mid-heading
+  // step is second order, its error ~ v r^2 dt^3 / 24 (~1e-6 m here).
+  const double v = 70.0, r = 0.5, psi0 = 0.3, dt = 0.01;
+  const perception::EgoKinematics e{0.0, 0.0, psi0, v, 0.0, r};
+  const perception::EgoKinematics p = perception::predict_ego(e, dt);
+  CHECK(p.x == Approx(v / r * (std::sin(psi0 + r * dt) - std::sin(psi0))).margin(1e-5));
+  CHECK(p.y == Approx(-v / r * (std::cos(psi0 + r * dt) - std::cos(psi0))).margin(1e-5));
+  CHECK(p.psi == Approx(psi0 + r * dt));
+  CHECK(p.vx == v);
+  CHECK(p.yaw_rate == r);
+  const perception::EgoKinematics same = perception::predict_ego(e, 0.0);
+  CHECK(same.x == 0.0);
+  CHECK(same.psi == psi0);
+}
+
+TEST_CASE("profile_braking: the constant deceleration that meets the profile ahead", "[perception][tracker]") {
+  const track::Track trk = track::embedded("lvms");
+  planning::SpeedProfile prof;
+  const int n = static_cast<int>(std::lround(trk.length()));
+  const double ds = trk.length() / n;
+  for (int i = 0; i < n; ++i) {
+    prof.s.push_back(ds * i);
+    prof.kappa.push_back(0.0);
+    prof.v.push_back(50.0);
+    prof.ax.push_back(0.0);
+  }
+  const int ic = 700;
+  prof.v[static_cast<std::size_t>(ic)] = 30.0;  // one slow station
+  const auto braking = sim::profile_braking(trk, prof, 300.0, ds);
+  const double s0 = ds * (ic - 100);  // 100 stations before it, on the centreline (d = 0)
+  const Eigen::Vector2d p = trk.position(s0), t = trk.tangent(s0);
+  // (v^2 - v_p^2) / (2 ds): 50 -> 30 m/s over 100 stations of ~1 m: ~8 m/s^2.
+  CHECK(braking(p, 50.0 * t) == Approx((50.0 * 50.0 - 30.0 * 30.0) / (2.0 * 100.0 * ds)).epsilon(1e-2));
+  // At or below the profile everywhere ahead: nothing to brake for.
+  CHECK(braking(p, 30.0 * t) == Approx(0.0).margin(1e-6));
+  const double s_far = ds * (ic + 10);
+  CHECK(braking(trk.position(s_far), 50.0 * trk.tangent(s_far)) == Approx(0.0).margin(1e-6));
+  CHECK_THROWS_AS(sim::profile_braking(trk, planning::SpeedProfile{}), InputError);
+}

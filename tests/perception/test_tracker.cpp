@@ -247,3 +247,51 @@ TEST_CASE("tracker settings are validated", "[perception][tracker]") {
   perception::OpponentTracker ok({wide_front()});
   CHECK_THROWS_AS(ok.step(0.0, {}, 2, perception::EgoKinematics{}), InputError);
 }
+
+// The same hard braking (8 m/s^2 from 25 m/s, the stop above) is a corner's braking when the road
+// ahead demands it: with the expected-braking hook saying so the flag must stay down, without it
+// the flag must rise (issue: "an opponent that brakes to a stop is flagged"; the corner case is
+// radar_fov_gap's false flag).
+TEST_CASE("braking the road ahead demands is not a stop", "[perception][tracker]") {
+  const double t_brake = 3.0, v0 = 25.0, decel = 8.0, t_end = 5.0;  // slows to 9 m/s, no stop
+  for (const bool hook : {false, true}) {
+    perception::OpponentTracker trk({wide_front()});
+    if (hook) trk.set_expected_braking([&](const Eigen::Vector2d&, const Eigen::Vector2d&) { return decel; });
+    Rng rng(17);
+    perception::EgoKinematics ego;
+    bool flagged = false;
+    for (int k = 0; k <= static_cast<int>(t_end / 0.05); ++k) {
+      const double t = 0.05 * k;
+      const double tb = std::clamp(t - t_brake, 0.0, t_end);
+      const Eigen::Vector2d p(40.0 + v0 * t - 0.5 * decel * tb * tb, 2.0), v(v0 - decel * tb, 0.0);
+      const ClusterMeasurement z = cluster(p, v, rng);
+      trk.step(t, std::span<const ClusterMeasurement>(&z, 1), 0, ego);
+      for (const auto& tr : trk.tracks())
+        if (tr.confirmed() && tr.stopping) flagged = true;
+    }
+    INFO("expected-braking hook " << hook);
+    CHECK(flagged == !hook);
+  }
+}
+
+TEST_CASE("a just-born track's acceleration guess does not flag a stop", "[perception][tracker]") {
+  // Constant 20 m/s: whatever the filter's early acceleration does, it is not significant.
+  perception::OpponentTracker trk({wide_front()});
+  Rng rng(19);
+  perception::EgoKinematics ego;
+  for (int k = 0; k <= 40; ++k) {
+    const double t = 0.05 * k;
+    const ClusterMeasurement z = cluster({40.0 + 20.0 * t, 2.0}, {20.0, 0.0}, rng, 0.3);
+    trk.step(t, std::span<const ClusterMeasurement>(&z, 1), 0, ego);
+    for (const auto& tr : trk.tracks()) CHECK(!tr.stopping);
+  }
+}
+
+TEST_CASE("stopping settings are validated", "[perception][tracker]") {
+  perception::TrackerSettings s;
+  s.stop_accel_sigmas = -1.0;
+  CHECK_THROWS_AS(perception::OpponentTracker({wide_front()}, s), InputError);
+  s = {};
+  s.stop_decel = 0.0;
+  CHECK_THROWS_AS(perception::OpponentTracker({wide_front()}, s), InputError);
+}

@@ -16,13 +16,18 @@
 ///    its prediction lies in that sensor's field of view and moves fast enough along the ray to
 ///    survive static removal, so FOV gaps and the static blind spot cost nothing;
 ///  - stopping detection from speed and along-track deceleration (paper, LVRC: "detect when the
-///    opponent car is stopping based on its velocity and acceleration");
+///    opponent car is stopping based on its velocity and acceleration"). Two additions of ours,
+///    so that braking for a corner is not a stop: the deceleration must be significant (its
+///    estimate minus one posterior sigma), and, given an expected-braking hook (the deceleration
+///    the road ahead demands of a car at that position and speed, e.g. from the planner's speed
+///    profile), only the deceleration beyond it counts;
 ///  - a moving average of the estimated velocity (paper, LVRC).
 /// Fixed capacity (kMaxTracks tracks, kMaxMeasurements clusters per frame): step() does not
 /// allocate.
 #include <Eigen/Core>
 #include <array>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <span>
 #include <string>
@@ -92,6 +97,9 @@ struct TrackerSettings {
   double stop_decel = 3.0;        ///< along-track deceleration that may mean stopping [m/s^2]
   double stop_horizon = 4.0;      ///< ... if it would stop within this time: v / |a| [s]
   double stopped_speed = 1.5;     ///< below this the car counts as stopping/stopped [m/s]
+  /// The deceleration test uses a_dec - stop_accel_sigmas * sigma(a_long): a just-born track's
+  /// acceleration (birth_accel_std) is a guess, not a deceleration.
+  double stop_accel_sigmas = 1.0; ///< [-]
   int stop_confirm = 2;           ///< consecutive cycles the condition must hold [-]
   /// UKF chi2 gate on the 3D innovation; off by default: the association gate already bounds the
   /// innovation, and a stiff filter would reject a hard brake and never recover.
@@ -128,6 +136,10 @@ struct TrackerCounts {
       no_slot = 0, overflow = 0;
 };
 
+/// The deceleration [m/s^2, >= 0] the road ahead demands of a car at p (map) with velocity v
+/// (map) to keep to the track's speed limits; 0 on a straight with nothing ahead to brake for.
+using ExpectedBraking = std::function<double(const Eigen::Vector2d& p, const Eigen::Vector2d& v)>;
+
 class OpponentTracker {
  public:
   static constexpr int kMaxTracks = 16;
@@ -140,6 +152,8 @@ class OpponentTracker {
       throw InputError("TrackerSettings: alpha, beta >= 0 and gates > 0 required");
     if (s.velocity_window < 1 || s.velocity_window > OpponentTrack::kMaxWindow)
       throw InputError("TrackerSettings.velocity_window must be in [1, 16]");
+    if (!(s.stop_accel_sigmas >= 0) || !(s.stop_decel > 0) || !(s.stop_horizon > 0))
+      throw InputError("TrackerSettings: stop_decel, stop_horizon > 0 and stop_accel_sigmas >= 0 required");
     if (s.confirm_hits < 1 || s.max_misses < 1 || !(s.max_coast > 0))
       throw InputError("TrackerSettings: confirm_hits, max_misses >= 1 and max_coast > 0 required");
     estimation::UkfSettings us;
@@ -147,6 +161,10 @@ class OpponentTracker {
     for (auto& t : tracks_)
       t.ukf = OpponentTrack::Filter(estimation::SingerAcceleration(s.jerk_psd, s.accel_tau), PositionRadialVelocity{}, us);
   }
+
+  /// Deceleration that braking for the road ahead explains (set before the run; an empty
+  /// function: none, every hard braking counts).
+  void set_expected_braking(ExpectedBraking f) { expected_braking_ = std::move(f); }
 
   [[nodiscard]] const TrackerSettings& settings() const { return s_; }
   [[nodiscard]] std::span<const OpponentTrack> tracks() const { return tracks_; }
@@ -348,7 +366,7 @@ class OpponentTracker {
       tr.v_smooth = sum / static_cast<double>(tr.window_n);
       // Stopping: decelerating hard enough to stop within the horizon, or (nearly) still.
       const double a_long = speed > 0.5 ? tr.acceleration().dot(v) / speed : 0.0;
-      const bool cond = speed < s_.stopped_speed || (a_long < -s_.stop_decel && speed < -a_long * s_.stop_horizon);
+      const bool cond = speed < s_.stopped_speed || stopping_decel(tr, a_long, speed);
       tr.stop_count = cond ? tr.stop_count + 1 : 0;
       if (tr.stop_count >= s_.stop_confirm) tr.stopping = true;
       else if (!cond && a_long > -0.5 * s_.stop_decel && speed > 2.0 * s_.stopped_speed) tr.stopping = false;
@@ -376,6 +394,19 @@ class OpponentTracker {
       }
   }
 
+  // A deceleration that would stop the car within the horizon, significant (minus
+  // stop_accel_sigmas posterior sigmas along v) and beyond what the road ahead demands.
+  [[nodiscard]] bool stopping_decel(const OpponentTrack& tr, double a_long, double speed) const {
+    const double a_dec = -a_long;
+    if (!(a_dec > s_.stop_decel && speed < a_dec * s_.stop_horizon)) return false;
+    const Eigen::Vector2d dir = tr.velocity() / speed;
+    const double var_a = dir.dot(tr.ukf.P().block<2, 2>(4, 4) * dir);
+    double excess = a_dec - s_.stop_accel_sigmas * std::sqrt(std::max(0.0, var_a));
+    if (excess <= s_.stop_decel) return false;
+    if (expected_braking_) excess -= std::max(0.0, expected_braking_(tr.position(), tr.velocity()));
+    return excess > s_.stop_decel;
+  }
+
   void free(OpponentTrack& tr) {
     tr.state = TrackState::Free;
     ++c_.deletions;
@@ -390,6 +421,7 @@ class OpponentTracker {
   std::array<bool, kMaxTracks> updated_{};
   int next_id_ = 0;
   TrackerCounts c_;
+  ExpectedBraking expected_braking_;
 };
 
 }  // namespace ars::perception

@@ -242,6 +242,11 @@ namespace ars::sim {
 struct RadarRunMetrics {
   std::vector<double> dist_err;   ///< [m] per cycle and opponent in range with a track
   std::vector<double> vel_err;    ///< [m/s], from the moving-average velocity
+  /// The same samples split (not filtered: the two make up dist_err / vel_err) by whether the
+  /// track was updated from a detection in that cycle ("measured") or was predicting through
+  /// a gap ("coast"), e.g. the FOV gap of a hairpin or the blind spot beside the car.
+  std::vector<double> dist_err_measured, dist_err_coast;  ///< [m]
+  std::vector<double> vel_err_measured, vel_err_coast;    ///< [m/s]
   int cycles = 0;
   int in_range_samples = 0;       ///< opponent-cycles at 5-200 m
   int tracked_samples = 0;        ///< ... of which with a confirmed track on the opponent
@@ -302,6 +307,30 @@ struct RadarPerceptionSettings {
           o.x[DynState::r]};
 }
 
+/// Expected braking (perception::ExpectedBraking) from a speed profile along the track, e.g. the
+/// ego planner's: the largest (v^2 - v_p(s')^2) / (2 (s' - s)) over the stations s' in
+/// (s, s + lookahead], i.e. the constant deceleration with which a car now at arc-length speed v
+/// (the ground speed over 1 - kappa d, Frenet kinematics at its lateral offset d) meets the
+/// profile everywhere ahead. A car braking for a corner needs about this much; a car stopping
+/// brakes beyond it. The track must outlive the function; the profile is copied.
+[[nodiscard]] inline perception::ExpectedBraking profile_braking(const track::Track& trk,
+                                                                 planning::SpeedProfile profile,
+                                                                 double lookahead = 300.0, double step = 5.0) {
+  if (!(lookahead > 0) || !(step > 0) || profile.v.empty())
+    throw InputError("profile_braking: lookahead, step > 0 and a non-empty profile required");
+  return [&trk, prof = std::move(profile), lookahead, step](const Eigen::Vector2d& p, const Eigen::Vector2d& v) {
+    const track::FrenetPose f = trk.project(p, std::atan2(v.y(), v.x()));
+    const double scale = 1.0 - trk.curvature(f.s) * f.d;
+    const double v_arc = v.norm() / std::max(scale, 0.2);
+    double a_req = 0.0;
+    for (double ds = step; ds <= lookahead; ds += step) {
+      const double vp = prof.speed_at(trk.wrap_s(f.s + ds), trk.length());
+      a_req = std::max(a_req, (v_arc * v_arc - vp * vp) / (2.0 * ds));
+    }
+    return a_req;
+  };
+}
+
 /// Where the perception task takes the ego pose and velocity from (issue: "the ego state from
 /// the simulator's ground truth until the estimation issue lands, then the estimate"). It is
 /// called once per perception cycle; `fallback` is set when it had to return the ground truth
@@ -334,6 +363,8 @@ class RadarPerception {
     ego_source_name_ = std::move(name);
   }
   [[nodiscard]] const std::string& ego_source_name() const { return ego_source_name_; }
+  /// The tracker's expected-braking hook (perception::OpponentTracker::set_expected_braking).
+  void set_expected_braking(perception::ExpectedBraking f) { tracker_.set_expected_braking(std::move(f)); }
 
   [[nodiscard]] const RadarRunMetrics& metrics() const { return m_; }
   [[nodiscard]] const perception::OpponentTracker& tracker() const { return tracker_; }
@@ -456,6 +487,9 @@ class RadarPerception {
       ++m_.tracked_samples;
       m_.dist_err.push_back((tr->position() - o.p).norm());
       m_.vel_err.push_back(tr->v_smooth.norm() - v_true.norm());
+      const bool measured = t - tr->t_update < 0.5 / s_.radar.rate_hz;
+      (measured ? m_.dist_err_measured : m_.dist_err_coast).push_back(m_.dist_err.back());
+      (measured ? m_.vel_err_measured : m_.vel_err_coast).push_back(m_.vel_err.back());
       m_.max_update_gap = std::max(m_.max_update_gap, t - tr->t_update);
       const bool braking = specs[i].stop_time >= 0.0 && t >= specs[i].stop_time;
       if (tr->stopping && !was_stopping_[i] && !braking) ++m_.false_stop_flags;
