@@ -43,7 +43,8 @@ if(TARGET ars-sim)
   # its own properties below its module's list.
   set(_race_scenarios demo_lvms ims_time_trial road_lap lvms_follow)
   set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight lvrc_spin_ars2 lvrc_spin_ars mpc_failover)
-  set(_estimation_scenarios localize_lvms gnss_denial_straight gnss_denial_turn gnss_outliers gnss_outliers_plain gnss_failover)
+  set(_estimation_scenarios localize_lvms gnss_denial_straight gnss_denial_turn gnss_outliers gnss_outliers_plain gnss_failover
+    localize_road gnss_denial_road_straight gnss_denial_road_turn gnss_outliers_road)
   set(_perception_scenarios radar_h2h_lvms radar_h2h_fast radar_h2h_road radar_fov_gap radar_opponent_stop)
   foreach(sc ${_race_scenarios} ${_control_scenarios} ${_estimation_scenarios} ${_perception_scenarios})
     add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
@@ -94,6 +95,31 @@ if(TARGET ars-sim)
     "${_ok}.*${_p_est}.*\"false_tracks_confirmed\":0,\"track_losses\":0,.*\"false_stop_flags\":0,.*\"max_update_gap_s\":(1\\.[5-9][0-9]*|2|2\\.0[0-4][0-9]*),.*\"opp_speed_min_mps\":7\\.[0-9]*,.*\"ghosts_outside_track_kept\":0,")
   set_tests_properties(scenario:radar_opponent_stop PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*${_p_est}.*\"false_tracks_confirmed\":0,\"track_losses\":0,\"stop_detect_delay_s\":(0|0\\.[0-4][0-9]*|0\\.5),\"false_stop_flags\":0,.*\"opp_speed_min_mps\":0,.*\"ghosts_outside_track_kept\":0,")
+  # Estimation (issue 4): the localisation figures on the JSON, as the control block above.
+  # _f005 is a number below 0.05, _f03 below 0.3, _f01 below 0.1.
+  set(_f005 "(0\\.0[0-4][0-9]*${_e})")
+  set(_f03 "(0\\.[0-2][0-9]*${_e})")
+  set(_f01 "(0\\.0[0-9]*${_e})")
+  foreach(sc gnss_outliers localize_road gnss_outliers_road)
+    # RTK: position RMSE <= 5 cm, and the filter's position covariance no worse than 0.9 of
+    # its samples in the 95% chi^2 band on one run (the Monte-Carlo test checks E[NEES] = 3).
+    set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"pos_rmse_m\":${_f005},.*\"nees_in_band_fraction\":(0\\.9[0-9]*|1),")
+  endforeach()
+  foreach(sc gnss_denial_straight gnss_denial_turn gnss_denial_road_straight gnss_denial_road_turn)
+    # 6 s total denial: max deviation <= 0.3 m, no step over 5 cm between 10 ms ticks.
+    set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"max_pos_dev_m\":${_f03},\"max_pos_step_10ms_m\":${_f005},")
+  endforeach()
+  # LVMS runs are at >= 250 km/h.
+  set_tests_properties(scenario:localize_lvms PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"top_speed_kph\":(2[5-9][0-9])[.,].*\"pos_rmse_m\":${_f005},.*\"nees_in_band_fraction\":(0\\.9[0-9]*|1),")
+  # Plain Kalman updates (w == 1) under the same outliers: RMSE of 0.1 m or more (x8 the clean run).
+  set_tests_properties(scenario:gnss_outliers_plain PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"pos_rmse_m\":(0\\.[1-9][0-9]*|[1-9][0-9.]*),")
+  # Top -> Side -> Top: two events and no position step over 0.1 m.
+  set_tests_properties(scenario:gnss_failover PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"failover_events\":2,\"failover_step_m\":${_f01},")
   add_test(NAME scenario:list COMMAND ars-sim list)
   set_tests_properties(scenario:list PROPERTIES PASS_REGULAR_EXPRESSION "demo_lvms")
   add_test(NAME scenario:bad_name COMMAND ars-sim run no_such_scenario)

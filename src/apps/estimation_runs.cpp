@@ -33,10 +33,11 @@ SimEstimatorConfig config_from(const sim::Scenario& sc, bool strict) {
     else if (key == "top_outage_duration") c.top_outage_duration = v;
     else if (key == "warmup") c.warmup = v;
     else if (key == "smooth_output") c.smooth_output = v != 0.0;
+    else if (key == "wheel_scale") c.wheel_scale = v != 0.0;
     else if (strict)
       throw InputError("scenario '" + sc.name + "': unknown estimation parameter '" + key +
                        "' (known: wheel_odometry, imq, imq_paper, imq_sigma, outlier_prob, denial_s, denial_after, "
-                       "denial_duration, top_outage_start, top_outage_duration, warmup, smooth_output)");
+                       "denial_duration, top_outage_start, top_outage_duration, warmup, smooth_output, wheel_scale)");
   }
   return c;
 }
@@ -61,6 +62,7 @@ void add_metrics(const SimEstimator& est, Summary& s) {
   s.set_int("gnss_outliers_injected", est.gnss_outliers_sent());
   s.set("denial_start_s", est.denial_start());
   s.set("wheel_odometry", est.config().wheel_odometry);
+  s.set("wheel_speed_scale", est.wheel_scale().scale());
 }
 
 std::shared_ptr<SimEstimator> make_estimator(RaceContext& ctx, bool strict) {
@@ -88,6 +90,7 @@ RunResult run_estimation(const sim::Scenario& sc) {
 
 sim::Scenario make(std::string name, std::string description, std::string track, double t_max,
                    std::map<std::string, double> params) {
+  const bool road = track == "road";
   sim::Scenario s;
   s.name = std::move(name);
   s.description = std::move(description);
@@ -97,7 +100,7 @@ sim::Scenario make(std::string name, std::string description, std::string track,
   s.track = std::move(track);
   s.laps = 0;  // time-boxed
   s.vmax_kph = 260.0;
-  s.start_speed_kph = 240.0;
+  s.start_speed_kph = road ? 150.0 : 240.0;  // the road course's start follows a 70 m corner
   s.t_max = t_max;
   s.seed = 7;
   s.params = std::move(params);
@@ -115,7 +118,8 @@ std::vector<ScenarioModule> estimation_modules() {
   ScenarioModule m;
   m.kind = "estimation";
   m.run = run_estimation;
-  // LVMS: back straight from s ~ 1030 m, turn 1 arc from s ~ 450 m (see track::lvms()).
+  // LVMS: back straight from s ~ 1030 m, turn 1 arc from s ~ 450 m (see track::lvms()). Road
+  // course: the main straight from the line to s ~ 540 m, the fast sweepers from s ~ 900 m.
   m.scenarios = {
       make("localize_lvms", "ESKF on RTK-fixed dual GNSS, 3 IMUs and wheel odometry driving LVMS at 250 km/h (clean)",
            "lvms", 30.0, {}),
@@ -126,6 +130,14 @@ std::vector<ScenarioModule> estimation_modules() {
            {{"outlier_prob", 0.05}}),
       make("gnss_outliers_plain", "the same outliers with w == 1 (plain Kalman updates)", "lvms", 30.0,
            {{"outlier_prob", 0.05}, {"imq", 0.0}}),
+      make("localize_road", "The same estimator on the road course (clean): braking zones, a hairpin, 13 m wide",
+           "road", 40.0, {}),
+      make("gnss_denial_road_straight", "6 s total GNSS denial on the road course's main straight, 130 to 230 km/h",
+           "road", 40.0, {{"denial_s", 150.0}, {"denial_after", 1.0}}),
+      make("gnss_denial_road_turn", "6 s total GNSS denial through the road course's fast sweepers at 150-165 km/h",
+           "road", 40.0, {{"denial_s", 950.0}}),
+      make("gnss_outliers_road", "5% multipath jumps of 2-20 m on the road course, IMQ-weighted updates", "road", 40.0,
+           {{"outlier_prob", 0.05}}),
       make("gnss_failover", "NovAtel-Top silent for 5 s: Side takes over after 0.5 s, Top returns smoothed", "lvms",
            25.0, {{"top_outage_start", 10.0}, {"top_outage_duration", 5.0}}),
   };

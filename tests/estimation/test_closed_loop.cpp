@@ -3,6 +3,7 @@
 // Each run is 22-30 simulated seconds; every figure is scored against the simulator's truth.
 #include <catch2/catch.hpp>
 
+#include <cmath>
 #include <iostream>
 #include <memory>
 
@@ -77,7 +78,9 @@ TEST_CASE("Closed loop on LVMS: RTK accuracy, consistency, outliers, denial, fai
   // Issue target: position RMSE <= 5 cm with RTK (1 cm fixed-solution receivers).
   CHECK(c.m.pos.rmse() <= 0.05);
   // NEES of the 3D position: a consistent filter puts 95% of samples in the two-sided 95%
-  // chi^2(3) band [0.216, 9.35]; one run's samples are time-correlated, so allow 5 points.
+  // chi^2(3) band [0.216, 9.35]. One run's samples are strongly time-correlated (the GNSS error
+  // has a 5 s correlation time, so 30 s hold ~3 independent draws of it), so a single run is
+  // held to 0.90 here; the Monte-Carlo test below checks the consistency itself.
   CHECK(c.m.nees.fraction_inside() >= 0.90);
   CHECK(c.m.nees.mean() <= 9.35);
 
@@ -135,4 +138,34 @@ TEST_CASE("Closed loop on LVMS: RTK accuracy, consistency, outliers, denial, fai
     CHECK(c.m.jerk.position_jerk() <= 3.0 * c.m.truth_jerk.position_jerk());
     CHECK(ins.m.pos.rmse() <= 0.05);
   }
+}
+
+TEST_CASE("NEES consistency over independent Monte-Carlo runs (clean RTK, LVMS at 250+ km/h)", "[closed_loop][nees]") {
+  // Bar-Shalom, Li and Kirubarajan 2001, sec. 5.4.2: for a consistent filter E[NEES] = n (here
+  // 3, the position block). Each seed draws new sensor noise, biases and GNSS error, so the run
+  // averages are independent; their mean is tested against 3 with a two-sided 95% t interval
+  // (t_0.975 with 7 degrees of freedom = 2.365), and the in-band fraction against its expected
+  // 0.95. A filter whose covariance is off by 2x in either direction fails the first test
+  // (E[NEES] 1.5 or 6), whatever the seeds.
+  constexpr int kRuns = 8;
+  double sum = 0.0, sum_sq = 0.0, frac = 0.0;
+  for (int seed = 1; seed <= kRuns; ++seed) {
+    const Outcome o = run(SimEstimatorConfig{}, 30.0, static_cast<std::uint64_t>(seed));
+    REQUIRE(o.status == sim::RunStatus::TimeLimit);
+    const double m = o.m.nees.mean();
+    std::cout << "seed " << seed << ": NEES mean " << m << ", in band " << o.m.nees.fraction_inside() << "\n";
+    sum += m;
+    sum_sq += m * m;
+    frac += o.m.nees.fraction_inside();
+  }
+  const double mean = sum / kRuns;
+  const double sd = std::sqrt((sum_sq - kRuns * mean * mean) / (kRuns - 1));
+  const double half = 2.365 * sd / std::sqrt(double(kRuns));
+  frac /= kRuns;
+  std::cout << "Monte-Carlo NEES mean " << mean << " +- " << half << " (95%), mean in-band fraction " << frac << "\n";
+  CHECK(std::abs(mean - 3.0) <= half);
+  CHECK(mean >= 2.0);  // and the interval itself is informative: not a conservative filter
+  CHECK(mean <= 4.5);  // nor an overconfident one
+  // The expected fraction is 0.95; eight 30 s runs estimate it to about +-0.02.
+  CHECK(frac >= 0.93);
 }

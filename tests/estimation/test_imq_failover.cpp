@@ -133,7 +133,7 @@ TEST_CASE("IMU fusion: rigidly mounted units give the CoG motion back", "[imu]")
 TEST_CASE("Wheel odometry: straight exact, steady turn within its stated std dev of the dynamic model", "[wheel]") {
   WheelOdometrySettings<double> s;
   // Straight, no steering: vx is the mean front wheel speed, vy = 0.
-  auto m = wheel_odometry<double>(s, 0.0, {50.0, 50.0, 50.5, 50.5}, 0.0, 0.0, 0.0);
+  auto m = wheel_odometry<double>(s, 0.0, {50.0, 50.0, 50.5, 50.5}, 0.0, {});
   CHECK(m.v_body.x() == Approx(50.0));
   CHECK(m.v_body.y() == Approx(0.0).margin(1e-12));
 
@@ -155,9 +155,111 @@ TEST_CASE("Wheel odometry: straight exact, steady turn within its stated std dev
   const double Fz_r = p.static_load_rear() + 0.5 * p.rho_air * v * v * p.cl_a_rear;
   s.rear_cornering_stiffness = model.rear_tyre().forces(0.0, 0.01, Fz_r).Fy / 0.01;
   const double uf = x[DynState::omega_f] * p.wheel_radius, ur = x[DynState::omega_r] * p.wheel_radius;
-  m = wheel_odometry<double>(s, 0.0, {uf, uf, ur, ur}, x[DynState::delta], x[DynState::r], out.ay);
+  m = wheel_odometry<double>(s, 0.0, {uf, uf, ur, ur}, x[DynState::delta], {x[DynState::r], out.ay, 0.0, 0.0});
   INFO("vy model " << x[DynState::vy] << " odometry " << m.v_body.y() << " std " << m.stddev.y());
   CHECK(std::abs(x[DynState::vy]) > 0.05);  // a real slip to measure
   CHECK(std::abs(m.v_body.y() - x[DynState::vy]) < m.stddev.y());
   CHECK(std::abs(m.v_body.x() - x[DynState::vx]) < m.stddev.x());
+}
+
+namespace {
+/// The dynamic single-track model driven straight from 50 m/s with pedal and brake held for
+/// `seconds`, and the odometry settings the simulator's estimator derives from its parameters.
+struct LongitudinalRun {
+  ars::model::DynamicSingleTrack::State<double> x;
+  double ax;  ///< body longitudinal acceleration = specific force on the flat [m/s^2]
+  WheelOdometrySettings<double> s;
+};
+LongitudinalRun run_longitudinal(double throttle, double brake_pa, double seconds) {
+  using ars::model::DynamicSingleTrack;
+  using ars::model::DynState;
+  const DynamicSingleTrack model;
+  const auto& p = model.params();
+  auto x = model.rolling_state(0, 0, 0, 50.0);
+  const DynamicSingleTrack::Input<double> u(0.0, throttle, brake_pa);
+  const int n = static_cast<int>(seconds / 1e-3);
+  for (int k = 0; k < n; ++k) x = ars::model::Rk4::step(model, x, u, 1e-3, 5, ars::model::Road{});
+  ars::model::DynOutputs<double> out;
+  (void)model.derivative(x, u, 5, ars::model::Road{}, nullptr, nullptr, &out);
+  WheelOdometrySettings<double> s;
+  s.lf = p.lf;
+  s.lr = p.lr;
+  s.mass = p.mass;
+  const double v = x[DynState::vx];
+  const double Fz_f = p.static_load_front() + 0.5 * p.rho_air * v * v * p.cl_a_front;
+  s.front_slip_stiffness = model.front_tyre().forces(1e-3, 0.0, Fz_f).Fx / 1e-3;
+  s.front_spin_inertia = p.Iw_front;
+  s.wheel_radius = p.wheel_radius;
+  return {x, out.ax, s};
+}
+}  // namespace
+
+TEST_CASE("Wheel odometry: front spin-up slip removed, braking slip inside the stated std dev", "[wheel]") {
+  using ars::model::DynState;
+  const double R = ars::model::VehicleParams{}.wheel_radius;
+  SECTION("full throttle: the front wheels read slow by I_w a_x / (R^2 C_kappa)") {
+    const auto r = run_longitudinal(1.0, 0.0, 1.5);
+    REQUIRE(r.ax > 2.0);  // really accelerating
+    const double uf = r.x[DynState::omega_f] * R;
+    const auto fixed = wheel_odometry<double>(r.s, 0.0, {uf, uf, uf, uf}, 0.0, {0.0, 0.0, r.ax, 0.0});
+    auto plain_s = r.s;
+    plain_s.front_slip_stiffness = 0.0;
+    const auto plain = wheel_odometry<double>(plain_s, 0.0, {uf, uf, uf, uf}, 0.0, {0.0, 0.0, r.ax, 0.0});
+    const double e_fixed = std::abs(fixed.v_body.x() - r.x[DynState::vx]);
+    const double e_plain = std::abs(plain.v_body.x() - r.x[DynState::vx]);
+    INFO("vx " << r.x[DynState::vx] << " plain err " << e_plain << " corrected err " << e_fixed);
+    // The uncorrected bias is the few-cm/s drift source (0.3 m over a 6 s GNSS gap); the linear
+    // slip model must remove most of it (the tyre is in its linear range at kappa ~ 1e-3).
+    CHECK(e_plain > 0.01);
+    CHECK(e_fixed < 0.25 * e_plain);
+  }
+  SECTION("hard braking: the slip is large, and the reported std dev grows to cover it") {
+    const double p_max = ars::model::VehicleParams{}.brakes.pressure_max;
+    // Short of lock (no ABS in this open-loop run: 4 % slip), then locked (the wheel reads 0).
+    for (const double share : {0.25, 0.6}) {
+      const auto r = run_longitudinal(0.0, share * p_max, 0.5);
+      REQUIRE(r.ax < -5.0);
+      const double uf = r.x[DynState::omega_f] * R;
+      const double v_ref = r.x[DynState::vx];  // the filter's speed, from the IMU and GNSS
+      const auto m = wheel_odometry<double>(r.s, 0.0, {uf, uf, uf, uf}, 0.0, {0.0, 0.0, r.ax, v_ref});
+      auto flat_s = r.s;
+      flat_s.std_vx_brake = 0.0;
+      const auto flat = wheel_odometry<double>(flat_s, 0.0, {uf, uf, uf, uf}, 0.0, {0.0, 0.0, r.ax, v_ref});
+      const double e = std::abs(m.v_body.x() - r.x[DynState::vx]);
+      INFO("pressure share " << share << ": vx " << r.x[DynState::vx] << " ax " << r.ax << " err " << e << " std "
+                             << m.stddev.x() << " without the braking term " << flat.stddev.x());
+      CHECK(e > 3.0 * flat.stddev.x());  // the speed-only std dev would report this slip as a fact
+      if (share < 0.5) {
+        CHECK(e < m.stddev.x());  // rolling with slip: inside one std dev
+      } else {
+        // Locked: no std dev covers it, but it is > 10 sigma off, and the ESKF's default IMQ
+        // weight for wheel odometry (Euclidean, c = 0.5 m/s) leaves under 1e-3 of its
+        // information (R / w^2).
+        CHECK(e > 10.0 * m.stddev.x());
+        const auto imq = EskfSettings<double>{}.imq_wheel;
+        REQUIRE(imq.norm == ImqNorm::Euclidean);
+        const double w = imq_weight<double>(e * e, imq.c);
+        CHECK(w * w < 1e-3);
+      }
+    }
+  }
+}
+
+TEST_CASE("Wheel-speed scale: learns a radius error in steady driving, ignores slip phases", "[wheel]") {
+  WheelScaleEstimator est;
+  const double true_scale = 1.004;  // a 0.4 % larger rolling radius than nominal (tyre growth)
+  // Braking, slow and non-finite samples teach nothing.
+  CHECK_FALSE(est.learn(0.01, 60.0, 60.0 / 1.05, -8.0));
+  CHECK_FALSE(est.learn(0.01, 5.0, 5.0 / true_scale, 0.0));
+  CHECK_FALSE(est.learn(0.01, NAN, 60.0, 0.0));
+  CHECK_FALSE(est.learn(0.0, 60.0, 60.0, 0.0));
+  CHECK(est.scale() == 1.0);
+  // 60 s of steady driving at 100 Hz: first-order convergence, error e^(-60/8) ~ 6e-4 of 0.4 %.
+  for (int k = 0; k < 6000; ++k) REQUIRE(est.learn(0.01, 60.0, 60.0 / true_scale, 0.3));
+  CHECK(est.scale() == Approx(true_scale).epsilon(1e-5));
+  // A nonsense ratio (a locked wheel) is clamped to the stated bound, never taken at face value.
+  WheelScaleEstimator e2(WheelScaleSettings{1.0, 15.0, 0.03, 1.0});
+  for (int k = 0; k < 2000; ++k) (void)e2.learn(0.01, 60.0, 20.0, 0.0);
+  CHECK(e2.scale() == Approx(1.03).epsilon(1e-6));
+  CHECK_THROWS_AS(WheelScaleEstimator(WheelScaleSettings{0.0, 15.0, 0.03, 1.0}), ars::InputError);
 }

@@ -26,6 +26,20 @@
 
 namespace ars::estimation {
 
+/// The ESKF tuned for the simulated sensor set by the NEES of each error block (the chi-square
+/// test of Bar-Shalom et al. 2001, sec. 5.4). The IMUs' white noise is 1.0-1.5e-3 m/s^2/sqrt(Hz)
+/// and 0.5-1e-4 rad/s/sqrt(Hz), but the filter propagates on a zero-order-hold average of
+/// three units sampled asynchronously at 125, 125 and 200 Hz, whose few-ms lag during load
+/// changes (jerk of 10 m/s^3 and more) is acceleration and rate error the densities must
+/// cover. At the IMU figures the per-axis velocity NEES was 1.5-4.8 and the yaw NEES 1.7-4.4
+/// (overconfident); at the values below they are 0.2-1.3 and 0.3-1.5 over seeds 1-7 on LVMS.
+[[nodiscard]] inline EskfSettings<double> sim_eskf_settings() {
+  EskfSettings<double> s;
+  s.accel_noise = 1e-2;  // [m/s^2/sqrt(Hz)]
+  s.gyro_noise = 3e-4;   // [rad/s/sqrt(Hz)]
+  return s;
+}
+
 struct SimEstimatorConfig {
   bool wheel_odometry = true;       ///< fuse single-track wheel odometry (ARS2) or not (ARS1)
   bool imq = true;                  ///< false: w == 1 on every update (plain Kalman)
@@ -41,10 +55,12 @@ struct SimEstimatorConfig {
   double top_outage_duration = 4.0; ///< [s]
   double warmup = 3.0;              ///< metrics start after this [s]
   bool smooth_output = true;        ///< rate-limit corrections in the controller's view
-  EskfSettings<double> eskf{};
+  bool wheel_scale = true;          ///< calibrate the wheel-speed scale online while GNSS is good
+  EskfSettings<double> eskf = sim_eskf_settings();
   FailoverSettings failover{};
   OutputSmootherSettings smoother{};
   sim::WheelSpeedSpec wheels{};
+  WheelScaleSettings wheel_scale_settings{};
 };
 
 /// What a run scored (after the warm-up).
@@ -67,11 +83,11 @@ class SimEstimator {
   /// Adds the sensor tasks to `sim` (which must outlive this object, as must `track`).
   SimEstimator(sim::Simulator& sim, const track::Track& track, const model::DynamicSingleTrack& model,
                const SimEstimatorConfig& cfg, std::uint64_t seed)
-      : cfg_(cfg), sim_(sim), track_(track), params_(model.params()), rear_tyre_(model.rear_tyre()),
+      : cfg_(cfg), sim_(sim), track_(track), params_(model.params()), front_tyre_(model.front_tyre()), rear_tyre_(model.rear_tyre()),
         eskf_(tuned(cfg)), fusion_(mounts()), failover_(cfg.failover), smoother_(cfg.smoother),
         top_(sim::gnss_top(), sim::detail::sensor_seed(seed, 11)),
         side_(sim::gnss_side(), sim::detail::sensor_seed(seed, 12)),
-        wheels_(cfg.wheels, model.params(), sim::detail::sensor_seed(seed, 21)),
+        wheels_(cfg.wheels, model.params(), sim::detail::sensor_seed(seed, 21)), scale_(cfg.wheel_scale_settings),
         imus_{sim::ImuModel(sim::novatel_imu("novatel_top", Eigen::Vector3d(-0.2, 0.0, 0.3)), sim::detail::sensor_seed(seed, 31)),
               sim::ImuModel(sim::novatel_imu("novatel_side", Eigen::Vector3d(0.3, 0.2, 0.1)), sim::detail::sensor_seed(seed, 32)),
               sim::ImuModel(sim::vectornav_imu(Eigen::Vector3d(0.1, -0.1, 0.05)), sim::detail::sensor_seed(seed, 33))} {
@@ -154,6 +170,7 @@ class SimEstimator {
   [[nodiscard]] const SimEstimatorConfig& config() const { return cfg_; }
   [[nodiscard]] double denial_start() const { return denial_t0_; }
   [[nodiscard]] long long gnss_outliers_sent() const { return outliers_sent_; }
+  [[nodiscard]] const WheelScaleEstimator& wheel_scale() const { return scale_; }
 
   /// Rejected samples per reason, over every channel and the IMU fusion.
   [[nodiscard]] std::map<std::string, long long> rejected_counts() const {
@@ -232,8 +249,24 @@ class SimEstimator {
     const double Fz_r = params_.static_load_rear() + 0.5 * params_.rho_air * v * v * params_.cl_a_rear;
     constexpr double a_small = 0.01;  // [rad], inside the linear range
     ws.rear_cornering_stiffness = std::max(1e3, rear_tyre_.forces(0.0, a_small, Fz_r).Fy / a_small);
-    const auto m = wheel_odometry<double>(ws, wheel_.t, wheel_.speed, wheel_.steer, eskf_.omega_body().z(),
-                                          eskf_.specific_force_body().y());
+    const double Fz_f = params_.static_load_front() + 0.5 * params_.rho_air * v * v * params_.cl_a_front;
+    constexpr double kappa_small = 1e-3;  // [-], inside the linear range
+    ws.front_slip_stiffness = std::max(1e3, front_tyre_.forces(kappa_small, 0.0, Fz_f).Fx / kappa_small);
+    ws.front_spin_inertia = params_.Iw_front;
+    ws.wheel_radius = params_.wheel_radius;
+    const double v_fwd = Eskf<double>::h_planar_velocity(eskf_.state()).x();
+    const OdometryInputs<double> in{eskf_.omega_body().z(), eskf_.specific_force_body().y(),
+                                    eskf_.specific_force_body().x(), v_fwd};
+    if (cfg_.wheel_scale) {
+      // Learn the speed scale only while GNSS holds the filter's velocity (a fix fused lately).
+      const auto raw = wheel_odometry<double>(ws, wheel_.t, wheel_.speed, wheel_.steer, in);
+      if (last_wheel_t_ >= 0 && wheel_.t - last_gnss_fused_t_ <= 0.25)
+        (void)scale_.learn(wheel_.t - last_wheel_t_, v_fwd, raw.v_body.x(), in.a_x);
+    }
+    last_wheel_t_ = wheel_.t;
+    std::array<double, 4> speeds = wheel_.speed;
+    for (double& w : speeds) w *= scale_.scale();
+    const auto m = wheel_odometry<double>(ws, wheel_.t, speeds, wheel_.steer, in);
     absorb(eskf_.update_planar_velocity(m));
   }
 
@@ -259,7 +292,9 @@ class SimEstimator {
         const double k = failover_.std_scale(src, f.t);
         if (k <= 0.0) continue;
         const Eigen::Vector3d l = rx.spec().lever_arm;
-        absorb(eskf_.update_position({f.t, f.p_map, l, k * f.p_std}));
+        const auto up = eskf_.update_position({f.t, f.p_map, l, k * f.p_std});
+        if (up.fused() && up.weight > 0.5) last_gnss_fused_t_ = std::max(last_gnss_fused_t_, f.t);
+        absorb(up);
         absorb(eskf_.update_velocity({f.t, f.v_map, l, k * f.v_std}));
         absorb(eskf_.update_heading({f.t, f.heading, k * f.heading_std}));
       }
@@ -290,17 +325,19 @@ class SimEstimator {
   sim::Simulator& sim_;
   const track::Track& track_;
   model::VehicleParams params_;
-  model::AxleTyre rear_tyre_;
+  model::AxleTyre front_tyre_, rear_tyre_;
   Eskf<double> eskf_;
   ImuFusion<double, kImus> fusion_;
   GnssFailover failover_;
   OutputSmoother smoother_;
   sim::GnssReceiver top_, side_;
   sim::WheelSpeedSensor wheels_;
+  WheelScaleEstimator scale_;
   std::array<sim::ImuModel, kImus> imus_;
   sim::TruthKinematics truth_{};
   double truth_t_ = -1.0;
   sim::WheelSpeedReading wheel_{};
+  double last_wheel_t_ = -1.0, last_gnss_fused_t_ = -1e300;
   bool have_wheels_ = false;
   double last_filter_t_ = -1.0;
   double s_hint_ = -1.0;

@@ -5,8 +5,11 @@
 /// free-rolling front axle, u_f = vx cos(delta) + (vy + lf r) sin(delta) (Rajamani 2011,
 /// eq. 2.29-2.30), solved for vx. Lateral: the rear axle's slip angle from its share of the
 /// lateral force in steady state, Fy_r = m a_y lf / L, alpha_r = Fy_r / C_r, and
-/// vy = lr r - vx tan(alpha_r). Vertical: zero (planar model).
+/// vy = lr r - vx tan(alpha_r). Vertical: zero (planar model). The front axle's longitudinal
+/// slip, the one error that does not average out, is corrected (spin-up) or sized into the std
+/// dev (braking), and the wheel-speed scale is calibrated online against the GNSS-aided speed.
 #include <Eigen/Core>
+#include <algorithm>
 #include <array>
 #include <cmath>
 
@@ -27,19 +30,50 @@ struct WheelOdometrySettings {
   T std_vy_rel = T(0.3);        ///< plus this fraction of the slip term |vx tan(alpha_r)| [-]
   T std_vz = T(0.05);           ///< [m/s]
   T min_speed = T(3.0);         ///< below this the slip relation is not used [m/s]
+  /// Braking slips the front wheels (the drive is on the rear): 0.2 % of the speed at 3 m/s^2
+  /// of deceleration, 2 % at 7 m/s^2 and 6 % at 16 m/s^2 in the simulator's tyre model, always
+  /// reading slow, and a locked wheel reads zero. Beyond brake_free_decel the vx std dev grows
+  /// by std_vx_brake * excess^2 * speed (the slip curve is convex in the deceleration), so that
+  /// slip is weighed as the error it is instead of pulling the speed estimate down; a locked
+  /// wheel's residual is then far outside its std dev and the IMQ weight discards it.
+  T brake_free_decel = T(2.5);  ///< [m/s^2]
+  T std_vx_brake = T(1e-3);     ///< [s^4/m^2]
+  /// Spinning the free-rolling front wheels up takes a tyre force F = I_w a_x / R^2, hence a
+  /// slip kappa = -F / C_kappa (reads slow: ~0.1 % at 3.5 m/s^2, 0.06 m/s at 60 m/s, which
+  /// adds up to 0.3 m in a 6 s GNSS gap). It is removed when a_x > 0; C_kappa = 0 disables.
+  T front_spin_inertia = T(0);    ///< both front wheels [kg m^2]
+  T wheel_radius = T(0.3);        ///< [m]
+  T front_slip_stiffness = T(0);  ///< C_kappa of the front axle at its present load [N]
 };
 
-/// Body (heading-frame) velocity from wheel speeds FL, FR, RL, RR [m/s], road-wheel angle
-/// delta [rad], yaw rate r [rad/s] and lateral specific force a_y [m/s^2] at time t.
+/// What the filter knows when a wheel sample arrives (its IMU and its own speed).
+template <typename T>
+struct OdometryInputs {
+  T yaw_rate = T(0);  ///< r [rad/s]
+  T a_y = T(0);       ///< lateral specific force [m/s^2]
+  T a_x = T(0);       ///< longitudinal specific force [m/s^2]: spin-up correction, braking std dev
+  /// The filter's forward speed [m/s]: the braking std dev scales with the larger of it and the
+  /// wheels' speed, so a locked wheel reading ~0 is not reported as a precise 0.
+  T v_ref = T(0);
+};
+
+/// Body (heading-frame) velocity from wheel speeds FL, FR, RL, RR [m/s] and the road-wheel
+/// angle delta [rad] at time t.
 template <typename T>
 [[nodiscard]] BodyVelocityMeasurement<T> wheel_odometry(const WheelOdometrySettings<T>& s, double t,
-                                                        const std::array<T, 4>& wheel_speed, T delta, T r,
-                                                        T a_y) {
+                                                        const std::array<T, 4>& wheel_speed, T delta,
+                                                        const OdometryInputs<T>& in) {
   using std::abs;
   using std::cos;
   using std::sin;
   using std::tan;
-  const T u_f = T(0.5) * (wheel_speed[0] + wheel_speed[1]);
+  T u_f = T(0.5) * (wheel_speed[0] + wheel_speed[1]);
+  const T r = in.yaw_rate, a_y = in.a_y, a_x = in.a_x;
+  if (s.front_slip_stiffness > T(0) && a_x > T(0)) {
+    // kappa = (omega R - u) / u, so u = omega R / (1 + kappa).
+    const T kappa = -s.front_spin_inertia * a_x / (s.wheel_radius * s.wheel_radius * s.front_slip_stiffness);
+    u_f /= T(1) + kappa;
+  }
   const T L = s.lf + s.lr;
   T alpha_r = T(0);
   T vx = u_f;
@@ -57,8 +91,58 @@ template <typename T>
   BodyVelocityMeasurement<T> m;
   m.t = t;
   m.v_body = Vec3<T>(vx, vy, T(0));
-  m.stddev = Vec3<T>(s.std_vx + s.std_vx_rel * abs(vx), s.std_vy + s.std_vy_rel * abs(vx * tan(alpha_r)), s.std_vz);
+  using std::max;
+  const T brake_excess = max(T(0), -a_x - s.brake_free_decel);
+  m.stddev = Vec3<T>(s.std_vx + s.std_vx_rel * abs(vx) + s.std_vx_brake * brake_excess * brake_excess * max(abs(vx), abs(in.v_ref)),
+                     s.std_vy + s.std_vy_rel * abs(vx * tan(alpha_r)), s.std_vz);
   return m;
 }
+
+/// Online calibration of the wheel-speed scale (effective rolling radius over the nominal one,
+/// times the free-rolling axle's slip): the CAN wheel speeds are spin times the nominal radius,
+/// but tyre growth with speed, wear, pressure and the rolling-resistance slip leave a scale
+/// error of a few 1e-3, i.e. 0.1-0.3 m/s at 260 km/h. Fused as white noise, that bias is
+/// averaged into the velocity and becomes the dominant drift once GNSS is lost (0.36 m over a
+/// 6 s denial at 72 m/s for 1e-3). So the ratio of the GNSS-aided forward speed to the
+/// odometry's is low-pass filtered while GNSS is good, and held while it is not: the usual
+/// "effective rolling radius" estimation (e.g. Gustafsson 2010, "Statistical Sensor Fusion",
+/// sec. 13.3 wheel-speed odometry with scale calibration).
+struct WheelScaleSettings {
+  double tau = 8.0;             ///< low-pass time constant of the ratio [s]
+  double min_speed = 15.0;      ///< below this the ratio is not learnt [m/s]
+  double max_deviation = 0.03;  ///< the scale stays within 1 +- this [-]
+  double max_accel = 1.0;       ///< only steady driving teaches it: |a_x| below this [m/s^2]
+};
+
+class WheelScaleEstimator {
+ public:
+  explicit WheelScaleEstimator(const WheelScaleSettings& s = {}) : s_(s) {
+    if (!(s.tau > 0) || !(s.min_speed > 0) || !(s.max_deviation > 0 && s.max_deviation < 1) || !(s.max_accel > 0))
+      throw InputError("WheelScaleSettings: tau > 0, min_speed > 0, max_deviation in (0, 1), max_accel > 0");
+  }
+
+  /// Learns from one sample: v_ref the GNSS-aided forward speed and v_wheel the odometry's
+  /// unscaled forward speed [m/s] over dt [s] at longitudinal specific force a_x [m/s^2].
+  /// Returns false (and learns nothing) when the sample is not usable: slow, braking or
+  /// accelerating hard (wheel slip is not a radius error), non-finite, dt <= 0.
+  bool learn(double dt, double v_ref, double v_wheel, double a_x) {
+    if (!(dt > 0) || !std::isfinite(v_ref) || !std::isfinite(v_wheel) || !(std::abs(a_x) <= s_.max_accel) ||
+        std::abs(v_wheel) < s_.min_speed || std::abs(v_ref) < s_.min_speed)
+      return false;
+    const double ratio = std::clamp(v_ref / v_wheel, 1.0 - s_.max_deviation, 1.0 + s_.max_deviation);
+    const double a = std::min(1.0, dt / s_.tau);
+    scale_ += a * (ratio - scale_);
+    ++samples_;
+    return true;
+  }
+
+  [[nodiscard]] double scale() const { return scale_; }
+  [[nodiscard]] long long samples() const { return samples_; }
+
+ private:
+  WheelScaleSettings s_;
+  double scale_ = 1.0;
+  long long samples_ = 0;
+};
 
 }  // namespace ars::estimation
