@@ -56,6 +56,7 @@ struct SimEstimatorConfig {
   double warmup = 3.0;              ///< metrics start after this [s]
   bool smooth_output = true;        ///< rate-limit corrections in the controller's view
   bool wheel_scale = true;          ///< calibrate the wheel-speed scale online while GNSS is good
+  bool wheel_slip_model = true;     ///< front spin-up slip correction and braking std dev
   EskfSettings<double> eskf = sim_eskf_settings();
   FailoverSettings failover{};
   OutputSmootherSettings smoother{};
@@ -244,16 +245,23 @@ class SimEstimator {
     ws.lf = params_.lf;
     ws.lr = params_.lr;
     ws.mass = params_.mass;
-    // Rear cornering stiffness at the present rear load (static plus downforce), by a secant.
-    const double v = eskf_.state().v.norm();
-    const double Fz_r = params_.static_load_rear() + 0.5 * params_.rho_air * v * v * params_.cl_a_rear;
-    constexpr double a_small = 0.01;  // [rad], inside the linear range
-    ws.rear_cornering_stiffness = std::max(1e3, rear_tyre_.forces(0.0, a_small, Fz_r).Fy / a_small);
-    const double Fz_f = params_.static_load_front() + 0.5 * params_.rho_air * v * v * params_.cl_a_front;
+    // Axle loads from what the IMU feels: its normal specific force carries the banking's extra
+    // load (+35 % in LVMS's 20 degree turns), its longitudinal one the load transfer; plus the
+    // downforce at the present speed (the model's own load equations, Rajamani eq. 4.22-4.23).
+    const double v = eskf_.state().v.norm(), q = 0.5 * params_.rho_air * v * v;
+    const Eigen::Vector3d& f = eskf_.specific_force_body();
+    const double L = params_.wheelbase(), transfer = params_.mass * f.x() * params_.h_cog / L;
+    const double Fz_r = std::max(0.0, params_.mass * f.z() * params_.lf / L + transfer + q * params_.cl_a_rear);
+    const double Fz_f = std::max(0.0, params_.mass * f.z() * params_.lr / L - transfer + q * params_.cl_a_front);
+    ws.rear_cornering_stiffness = rear_secant_stiffness(params_.mass * f.y() * params_.lf / L, Fz_r);
     constexpr double kappa_small = 1e-3;  // [-], inside the linear range
     ws.front_slip_stiffness = std::max(1e3, front_tyre_.forces(kappa_small, 0.0, Fz_f).Fx / kappa_small);
     ws.front_spin_inertia = params_.Iw_front;
     ws.wheel_radius = params_.wheel_radius;
+    if (!cfg_.wheel_slip_model) {
+      ws.front_slip_stiffness = 0.0;
+      ws.std_vx_brake = 0.0;
+    }
     const double v_fwd = Eskf<double>::h_planar_velocity(eskf_.state()).x();
     const OdometryInputs<double> in{eskf_.omega_body().z(), eskf_.specific_force_body().y(),
                                     eskf_.specific_force_body().x(), v_fwd};
@@ -268,6 +276,24 @@ class SimEstimator {
     for (double& w : speeds) w *= scale_.scale();
     const auto m = wheel_odometry<double>(ws, wheel_.t, speeds, wheel_.steer, in);
     absorb(eskf_.update_planar_velocity(m));
+  }
+
+  /// The rear axle's secant cornering stiffness Fy / alpha at the slip angle its tyre curve
+  /// needs for the steady-state force Fy_r at load Fz_r [N/rad]: the odometry's linear relation
+  /// alpha = Fy / C then holds on the curve, not only in its linear range (12 % lateral
+  /// velocity error at a_y = 7 m/s^2 with the small-angle stiffness). Bisection on the rising
+  /// branch; beyond the peak the peak's angle.
+  [[nodiscard]] double rear_secant_stiffness(double Fy_r, double Fz_r) const {
+    constexpr double a_lin = 0.01;  // [rad], inside the linear range
+    const double c_lin = std::max(1e3, rear_tyre_.forces(0.0, a_lin, Fz_r).Fy / a_lin);
+    const double target = std::abs(Fy_r);
+    if (!(target > 0.05 * c_lin * a_lin) || !std::isfinite(target)) return c_lin;  // linear range
+    double lo = 0.0, hi = 0.2;  // [rad]; the peak is well inside 0.2 for racing slicks
+    for (int i = 0; i < 40; ++i) {
+      const double mid = 0.5 * (lo + hi);
+      (rear_tyre_.forces(0.0, mid, Fz_r).Fy < target ? lo : hi) = mid;
+    }
+    return std::max(1e3, target / hi);
   }
 
   void absorb(const UpdateResult<double>& u) {
