@@ -422,3 +422,43 @@ TEST_CASE("UKF predict and update do not allocate", "[estimation][ukf][alloc]") 
   CHECK(after - before == 0);
   CHECK(ok == 400);
 }
+
+namespace {
+/// The Singer model without its transition() hook: the Ukf falls back to the sigma points.
+struct SingerNoHook {
+  static constexpr int kNx = 6;
+  using State = Eigen::Matrix<double, 6, 1>;
+  SingerAcceleration m;
+  [[nodiscard]] State predict(const State& x, double dt) const { return m.predict(x, dt); }
+  [[nodiscard]] Eigen::Matrix<double, 6, 6> Q(double dt) const { return m.Q(dt); }
+};
+}  // namespace
+
+TEST_CASE("UKF linear time update equals the unscented one on the Singer model", "[estimation][ukf]") {
+  // The unscented transform is exact for a linear map, so x' = F x, P' = F P F' + Q must agree
+  // with the sigma-point update to rounding (1e-9 relative on O(10) entries), through many
+  // predict/update cycles and both Taylor branches of the model (dt / tau below and above 1e-2).
+  const SingerAcceleration model(10.0, 2.0);
+  Ukf<SingerAcceleration, PositionMeasurement> fast(model, PositionMeasurement(0.3, 0.3));
+  Ukf<SingerNoHook, PositionMeasurement> ref(SingerNoHook{model}, PositionMeasurement(0.3, 0.3));
+  Eigen::Matrix<double, 6, 1> x0;
+  x0 << 10.0, -3.0, 40.0, 2.0, -5.0, 1.0;
+  Eigen::Matrix<double, 6, 6> P0 = Eigen::Matrix<double, 6, 6>::Identity();
+  P0(0, 2) = P0(2, 0) = 0.3;
+  fast.init(x0, P0);
+  ref.init(x0, P0);
+  ars::Rng rng(5);
+  for (int k = 0; k < 50; ++k) {
+    const double dt = k % 2 == 0 ? 0.01 : 0.05;
+    REQUIRE(fast.predict(dt) == UkfStatus::Ok);
+    REQUIRE(ref.predict(dt) == UkfStatus::Ok);
+    CHECK((fast.x() - ref.x()).cwiseAbs().maxCoeff() <= 1e-9 * (1.0 + ref.x().cwiseAbs().maxCoeff()));
+    CHECK((fast.P() - ref.P()).cwiseAbs().maxCoeff() <= 1e-9 * (1.0 + ref.P().cwiseAbs().maxCoeff()));
+    const Eigen::Vector2d z(10.0 + 40.0 * 0.03 * k + rng.normal(0.0, 0.3), -3.0 + rng.normal(0.0, 0.3));
+    REQUIRE(fast.update(z).ok());
+    REQUIRE(ref.update(z).ok());
+  }
+  // And F is the matrix of predict().
+  const auto F = model.transition(0.05);
+  CHECK((F * x0 - model.predict(x0, 0.05)).cwiseAbs().maxCoeff() < 1e-12);
+}

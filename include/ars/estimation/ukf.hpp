@@ -18,7 +18,10 @@
 ///                     Eigen::Matrix<double, kNz, kNz> R() const;
 /// and, optionally, on either: residual(a, b) (a "minus" b, e.g. wrapping angles), mean(points,
 /// weights) (e.g. a circular mean for an angle), and on the process model add(x, dx) (x "plus"
-/// dx). Absent hooks default to plain vector arithmetic; StateSpace<M> / MeasurementSpace<Z>
+/// dx) and, for a linear model, transition(dt) (F with predict(x, dt) == F x): the time update
+/// is then x' = F x, P' = F P F' + Q, which the unscented transform reproduces exactly for a
+/// linear map (the sigma points' weighted mean is F x and their weighted spread F P F') at a
+/// fraction of the cost (no Cholesky, no 2 n + 1 propagations). Absent hooks default to plain vector arithmetic; StateSpace<M> / MeasurementSpace<Z>
 /// can also be specialised without touching the model types.
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
@@ -165,6 +168,13 @@ class Ukf {
   /// additive Q). On any failure the estimate is left unchanged.
   UkfStatus predict(double dt) {
     if (!initialised_ || !std::isfinite(dt) || dt < 0.0) return UkfStatus::InvalidInput;
+    if constexpr (requires { { model_.transition(dt) } -> std::convertible_to<Cov>; }) {
+      const Cov F = model_.transition(dt);
+      Cov P = model_.Q(dt);
+      if (!F.allFinite() || !P.allFinite()) return UkfStatus::InvalidInput;
+      P.noalias() += F * P_ * F.transpose();
+      return commit(F * x_, P) ? UkfStatus::Ok : UkfStatus::NotPositiveDefinite;
+    }
     SigmaPoints X;
     if (!sigma_points(X)) return UkfStatus::NotPositiveDefinite;
     SigmaPoints Y;
@@ -395,6 +405,20 @@ struct SingerAcceleration {
     return y;
   }
   [[nodiscard]] Eigen::Matrix<double, 6, 6> Q(double dt) const { return ca.Q(dt); }
+  /// predict() is linear: its matrix, per axis on (p, v, a) [1 dt tau^2 h; 0 1 g; 0 0 e].
+  [[nodiscard]] Eigen::Matrix<double, 6, 6> transition(double dt) const {
+    const double r = dt / tau, e = std::exp(-r), g = -tau * std::expm1(-r);
+    const double h = r < 1e-2 ? r * r * (0.5 - r * (1.0 / 6 - r * (1.0 / 24 - r * (1.0 / 120 - r / 720))))
+                              : r + std::expm1(-r);
+    Eigen::Matrix<double, 6, 6> F = Eigen::Matrix<double, 6, 6>::Identity();
+    for (int a = 0; a < 2; ++a) {
+      F(a, 2 + a) = dt;
+      F(a, 4 + a) = tau * tau * h;
+      F(2 + a, 4 + a) = g;
+      F(4 + a, 4 + a) = e;
+    }
+    return F;
+  }
 };
 
 namespace detail {
