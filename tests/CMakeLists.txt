@@ -76,12 +76,11 @@ if(TARGET ars-sim)
   # error sigma < 0.5 m/s, no false confirmed track, no track loss, no off-track ghost through
   # the boundary gate, and the issue's 5-200 m / 7-80 m/s window covered across the runs
   # (ranges: min in [5, 10) m, max >= 150 m; speeds: the road run reaches below 13 m/s, the
-  # fast run above 79 m/s, the hairpin run below 8 m/s). radar_h2h_fast's all-samples sigma is
-  # 0.51 m/s (the 0.75 s side blind spot of the pass), over the 0.5 bound: its regex checks the
-  # sigma over the cycles with a detection (0.40) and the all-samples one only below 0.6, and
-  # README.md says so. The FOV gap: the longest coast is 1.5-2.05 s (the issue's "up to 2 s" and
-  # one 20 Hz cycle), the track survives (0 losses) and no stop is flagged. The stop: flagged
-  # within 0.5 s (0.05 s steps print as 0.x) with no false flag before the brake.
+  # fast run above 79 m/s, the hairpin run below 8 m/s). The FOV gap: the longest coast is
+  # 1.5-2.05 s (the issue's "up to 2 s" plus one 20 Hz cycle), the track survives (0 losses) and
+  # no stop is flagged while the leader brakes for the hairpin. The stop: flagged within 0.5 s
+  # of the brake (0.05 s steps print as 0.x) with no false flag before it. Seeds 0-5 all meet
+  # these (README.md); the tests run seed 0.
   set(_p_h2h "\"false_tracks_confirmed\":0,\"track_losses\":0,.*\"false_stop_flags\":0,.*\"opp_range_min_m\":[5-9]\\.[0-9]*,\"opp_range_max_m\":1[5-9][0-9][.0-9]*,")
   set(_p_est "\"ego_source\":\"estimate\"")
   set(_p_err "\"opp_dist_err_mean_m\":${_f05},\"opp_dist_err_std_m\":[^,]+,\"opp_vel_err_mean_mps\":[^,]+,\"opp_vel_err_std_mps\":")
@@ -90,9 +89,9 @@ if(TARGET ars-sim)
   set_tests_properties(scenario:radar_h2h_road PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*${_p_est}.*${_p_err}${_f05},.*${_p_h2h}\"opp_speed_min_mps\":([7-9]|1[0-2])\\.[0-9]*,.*\"ghosts_outside_track_kept\":0,")
   set_tests_properties(scenario:radar_h2h_fast PROPERTIES PASS_REGULAR_EXPRESSION
-    "${_ok}.*${_p_est}.*${_p_err}(0\\.[0-5][0-9]*),.*\"opp_vel_err_measured_std_mps\":${_f05},.*${_p_h2h}.*\"opp_speed_max_mps\":(79|8[0-9])\\.[0-9]*,.*\"ghosts_outside_track_kept\":0,")
+    "${_ok}.*${_p_est}.*${_p_err}${_f05},.*${_p_h2h}.*\"opp_speed_max_mps\":(79|8[0-9])\\.[0-9]*,.*\"ghosts_outside_track_kept\":0,")
   set_tests_properties(scenario:radar_fov_gap PROPERTIES PASS_REGULAR_EXPRESSION
-    "${_ok}.*${_p_est}.*\"false_tracks_confirmed\":0,\"track_losses\":0,.*\"false_stop_flags\":0,.*\"max_update_gap_s\":(1\\.[5-9][0-9]*|2|2\\.0[0-4][0-9]*),.*\"opp_speed_min_mps\":7\\.[0-9]*,.*\"ghosts_outside_track_kept\":0,")
+    "${_ok}.*${_p_est}.*\"false_tracks_confirmed\":0,\"track_losses\":0,.*\"false_stop_flags\":0,.*\"max_update_gap_s\":(1\\.[5-9][0-9]*|2|2\\.0[0-5][0-9]*),.*\"opp_speed_min_mps\":7\\.[0-9]*,.*\"ghosts_outside_track_kept\":0,")
   set_tests_properties(scenario:radar_opponent_stop PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*${_p_est}.*\"false_tracks_confirmed\":0,\"track_losses\":0,\"stop_detect_delay_s\":(0|0\\.[0-4][0-9]*|0\\.5),\"false_stop_flags\":0,.*\"opp_speed_min_mps\":0,.*\"ghosts_outside_track_kept\":0,")
   # Estimation (issue 4): the localisation figures on the JSON, as the control block above.

@@ -87,6 +87,10 @@ TEST_CASE("radar model, pipeline and tracker do not allocate per frame", "[perce
   sim::RadarModel radar({perception::front_radar(), perception::rear_radar()}, rs);
   perception::RadarPipeline<track::Track> pipe(radar.mounts(), {}, &trk);
   perception::OpponentTracker tracker(radar.mounts());
+  // The expected-braking hook the radar scenarios give the tracker: it runs inside step() when a
+  // track decelerates hard, so it must not allocate either (called directly below).
+  const perception::ExpectedBraking braking = sim::profile_braking(trk, profile);
+  tracker.set_expected_braking(braking);
   const auto& x = s.ego();
   using S = model::DynState;
   const perception::EgoKinematics ego{x[S::X], x[S::Y], x[S::psi], x[S::vx], x[S::vy], x[S::r]};
@@ -101,6 +105,7 @@ TEST_CASE("radar model, pipeline and tracker do not allocate per frame", "[perce
     const auto& meas = pipe.process(f, ego);
     clusters += static_cast<int>(meas.size());
     tracker.step(0.05 * k, meas, k % 2, ego);
+    for (const auto& o : s.opponents()) (void)braking(o.p, 50.0 * trk.tangent(o.s));
   }
   CHECK(ars::test::allocation_count() - before == 0);
   CHECK(clusters >= 20);  // the opponents are seen in (nearly) every front frame

@@ -113,7 +113,9 @@ TEST_CASE("static removal compares with -u.v_sensor including yaw rate", "[perce
   CHECK(meas[0].p_map.x() == Approx(32.0).margin(1e-9));
   CHECK(meas[0].p_map.y() == Approx(0.0).margin(1e-9));
   CHECK(meas[0].z == Approx(0.6).margin(1e-9));
-  CHECK(meas[0].radial_velocity == Approx(meas[0].u_map.dot(Eigen::Vector2d(35.0, 0.0))).epsilon(1e-9));
+  // The pipeline computes the rays in float (see pipeline.hpp): u is good to ~6e-8 relative,
+  // so u . v at 35 m/s to ~2e-6 m/s; 1e-5 m/s is that with margin, 1e-4 of the sensor's noise.
+  CHECK(meas[0].radial_velocity == Approx(meas[0].u_map.dot(Eigen::Vector2d(35.0, 0.0))).margin(1e-5));
   CHECK(meas[0].extent.y() == Approx(1.0).margin(1e-9));
   CHECK(meas[0].range == Approx(30.0).margin(1e-9));
 }

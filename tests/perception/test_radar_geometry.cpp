@@ -91,6 +91,29 @@ TEST_CASE("visible-face centroid of a box", "[perception][tracker]") {
   CHECK(perception::visible_face_centroid({0.5, 0.2}, a, b).norm() == 0.0);  // inside the footprint
 }
 
+TEST_CASE("visible-face centroid clipped to the field of view", "[perception][tracker]") {
+  const double a = 2.45, b = 0.965;
+  // Abeam on the left at 5 m: only the left face (y = b). A 45 deg half-angle wedge looking
+  // back and down from there has its edges along -x and -y: it sees the face's rear half
+  // x in [-a, 0], whose midpoint is the centroid; without the wedge the whole face counts.
+  const Eigen::Vector2d q(0.0, 5.0);
+  perception::FovWedge w;
+  w.apex = q;
+  w.boresight = Eigen::Vector2d(-1.0, -1.0).normalized();
+  w.half_angle = 0.25 * 3.14159265358979323846;
+  CHECK((perception::visible_face_centroid(q, a, b, &w) - Eigen::Vector2d(-0.5 * a, b)).norm() < 1e-12);
+  CHECK((perception::visible_face_centroid(q, a, b) - Eigen::Vector2d(0.0, b)).norm() < 1e-12);
+  // A wedge that holds the whole car changes nothing.
+  const Eigen::Vector2d far(-60.0, 20.0);
+  perception::FovWedge all{far, (-far).normalized(), 1.0};
+  CHECK((perception::visible_face_centroid(far, a, b, &all) - perception::visible_face_centroid(far, a, b)).norm() <
+        1e-12);
+  // Nothing in view (a prediction just outside the FOV): the whole-face model, not NaN.
+  perception::FovWedge away{far, far.normalized(), 0.5};
+  CHECK((perception::visible_face_centroid(far, a, b, &away) - perception::visible_face_centroid(far, a, b)).norm() <
+        1e-12);
+}
+
 namespace {
 
 struct RadarSetup {

@@ -2,6 +2,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <limits>
 #include <vector>
 
 #include "ars/core/rng.hpp"
@@ -293,5 +294,8 @@ TEST_CASE("stopping settings are validated", "[perception][tracker]") {
   CHECK_THROWS_AS(perception::OpponentTracker({wide_front()}, s), InputError);
   s = {};
   s.stop_decel = 0.0;
+  CHECK_THROWS_AS(perception::OpponentTracker({wide_front()}, s), InputError);
+  s = {};
+  s.stop_min_age = std::numeric_limits<double>::quiet_NaN();
   CHECK_THROWS_AS(perception::OpponentTracker({wide_front()}, s), InputError);
 }

@@ -93,6 +93,7 @@ struct ClusterMeasurement {
   double radial_velocity_std = 0.1;  ///< of one return [m/s]
   double azimuth_std = 1.7e-3;       ///< of one return, mean [rad]
   Eigen::Vector2d sensor_map = Eigen::Vector2d::Zero();  ///< the sensor's position [m]
+  double boresight_map = 0.0;        ///< the sensor's boresight heading in the map [rad]
   Eigen::Vector3d extent = Eigen::Vector3d::Zero();      ///< axis-aligned box size, map axes [m]
   double range = 0.0;                ///< sensor to centroid [m]
   double max_abs_azimuth = 0.0;      ///< largest |azimuth| of a member [rad] (FOV-edge cut test)
@@ -172,7 +173,13 @@ class RadarPipeline {
       if (d.rss < q.min_rss) { ++c_.rss; continue; }
       if (!(d.range >= m.min_range && d.range <= m.max_range)) { ++c_.out_of_view; continue; }
       // Static removal (paper: "radial velocities matching the negative of the ego velocity").
-      const Eigen::Vector3d u = spherical_to_cartesian(1.0, d.azimuth, d.elevation);
+      // The ray once per detection, in float: one sincosf per angle is ~4x cheaper than the
+      // double sincos and was the frame's hot spot. Float's relative error (~6e-8) moves a
+      // point at 300 m by ~2e-5 m and the static range rate at 100 m/s by ~1e-5 m/s, four
+      // orders below the sensor's 0.15 m / 0.1 m/s noise. The same ray serves the transform.
+      const auto az = static_cast<float>(d.azimuth), el = static_cast<float>(d.elevation);
+      const float ca = std::cos(az), sa = std::sin(az), ce = std::cos(el), se = std::sin(el);
+      const Eigen::Vector3d u(static_cast<double>(ce * ca), static_cast<double>(ce * sa), static_cast<double>(se));
       const double v_comp = d.range_rate - static_range_rate(u, v_radar);
       if (std::abs(v_comp) <= std::max(s_.static_threshold, s_.static_sigma * d.range_rate_std)) {
         ++c_.static_points;
@@ -221,6 +228,7 @@ class RadarPipeline {
       cm_out.radial_velocity_std = rr_std * inv;
       cm_out.azimuth_std = az_std * inv;
       cm_out.sensor_map = p_sensor.head<2>();
+      cm_out.boresight_map = ego.psi + m.yaw;
       cm_out.range = (cm_out.p_map - cm_out.sensor_map).norm();
       cm_out.points = cl.size;
       cm_out.sensor = f.sensor;

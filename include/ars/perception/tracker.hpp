@@ -16,21 +16,25 @@
 ///    its prediction lies in that sensor's field of view and moves fast enough along the ray to
 ///    survive static removal, so FOV gaps and the static blind spot cost nothing;
 ///  - stopping detection from speed and along-track deceleration (paper, LVRC: "detect when the
-///    opponent car is stopping based on its velocity and acceleration"). Two additions of ours,
-///    so that braking for a corner is not a stop: the deceleration must be significant (its
-///    estimate minus one posterior sigma), and, given an expected-braking hook (the deceleration
-///    the road ahead demands of a car at that position and speed, e.g. from the planner's speed
-///    profile), only the deceleration beyond it counts;
+///    opponent car is stopping based on its velocity and acceleration"). Additions of ours, so
+///    that braking for a corner is not a stop: the deceleration must be significant (its
+///    estimate minus one posterior sigma, on a track older than stop_min_age), and, given an
+///    expected-braking hook (the deceleration the road ahead demands of a car at that position
+///    and speed, e.g. from the planner's speed profile), only the deceleration beyond it counts;
+///  - reference-point correction clipped to the field of view: at close range (a car passing
+///    beside) the sensor sees only the part of the faces inside its FOV;
 ///  - a moving average of the estimated velocity (paper, LVRC).
 /// Fixed capacity (kMaxTracks tracks, kMaxMeasurements clusters per frame): step() does not
 /// allocate.
 #include <Eigen/Core>
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <functional>
 #include <limits>
 #include <span>
 #include <string>
+#include <utility>
 
 #include "ars/core/error.hpp"
 #include "ars/estimation/ukf.hpp"
@@ -53,17 +57,73 @@ struct PositionRadialVelocity {
   [[nodiscard]] const Eigen::Matrix3d& R() const { return cov; }
 };
 
+/// A radar's horizontal field of view as a wedge in some planar frame: apex (the sensor), unit
+/// boresight and half angle (< pi/2: the wedge is the intersection of two half-planes).
+struct FovWedge {
+  Eigen::Vector2d apex = Eigen::Vector2d::Zero();
+  Eigen::Vector2d boresight = Eigen::Vector2d::UnitX();
+  double half_angle = 1.0472;  ///< [rad]
+};
+
+namespace detail {
+/// The part [t0, t1] of the segment A + t (B - A), t in [0, 1], inside the wedge; t0 > t1 if none.
+inline void clip_to_wedge(const Eigen::Vector2d& A, const Eigen::Vector2d& B, const FovWedge& w, double& t0,
+                          double& t1) {
+  const auto cross = [](const Eigen::Vector2d& x, const Eigen::Vector2d& y) { return x.x() * y.y() - x.y() * y.x(); };
+  const double c = std::cos(w.half_angle), s = std::sin(w.half_angle);
+  const Eigen::Vector2d& bs = w.boresight;
+  const Eigen::Vector2d e_left(c * bs.x() - s * bs.y(), s * bs.x() + c * bs.y());   // boresight + half
+  const Eigen::Vector2d e_right(c * bs.x() + s * bs.y(), -s * bs.x() + c * bs.y()); // boresight - half
+  t0 = 0.0;
+  t1 = 1.0;
+  const Eigen::Vector2d a = A - w.apex, d = B - A;
+  // Inside: right of the left edge and left of the right edge, g(t) = g0 + t gd >= 0 for both.
+  for (const auto& [g0, gd] : {std::pair{-cross(e_left, a), -cross(e_left, d)}, std::pair{cross(e_right, a), cross(e_right, d)}}) {
+    if (gd == 0.0) {
+      if (g0 < 0.0) t1 = -1.0;
+    } else if (gd > 0.0) {
+      t0 = std::max(t0, -g0 / gd);
+    } else {
+      t1 = std::min(t1, -g0 / gd);
+    }
+  }
+}
+}  // namespace detail
+
 /// Expected centroid of returns spread over the visible faces of a box (half length a, half
 /// width b) seen from q (sensor position in the box's body frame), the faces weighted by their
 /// projected length (returns per unit of apparent width). Zero when q is inside the footprint.
-[[nodiscard]] inline Eigen::Vector2d visible_face_centroid(const Eigen::Vector2d& q, double a, double b) {
+/// With `fov` (in the same body frame, apex at q) only the parts of the faces inside the field
+/// of view return: a car half out of view at close range has its centroid on the visible half
+/// (returns are uniform along a face, so a clipped face weighs its in-view length at its
+/// midpoint). Without it, or with a half angle >= pi/2, the whole faces count.
+[[nodiscard]] inline Eigen::Vector2d visible_face_centroid(const Eigen::Vector2d& q, double a, double b,
+                                                           const FovWedge* fov = nullptr) {
   const double r = q.norm();
   if (!(r > 0.0)) return Eigen::Vector2d::Zero();
   const Eigen::Vector2d u = q / r;
   const double wx = std::abs(q.x()) > a ? 2.0 * b * std::abs(u.x()) : 0.0;
   const double wy = std::abs(q.y()) > b ? 2.0 * a * std::abs(u.y()) : 0.0;
   if (wx + wy <= 0.0) return Eigen::Vector2d::Zero();
-  return Eigen::Vector2d(wx * std::copysign(a, q.x()), wy * std::copysign(b, q.y())) / (wx + wy);
+  const double fx = std::copysign(a, q.x()), fy = std::copysign(b, q.y());
+  if (fov == nullptr || !(fov->half_angle < 1.5707963267948966))
+    return Eigen::Vector2d(wx * fx, wy * fy) / (wx + wy);
+  Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+  double wsum = 0.0;
+  const auto face = [&](const Eigen::Vector2d& A, const Eigen::Vector2d& B, double w) {
+    if (w <= 0.0) return;
+    double t0 = 0.0, t1 = 0.0;
+    detail::clip_to_wedge(A, B, *fov, t0, t1);
+    if (!(t1 > t0)) return;
+    const double wf = w * (t1 - t0);
+    sum += wf * (A + 0.5 * (t0 + t1) * (B - A));
+    wsum += wf;
+  };
+  face({fx, -b}, {fx, b}, wx);
+  face({-a, fy}, {a, fy}, wy);
+  // Nothing of the car in view (a prediction just outside the FOV): the whole-face model.
+  if (!(wsum > 0.0)) return Eigen::Vector2d(wx * fx, wy * fy) / (wx + wy);
+  return sum / wsum;
 }
 
 struct TrackerSettings {
@@ -100,6 +160,10 @@ struct TrackerSettings {
   /// The deceleration test uses a_dec - stop_accel_sigmas * sigma(a_long): a just-born track's
   /// acceleration (birth_accel_std) is a guess, not a deceleration.
   double stop_accel_sigmas = 1.0; ///< [-]
+  /// ... and waits this long after birth: the first updates correct the velocity the birth
+  /// assumed (the ego's heading, which in a hairpin is far off), and the filter sees that
+  /// correction as acceleration. Below stopped_speed a track counts as stopping at any age.
+  double stop_min_age = 0.5;      ///< [s]
   int stop_confirm = 2;           ///< consecutive cycles the condition must hold [-]
   /// UKF chi2 gate on the 3D innovation; off by default: the association gate already bounds the
   /// innovation, and a stiff filter would reject a hard brake and never recover.
@@ -152,8 +216,8 @@ class OpponentTracker {
       throw InputError("TrackerSettings: alpha, beta >= 0 and gates > 0 required");
     if (s.velocity_window < 1 || s.velocity_window > OpponentTrack::kMaxWindow)
       throw InputError("TrackerSettings.velocity_window must be in [1, 16]");
-    if (!(s.stop_accel_sigmas >= 0) || !(s.stop_decel > 0) || !(s.stop_horizon > 0))
-      throw InputError("TrackerSettings: stop_decel, stop_horizon > 0 and stop_accel_sigmas >= 0 required");
+    if (!(s.stop_accel_sigmas >= 0) || !(s.stop_decel > 0) || !(s.stop_horizon > 0) || !(s.stop_min_age >= 0))
+      throw InputError("TrackerSettings: stop_decel, stop_horizon > 0 and stop_accel_sigmas, stop_min_age >= 0 required");
     if (s.confirm_hits < 1 || s.max_misses < 1 || !(s.max_coast > 0))
       throw InputError("TrackerSettings: confirm_hits, max_misses >= 1 and max_coast > 0 required");
     estimation::UkfSettings us;
@@ -185,47 +249,49 @@ class OpponentTracker {
       if (dt > 0.0) (void)tr.ukf.predict(dt);
       t_pred_[static_cast<std::size_t>(&tr - tracks_.data())] = t;
     }
-    // Costs J for every gated (track, cluster) pair.
+    // Costs J for every gated (track, cluster) pair. Per track once: the heading's sincos and
+    // the gates, widened with the prediction's spread (after a FOV gap the car reappears where
+    // the coasting prediction is least certain).
     constexpr double kInf = std::numeric_limits<double>::infinity();
+    const double a = 0.5 * s_.opponent_length, b = 0.5 * s_.opponent_width;
+    // The centre is at most |visible-face offset| <= sqrt(a^2 + b^2) from the centroid: a
+    // centroid farther than gate + that from the prediction cannot pass the gate (exact test).
+    const double off_max = std::sqrt(a * a + b * b);
+    n_pairs_ = 0;
     for (int i = 0; i < kMaxTracks; ++i) {
       const OpponentTrack& tr = tracks_[static_cast<std::size_t>(i)];
+      if (tr.state == TrackState::Free || nm == 0) continue;
+      const double sig = std::sqrt(std::max(0.0, tr.ukf.P().topLeftCorner<2, 2>().trace()));
+      const double sig_v = std::sqrt(std::max(0.0, tr.ukf.P().block<2, 2>(2, 2).trace()));
+      const double gate_p = s_.gate_distance + 3.0 * sig, gate_v = s_.gate_velocity + 3.0 * sig_v;
+      const double coarse = (gate_p + off_max) * (gate_p + off_max);
+      const Eigen::Vector2d pos = tr.position(), vel = tr.velocity();
+      const double ch = std::cos(tr.heading), sh = std::sin(tr.heading);
       for (int k = 0; k < nm; ++k) {
-        double& J = cost_[static_cast<std::size_t>(i * kMaxMeasurements + k)];
-        J = kInf;
-        if (tr.state == TrackState::Free) continue;
         const ClusterMeasurement& z = meas[static_cast<std::size_t>(k)];
-        const Eigen::Vector2d c = centre_of(z, tr.heading);
-        const double dp = (c - tr.position()).norm();
-        const double dv = std::abs(z.radial_velocity - z.u_map.dot(tr.velocity()));
-        // Gates widen with the prediction's spread: after a FOV gap the car reappears where the
-        // coasting prediction is least certain.
-        const double sig = std::sqrt(std::max(0.0, tr.ukf.P().topLeftCorner<2, 2>().trace()));
-        const double sig_v = std::sqrt(std::max(0.0, tr.ukf.P().block<2, 2>(2, 2).trace()));
-        if (dp > s_.gate_distance + 3.0 * sig || dv > s_.gate_velocity + 3.0 * sig_v) continue;
-        J = s_.alpha * dp + s_.beta * dv;  // paper, ARS2 association cost
+        if ((z.p_map - pos).squaredNorm() > coarse) continue;
+        const double dv = std::abs(z.radial_velocity - z.u_map.dot(vel));
+        if (dv > gate_v) continue;
+        const double dp = (centre_of(z, ch, sh) - pos).norm();
+        if (dp > gate_p) continue;
+        const double J = s_.alpha * dp + s_.beta * dv;  // paper, ARS2 association cost
+        if (!(J < kInf)) continue;                       // NaN input: never associated
+        pairs_[static_cast<std::size_t>(n_pairs_++)] = {J, i, k};
       }
     }
-    // Greedy: the globally cheapest pair first, so each track gets its minimum-cost cluster.
+    // Greedy: the globally cheapest pair first, so each track gets its minimum-cost cluster
+    // (ties: lower track, then lower cluster index).
+    std::sort(pairs_.begin(), pairs_.begin() + n_pairs_, [](const Pair& x, const Pair& y) {
+      return x.J < y.J || (x.J == y.J && (x.i < y.i || (x.i == y.i && x.k < y.k)));
+    });
     used_.fill(false);
     updated_.fill(false);
-    for (;;) {
-      double best = kInf;
-      int bi = -1, bk = -1;
-      for (int i = 0; i < kMaxTracks; ++i) {
-        if (updated_[static_cast<std::size_t>(i)]) continue;
-        for (int k = 0; k < nm; ++k) {
-          const double J = cost_[static_cast<std::size_t>(i * kMaxMeasurements + k)];
-          if (!used_[static_cast<std::size_t>(k)] && J < best) {
-            best = J;
-            bi = i;
-            bk = k;
-          }
-        }
-      }
-      if (bi < 0) break;
-      updated_[static_cast<std::size_t>(bi)] = true;
-      used_[static_cast<std::size_t>(bk)] = true;
-      update(tracks_[static_cast<std::size_t>(bi)], meas[static_cast<std::size_t>(bk)], t);
+    for (int q = 0; q < n_pairs_; ++q) {
+      const Pair& pr = pairs_[static_cast<std::size_t>(q)];
+      if (updated_[static_cast<std::size_t>(pr.i)] || used_[static_cast<std::size_t>(pr.k)]) continue;
+      updated_[static_cast<std::size_t>(pr.i)] = true;
+      used_[static_cast<std::size_t>(pr.k)] = true;
+      update(tracks_[static_cast<std::size_t>(pr.i)], meas[static_cast<std::size_t>(pr.k)], t);
     }
     // Misses of the tracks this sensor should have seen.
     for (int i = 0; i < kMaxTracks; ++i) {
@@ -240,7 +306,9 @@ class OpponentTracker {
       const ClusterMeasurement& z = meas[static_cast<std::size_t>(k)];
       bool clear = true;
       for (const auto& tr : tracks_)
-        if (tr.state != TrackState::Free && (z.p_map - tr.position()).norm() < s_.birth_clearance) clear = false;
+        if (tr.state != TrackState::Free &&
+            (z.p_map - tr.position()).squaredNorm() < s_.birth_clearance * s_.birth_clearance)
+          clear = false;
       if (!clear) {
         ++c_.absorbed;
         continue;
@@ -253,13 +321,26 @@ class OpponentTracker {
   /// The car's centre from a cluster: centroid minus the expected visible-face offset, with the
   /// body frame from `heading` (two fixed-point passes, the view direction taken from the centre).
   [[nodiscard]] Eigen::Vector2d centre_of(const ClusterMeasurement& z, double heading) const {
+    return centre_of(z, std::cos(heading), std::sin(heading));
+  }
+  /// The same with the heading's cosine and sine. The faces are clipped to the sensor's field
+  /// of view (z.boresight_map and the mount's half angle), so a car cut by the FOV edge at
+  /// close range (beside the ego car while passing) is not pulled towards its visible half.
+  [[nodiscard]] Eigen::Vector2d centre_of(const ClusterMeasurement& z, double c, double s) const {
     const double a = 0.5 * s_.opponent_length, b = 0.5 * s_.opponent_width;
-    const double c = std::cos(heading), s = std::sin(heading);
+    FovWedge fov;
+    const bool clip = z.sensor >= 0 && z.sensor < static_cast<int>(mounts_.size());
+    if (clip) {
+      fov.half_angle = mounts_[static_cast<std::size_t>(z.sensor)].half_fov_azimuth;
+      const double cb = std::cos(z.boresight_map), sb = std::sin(z.boresight_map);
+      fov.boresight = Eigen::Vector2d(c * cb + s * sb, -s * cb + c * sb);  // into the body frame
+    }
     Eigen::Vector2d centre = z.p_map;
     for (int pass = 0; pass < 2; ++pass) {
       const Eigen::Vector2d rel = z.sensor_map - centre;
       const Eigen::Vector2d q(c * rel.x() + s * rel.y(), -s * rel.x() + c * rel.y());
-      const Eigen::Vector2d off = visible_face_centroid(q, a, b);
+      fov.apex = q;
+      const Eigen::Vector2d off = visible_face_centroid(q, a, b, clip ? &fov : nullptr);
       centre = z.p_map - Eigen::Vector2d(c * off.x() - s * off.y(), s * off.x() + c * off.y());
     }
     return centre;
@@ -366,7 +447,8 @@ class OpponentTracker {
       tr.v_smooth = sum / static_cast<double>(tr.window_n);
       // Stopping: decelerating hard enough to stop within the horizon, or (nearly) still.
       const double a_long = speed > 0.5 ? tr.acceleration().dot(v) / speed : 0.0;
-      const bool cond = speed < s_.stopped_speed || stopping_decel(tr, a_long, speed);
+      const bool cond =
+          speed < s_.stopped_speed || (t - tr.t_born >= s_.stop_min_age && stopping_decel(tr, a_long, speed));
       tr.stop_count = cond ? tr.stop_count + 1 : 0;
       if (tr.stop_count >= s_.stop_confirm) tr.stopping = true;
       else if (!cond && a_long > -0.5 * s_.stop_decel && speed > 2.0 * s_.stopped_speed) tr.stopping = false;
@@ -416,7 +498,12 @@ class OpponentTracker {
   TrackerSettings s_;
   std::array<OpponentTrack, kMaxTracks> tracks_{};
   std::array<double, kMaxTracks> t_pred_{};
-  std::array<double, kMaxTracks * kMaxMeasurements> cost_{};
+  struct Pair {
+    double J;
+    int i, k;  ///< track slot, cluster index
+  };
+  std::array<Pair, kMaxTracks * kMaxMeasurements> pairs_{};
+  int n_pairs_ = 0;
   std::array<bool, kMaxMeasurements> used_{};
   std::array<bool, kMaxTracks> updated_{};
   int next_id_ = 0;
