@@ -1,20 +1,20 @@
 // Estimation module of the scenario tool: the state estimator in the loop and the localisation
 // experiments (issue: estimation). The ESKF with its sensors lives in
-// ars/estimation/sim_estimator.hpp; here it is attached to race runs and scored.
+// ars/sim/sim_estimator.hpp; here it is attached to race runs and scored.
 #include <cmath>
 #include <memory>
 #include <string>
 
 #include "ars/core/error.hpp"
-#include "ars/estimation/sim_estimator.hpp"
+#include "ars/sim/sim_estimator.hpp"
 #include "scenario_runner.hpp"
 
 namespace ars::apps {
 
 namespace {
 
-using estimation::SimEstimator;
-using estimation::SimEstimatorConfig;
+using sim::SimEstimator;
+using sim::SimEstimatorConfig;
 
 /// The estimation knobs a scenario may set in `params` (SI units, flags as 0/1).
 SimEstimatorConfig config_from(const sim::Scenario& sc, bool strict) {

@@ -7,14 +7,14 @@
 #include <iostream>
 #include <memory>
 
-#include "ars/estimation/sim_estimator.hpp"
+#include "ars/sim/sim_estimator.hpp"
 #include "ars/sim/race_driver.hpp"
 #include "ars/track/embedded.hpp"
 
 using namespace ars;
-using estimation::SimEstimator;
-using estimation::SimEstimatorConfig;
-using estimation::SimEstimatorMetrics;
+using sim::SimEstimator;
+using sim::SimEstimatorConfig;
+using sim::SimEstimatorMetrics;
 
 namespace {
 

@@ -4,8 +4,8 @@
 /// tasks (three IMUs, Top and Side GNSS, wheel speeds), the IMUs are fused and propagate the
 /// filter, GNSS fixes go through the failover state machine, wheel odometry through the
 /// single-track model; `filter` then replaces the ground truth in the driver's observation by
-/// the (output-smoothed) estimate and scores it against the truth. This header links the
-/// estimation module to ars/sim and is meant for the scenario tool and closed-loop tests.
+/// the (output-smoothed) estimate and scores it against the truth. It lives in ars/sim because
+/// it binds the simulator to the estimator: ars/estimation itself knows nothing of the simulator.
 #include <Eigen/Core>
 #include <array>
 #include <cmath>
@@ -24,7 +24,7 @@
 #include "ars/sim/simulator.hpp"
 #include "ars/track/track.hpp"
 
-namespace ars::estimation {
+namespace ars::sim {
 
 /// The ESKF tuned for the simulated sensor set by the NEES of each error block (the chi-square
 /// test of Bar-Shalom et al. 2001, sec. 5.4). The IMUs' white noise is 1.0-1.5e-3 m/s^2/sqrt(Hz)
@@ -33,8 +33,8 @@ namespace ars::estimation {
 /// changes (jerk of 10 m/s^3 and more) is acceleration and rate error the densities must
 /// cover. At the IMU figures the per-axis velocity NEES was 1.5-4.8 and the yaw NEES 1.7-4.4
 /// (overconfident); at the values below they are 0.2-1.3 and 0.3-1.5 over seeds 1-7 on LVMS.
-[[nodiscard]] inline EskfSettings<double> sim_eskf_settings() {
-  EskfSettings<double> s;
+[[nodiscard]] inline estimation::EskfSettings<double> sim_eskf_settings() {
+  estimation::EskfSettings<double> s;
   s.accel_noise = 1e-2;  // [m/s^2/sqrt(Hz)]
   s.gyro_noise = 3e-4;   // [rad/s/sqrt(Hz)]
   return s;
@@ -45,7 +45,7 @@ struct SimEstimatorConfig {
   bool imq = true;                  ///< false: w == 1 on every update (plain Kalman)
   /// How GNSS position residuals are weighed: the paper's Euclidean norm with its speed-based
   /// threshold, or the Mahalanobis norm with c = imq_sigma std devs.
-  ImqNorm gnss_position_norm = ImqNorm::Mahalanobis;
+  estimation::ImqNorm gnss_position_norm = estimation::ImqNorm::Mahalanobis;
   double imq_sigma = 3.0;           ///< [std devs] threshold for Mahalanobis weighting
   double outlier_prob = 0.0;        ///< multipath jumps on both receivers [-]
   double denial_s = -1.0;           ///< GNSS denial (both receivers) starts at this arc length [m]; < 0: none
@@ -57,23 +57,23 @@ struct SimEstimatorConfig {
   bool smooth_output = true;        ///< rate-limit corrections in the controller's view
   bool wheel_scale = true;          ///< calibrate the wheel-speed scale online while GNSS is good
   bool wheel_slip_model = true;     ///< front spin-up slip correction and braking std dev
-  EskfSettings<double> eskf = sim_eskf_settings();
-  FailoverSettings failover{};
-  OutputSmootherSettings smoother{};
-  sim::WheelSpeedSpec wheels{};
-  WheelScaleSettings wheel_scale_settings{};
+  estimation::EskfSettings<double> eskf = sim_eskf_settings();
+  estimation::FailoverSettings failover{};
+  estimation::OutputSmootherSettings smoother{};
+  WheelSpeedSpec wheels{};
+  estimation::WheelScaleSettings wheel_scale_settings{};
 };
 
 /// What a run scored (after the warm-up).
 struct SimEstimatorMetrics {
-  ErrorStats pos;              ///< horizontal position error of the controller's view [m]
-  ErrorStats yaw;              ///< [rad]
+  estimation::ErrorStats pos;              ///< horizontal position error of the controller's view [m]
+  estimation::ErrorStats yaw;              ///< [rad]
   double max_step_10ms = 0.0;  ///< largest change of the position error between control ticks [m]
   double failover_step = 0.0;  ///< the same within 3 s after a receiver switch [m]
-  NeesStats nees{chi2_band_95(3)};  ///< filter position NEES (3 dof)
-  JerkMeter jerk{0.01};        ///< of the controller's view
-  JerkMeter raw_jerk{0.01};    ///< of the filter's own estimate (no output smoothing)
-  JerkMeter truth_jerk{0.01};  ///< of the ground truth, for reference
+  estimation::NeesStats nees{estimation::chi2_band_95(3)};  ///< filter position NEES (3 dof)
+  estimation::JerkMeter jerk{0.01};        ///< of the controller's view
+  estimation::JerkMeter raw_jerk{0.01};    ///< of the filter's own estimate (no output smoothing)
+  estimation::JerkMeter truth_jerk{0.01};  ///< of the ground truth, for reference
   long long uninitialised_ticks = 0;
 };
 
@@ -82,16 +82,16 @@ class SimEstimator {
   static constexpr int kImus = 3;
 
   /// Adds the sensor tasks to `sim` (which must outlive this object, as must `track`).
-  SimEstimator(sim::Simulator& sim, const track::Track& track, const model::DynamicSingleTrack& model,
+  SimEstimator(Simulator& sim, const track::Track& track, const model::DynamicSingleTrack& model,
                const SimEstimatorConfig& cfg, std::uint64_t seed)
       : cfg_(cfg), sim_(sim), track_(track), params_(model.params()), front_tyre_(model.front_tyre()), rear_tyre_(model.rear_tyre()),
         eskf_(tuned(cfg)), fusion_(mounts()), failover_(cfg.failover), smoother_(cfg.smoother),
-        top_(sim::gnss_top(), sim::detail::sensor_seed(seed, 11)),
-        side_(sim::gnss_side(), sim::detail::sensor_seed(seed, 12)),
-        wheels_(cfg.wheels, model.params(), sim::detail::sensor_seed(seed, 21)), scale_(cfg.wheel_scale_settings),
-        imus_{sim::ImuModel(sim::novatel_imu("novatel_top", Eigen::Vector3d(-0.2, 0.0, 0.3)), sim::detail::sensor_seed(seed, 31)),
-              sim::ImuModel(sim::novatel_imu("novatel_side", Eigen::Vector3d(0.3, 0.2, 0.1)), sim::detail::sensor_seed(seed, 32)),
-              sim::ImuModel(sim::vectornav_imu(Eigen::Vector3d(0.1, -0.1, 0.05)), sim::detail::sensor_seed(seed, 33))} {
+        top_(gnss_top(), detail::sensor_seed(seed, 11)),
+        side_(gnss_side(), detail::sensor_seed(seed, 12)),
+        wheels_(cfg.wheels, model.params(), detail::sensor_seed(seed, 21)), scale_(cfg.wheel_scale_settings),
+        imus_{ImuModel(novatel_imu("novatel_top", Eigen::Vector3d(-0.2, 0.0, 0.3)), detail::sensor_seed(seed, 31)),
+              ImuModel(novatel_imu("novatel_side", Eigen::Vector3d(0.3, 0.2, 0.1)), detail::sensor_seed(seed, 32)),
+              ImuModel(vectornav_imu(Eigen::Vector3d(0.1, -0.1, 0.05)), detail::sensor_seed(seed, 33))} {
     if (!(cfg.denial_duration >= 0) || !(cfg.top_outage_duration >= 0) || cfg.outlier_prob < 0 || cfg.outlier_prob > 1 ||
         !(cfg.imq_sigma > 0))
       throw InputError("SimEstimatorConfig: durations >= 0, outlier_prob in [0, 1], imq_sigma > 0");
@@ -102,15 +102,15 @@ class SimEstimator {
     if (cfg.top_outage_start >= 0)
       top_.spec().outages.emplace_back(cfg.top_outage_start, cfg.top_outage_start + cfg.top_outage_duration);
     for (int i = 0; i < kImus; ++i)
-      sim.add_task(imus_[static_cast<std::size_t>(i)].spec().rate_hz, [this, i](const sim::Simulator& s) { on_imu(i, s); });
-    sim.add_task(top_.spec().rate_hz, [this](const sim::Simulator& s) { on_gnss_epoch(s); });
-    sim.add_task(cfg.wheels.rate_hz, [this](const sim::Simulator& s) { on_wheels(s); });
+      sim.add_task(imus_[static_cast<std::size_t>(i)].spec().rate_hz, [this, i](const Simulator& s) { on_imu(i, s); });
+    sim.add_task(top_.spec().rate_hz, [this](const Simulator& s) { on_gnss_epoch(s); });
+    sim.add_task(cfg.wheels.rate_hz, [this](const Simulator& s) { on_wheels(s); });
   }
   SimEstimator(const SimEstimator&) = delete;
   SimEstimator& operator=(const SimEstimator&) = delete;
 
   /// Replaces the truth in the driver's observation by the estimate and scores the estimate.
-  void filter(sim::EgoObservation& o) {
+  void filter(EgoObservation& o) {
     using model::DynState;
     if (!eskf_.initialised()) {
       ++m_.uninitialised_ticks;  // on the grid before the first fix: the known start pose
@@ -118,7 +118,7 @@ class SimEstimator {
     }
     if (last_filter_t_ >= 0 && cfg_.smooth_output) smoother_.step(o.t - last_filter_t_);
     last_filter_t_ = o.t;
-    const NominalState<double>& x = eskf_.state();
+    const estimation::NominalState<double>& x = eskf_.state();
     const double yaw = eskf_.yaw();
     const Eigen::Vector2d p_out = x.p.head<2>() + smoother_.position_offset();
     const double yaw_out = wrap_angle(yaw + smoother_.yaw_offset());
@@ -143,7 +143,7 @@ class SimEstimator {
       prev_err_ = err;
       have_prev_err_ = true;
       const Eigen::Vector3d e3 = x.p - Eigen::Vector3d(p_true.x(), p_true.y(), 0.0);
-      m_.nees.add(nees<3>(e3, eskf_.covariance().block<3, 3>(0, 0)));
+      m_.nees.add(estimation::nees<3>(e3, eskf_.covariance().block<3, 3>(0, 0)));
       m_.jerk.add(p_out, yaw_out);
       m_.raw_jerk.add(x.p.head<2>(), yaw);
       m_.truth_jerk.add(p_true, o.x[DynState::psi]);
@@ -166,66 +166,66 @@ class SimEstimator {
   }
 
   [[nodiscard]] const SimEstimatorMetrics& metrics() const { return m_; }
-  [[nodiscard]] const Eskf<double>& eskf() const { return eskf_; }
-  [[nodiscard]] const GnssFailover& failover() const { return failover_; }
+  [[nodiscard]] const estimation::Eskf<double>& eskf() const { return eskf_; }
+  [[nodiscard]] const estimation::GnssFailover& failover() const { return failover_; }
   [[nodiscard]] const SimEstimatorConfig& config() const { return cfg_; }
   [[nodiscard]] double denial_start() const { return denial_t0_; }
   [[nodiscard]] long long gnss_outliers_sent() const { return outliers_sent_; }
-  [[nodiscard]] const WheelScaleEstimator& wheel_scale() const { return scale_; }
+  [[nodiscard]] const estimation::WheelScaleEstimator& wheel_scale() const { return scale_; }
 
   /// Rejected samples per reason, over every channel and the IMU fusion.
   [[nodiscard]] std::map<std::string, long long> rejected_counts() const {
     std::map<std::string, long long> out;
-    for (int r = 0; r < static_cast<int>(Reject::Count); ++r) {
-      long long n = fusion_.rejected(static_cast<Reject>(r));
-      for (int ch = 0; ch < static_cast<int>(Channel::Count); ++ch)
-        n += eskf_.rejected(static_cast<Channel>(ch), static_cast<Reject>(r));
-      out[to_string(static_cast<Reject>(r))] = n;
+    for (int r = 0; r < static_cast<int>(estimation::Reject::Count); ++r) {
+      long long n = fusion_.rejected(static_cast<estimation::Reject>(r));
+      for (int ch = 0; ch < static_cast<int>(estimation::Channel::Count); ++ch)
+        n += eskf_.rejected(static_cast<estimation::Channel>(ch), static_cast<estimation::Reject>(r));
+      out[estimation::to_string(static_cast<estimation::Reject>(r))] = n;
     }
     return out;
   }
 
  private:
-  static EskfSettings<double> tuned(const SimEstimatorConfig& cfg) {
-    EskfSettings<double> s = cfg.eskf;
+  static estimation::EskfSettings<double> tuned(const SimEstimatorConfig& cfg) {
+    estimation::EskfSettings<double> s = cfg.eskf;
     if (!cfg.imq) {
-      for (auto* m : {&s.imq_position, &s.imq_velocity, &s.imq_heading, &s.imq_wheel}) m->norm = ImqNorm::Off;
-    } else if (cfg.gnss_position_norm == ImqNorm::Mahalanobis) {
-      s.imq_position = {ImqNorm::Mahalanobis, cfg.imq_sigma, false};
+      for (auto* m : {&s.imq_position, &s.imq_velocity, &s.imq_heading, &s.imq_wheel}) m->norm = estimation::ImqNorm::Off;
+    } else if (cfg.gnss_position_norm == estimation::ImqNorm::Mahalanobis) {
+      s.imq_position = {estimation::ImqNorm::Mahalanobis, cfg.imq_sigma, false};
     } else {
       s.imq_position = {cfg.gnss_position_norm, s.imq_position.c, true};
     }
     return s;
   }
 
-  static std::array<ImuMount<double>, kImus> mounts() {
+  static std::array<estimation::ImuMount<double>, kImus> mounts() {
     // The filter knows each unit's mount (calibrated); weights are inverse accelerometer variances.
-    const sim::ImuSpec a = sim::novatel_imu("novatel_top", Eigen::Vector3d(-0.2, 0.0, 0.3));
-    const sim::ImuSpec b = sim::novatel_imu("novatel_side", Eigen::Vector3d(0.3, 0.2, 0.1));
-    const sim::ImuSpec v = sim::vectornav_imu(Eigen::Vector3d(0.1, -0.1, 0.05));
-    std::array<ImuMount<double>, kImus> m;
+    const ImuSpec a = novatel_imu("novatel_top", Eigen::Vector3d(-0.2, 0.0, 0.3));
+    const ImuSpec b = novatel_imu("novatel_side", Eigen::Vector3d(0.3, 0.2, 0.1));
+    const ImuSpec v = vectornav_imu(Eigen::Vector3d(0.1, -0.1, 0.05));
+    std::array<estimation::ImuMount<double>, kImus> m;
     std::size_t i = 0;
     for (const auto* s : {&a, &b, &v}) m[i++] = {s->R_body_imu, s->lever_arm, 1.0 / (s->accel_noise * s->accel_noise * s->rate_hz)};
     return m;
   }
 
-  const sim::TruthKinematics& truth(const sim::Simulator& s) {
+  const TruthKinematics& truth(const Simulator& s) {
     if (truth_t_ != s.time()) {
-      truth_ = sim::truth_kinematics(s);
+      truth_ = truth_kinematics(s);
       truth_t_ = s.time();
     }
     return truth_;
   }
 
-  void on_imu(int i, const sim::Simulator& s) {
-    const sim::ImuReading r = imus_[static_cast<std::size_t>(i)].sample(truth(s));
+  void on_imu(int i, const Simulator& s) {
+    const ImuReading r = imus_[static_cast<std::size_t>(i)].sample(truth(s));
     const auto fused = fusion_.add(i, r.t, r.gyro, r.accel);
     if (fused && eskf_.initialised() && fused->t > eskf_.time()) (void)eskf_.propagate(*fused);
     drain(s.time());
   }
 
-  void on_gnss_epoch(const sim::Simulator& s) {
-    const sim::TruthKinematics& k = truth(s);
+  void on_gnss_epoch(const Simulator& s) {
+    const TruthKinematics& k = truth(s);
     if (cfg_.denial_s >= 0 && denial_t0_ < 0 && k.t >= cfg_.denial_after) {
       const double ds = track_.wrap_s(s.frenet().s - cfg_.denial_s);
       if (ds < 30.0) {  // the first epoch past the trigger point (one epoch covers < 5 m at 90 m/s)
@@ -237,11 +237,11 @@ class SimEstimator {
     side_.sample(k);
   }
 
-  void on_wheels(const sim::Simulator& s) {
+  void on_wheels(const Simulator& s) {
     wheel_ = wheels_.sample(s);
     have_wheels_ = true;
     if (!cfg_.wheel_odometry || !eskf_.initialised() || wheel_.t > eskf_.time()) return;
-    WheelOdometrySettings<double> ws;
+    estimation::WheelOdometrySettings<double> ws;
     ws.lf = params_.lf;
     ws.lr = params_.lr;
     ws.mass = params_.mass;
@@ -262,19 +262,19 @@ class SimEstimator {
       ws.front_slip_stiffness = 0.0;
       ws.std_vx_brake = 0.0;
     }
-    const double v_fwd = Eskf<double>::h_planar_velocity(eskf_.state()).x();
-    const OdometryInputs<double> in{eskf_.omega_body().z(), eskf_.specific_force_body().y(),
+    const double v_fwd = estimation::Eskf<double>::h_planar_velocity(eskf_.state()).x();
+    const estimation::OdometryInputs<double> in{eskf_.omega_body().z(), eskf_.specific_force_body().y(),
                                     eskf_.specific_force_body().x(), v_fwd};
     if (cfg_.wheel_scale) {
       // Learn the speed scale only while GNSS holds the filter's velocity (a fix fused lately).
-      const auto raw = wheel_odometry<double>(ws, wheel_.t, wheel_.speed, wheel_.steer, in);
+      const auto raw = estimation::wheel_odometry<double>(ws, wheel_.t, wheel_.speed, wheel_.steer, in);
       if (last_wheel_t_ >= 0 && wheel_.t - last_gnss_fused_t_ <= 0.25)
         (void)scale_.learn(wheel_.t - last_wheel_t_, v_fwd, raw.v_body.x(), in.a_x);
     }
     last_wheel_t_ = wheel_.t;
     std::array<double, 4> speeds = wheel_.speed;
     for (double& w : speeds) w *= scale_.scale();
-    const auto m = wheel_odometry<double>(ws, wheel_.t, speeds, wheel_.steer, in);
+    const auto m = estimation::wheel_odometry<double>(ws, wheel_.t, speeds, wheel_.steer, in);
     absorb(eskf_.update_planar_velocity(m));
   }
 
@@ -296,23 +296,23 @@ class SimEstimator {
     return std::max(1e3, target / hi);
   }
 
-  void absorb(const UpdateResult<double>& u) {
+  void absorb(const estimation::UpdateResult<double>& u) {
     if (!u.fused() || !cfg_.smooth_output) return;
     const auto& dx = eskf_.last_correction();
-    smoother_.absorb(dx.segment<2>(Eskf<double>::kP), dx(Eskf<double>::kTh + 2));
+    smoother_.absorb(dx.segment<2>(estimation::Eskf<double>::kP), dx(estimation::Eskf<double>::kTh + 2));
   }
 
   void drain(double t_now) {
-    sim::GnssFix f;
+    GnssFix f;
     for (int rxi = 0; rxi < 2; ++rxi) {
-      sim::GnssReceiver& rx = rxi == 0 ? top_ : side_;
-      const GnssSource src = rxi == 0 ? GnssSource::Top : GnssSource::Side;
+      GnssReceiver& rx = rxi == 0 ? top_ : side_;
+      const estimation::GnssSource src = rxi == 0 ? estimation::GnssSource::Top : estimation::GnssSource::Side;
       while (rx.poll(t_now, f)) {
-        const bool valid = f.solution != sim::GnssSolution::None && f.p_map.allFinite() && f.v_map.allFinite();
+        const bool valid = f.solution != GnssSolution::None && f.p_map.allFinite() && f.v_map.allFinite();
         failover_.report(src, f.t, valid);
         outliers_sent_ += f.outlier ? 1 : 0;
         if (!eskf_.initialised()) {
-          if (src == GnssSource::Top && valid) init_from(f, rx.spec().lever_arm);
+          if (src == estimation::GnssSource::Top && valid) init_from(f, rx.spec().lever_arm);
           continue;
         }
         const double k = failover_.std_scale(src, f.t);
@@ -332,13 +332,13 @@ class SimEstimator {
     }
   }
 
-  void init_from(const sim::GnssFix& f, const Eigen::Vector3d& lever) {
-    NominalState<double> x0;
+  void init_from(const GnssFix& f, const Eigen::Vector3d& lever) {
+    estimation::NominalState<double> x0;
     x0.q = Eigen::Quaterniond(Eigen::AngleAxisd(f.heading, Eigen::Vector3d::UnitZ()));
     x0.p = f.p_map - x0.q.toRotationMatrix() * lever;
     x0.v = f.v_map;
-    Eskf<double>::Cov P0 = Eskf<double>::Cov::Zero();
-    Eigen::Matrix<double, Eskf<double>::kN, 1> d;
+    estimation::Eskf<double>::Cov P0 = estimation::Eskf<double>::Cov::Zero();
+    Eigen::Matrix<double, estimation::Eskf<double>::kN, 1> d;
     d << f.p_std.array().square().matrix() * 4.0, Eigen::Vector3d::Constant(0.1 * 0.1),
         Eigen::Vector3d(0.03 * 0.03, 0.03 * 0.03, 4.0 * f.heading_std * f.heading_std),
         Eigen::Vector3d::Constant(0.05 * 0.05), Eigen::Vector3d::Constant(1e-3 * 1e-3),
@@ -348,21 +348,21 @@ class SimEstimator {
   }
 
   SimEstimatorConfig cfg_;
-  sim::Simulator& sim_;
+  Simulator& sim_;
   const track::Track& track_;
   model::VehicleParams params_;
   model::AxleTyre front_tyre_, rear_tyre_;
-  Eskf<double> eskf_;
-  ImuFusion<double, kImus> fusion_;
-  GnssFailover failover_;
-  OutputSmoother smoother_;
-  sim::GnssReceiver top_, side_;
-  sim::WheelSpeedSensor wheels_;
-  WheelScaleEstimator scale_;
-  std::array<sim::ImuModel, kImus> imus_;
-  sim::TruthKinematics truth_{};
+  estimation::Eskf<double> eskf_;
+  estimation::ImuFusion<double, kImus> fusion_;
+  estimation::GnssFailover failover_;
+  estimation::OutputSmoother smoother_;
+  GnssReceiver top_, side_;
+  WheelSpeedSensor wheels_;
+  estimation::WheelScaleEstimator scale_;
+  std::array<ImuModel, kImus> imus_;
+  TruthKinematics truth_{};
   double truth_t_ = -1.0;
-  sim::WheelSpeedReading wheel_{};
+  WheelSpeedReading wheel_{};
   double last_wheel_t_ = -1.0, last_gnss_fused_t_ = -1e300;
   bool have_wheels_ = false;
   double last_filter_t_ = -1.0;
@@ -375,4 +375,4 @@ class SimEstimator {
   SimEstimatorMetrics m_{};
 };
 
-}  // namespace ars::estimation
+}  // namespace ars::sim
