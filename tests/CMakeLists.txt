@@ -44,7 +44,7 @@ if(TARGET ars-sim)
   set(_race_scenarios demo_lvms ims_time_trial road_lap lvms_follow)
   set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight lvrc_spin_ars2 lvrc_spin_ars mpc_failover)
   set(_estimation_scenarios localize_lvms gnss_denial_straight gnss_denial_turn gnss_outliers gnss_outliers_plain gnss_failover
-    localize_road gnss_denial_road_straight gnss_denial_road_turn gnss_outliers_road)
+    localize_road gnss_denial_road_straight gnss_denial_road_turn gnss_outliers_road gnss_failover_road)
   set(_perception_scenarios radar_h2h_lvms radar_h2h_fast radar_h2h_road radar_fov_gap radar_opponent_stop)
   foreach(sc ${_race_scenarios} ${_control_scenarios} ${_estimation_scenarios} ${_perception_scenarios})
     add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
@@ -117,8 +117,10 @@ if(TARGET ars-sim)
   set_tests_properties(scenario:gnss_outliers_plain PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*\"pos_rmse_m\":(0\\.[1-9][0-9]*|[1-9][0-9.]*),")
   # Top -> Side -> Top: two events and no position step over 0.1 m.
-  set_tests_properties(scenario:gnss_failover PROPERTIES PASS_REGULAR_EXPRESSION
-    "${_ok}.*\"failover_events\":2,\"failover_step_m\":${_f01},")
+  foreach(sc gnss_failover gnss_failover_road)
+    set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"failover_events\":2,\"failover_step_m\":${_f01},")
+  endforeach()
   add_test(NAME scenario:list COMMAND ars-sim list)
   set_tests_properties(scenario:list PROPERTIES PASS_REGULAR_EXPRESSION "demo_lvms")
   add_test(NAME scenario:bad_name COMMAND ars-sim run no_such_scenario)

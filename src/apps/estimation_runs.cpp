@@ -139,6 +139,8 @@ std::vector<ScenarioModule> estimation_modules() {
            "road", 40.0, {{"denial_s", 950.0}}),
       make("gnss_outliers_road", "5% multipath jumps of 2-20 m on the road course, IMQ-weighted updates", "road", 40.0,
            {{"outlier_prob", 0.05}}),
+      make("gnss_failover_road", "NovAtel-Top silent for 5 s on the road course: Side takes over, Top returns smoothed",
+           "road", 25.0, {{"top_outage_start", 10.0}, {"top_outage_duration", 5.0}}),
       make("gnss_failover", "NovAtel-Top silent for 5 s: Side takes over after 0.5 s, Top returns smoothed", "lvms",
            25.0, {{"top_outage_start", 10.0}, {"top_outage_duration", 5.0}}),
   };
