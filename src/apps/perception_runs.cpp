@@ -103,7 +103,8 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   // Summary has no string setter (scenario_runner is shared): the value is JSON-encoded here.
   s.extra.emplace_back("ego_source", "\"" + perception->ego_source_name() + "\"");
   s.set("ego_pos_err_mean_m", M::mean(m.ego_pos_err));
-  s.set("ego_pos_err_max_m", m.ego_pos_err.empty() ? 0.0 : *std::max_element(m.ego_pos_err.begin(), m.ego_pos_err.end()));
+  s.set("ego_pos_err_max_m",
+        m.ego_pos_err.empty() ? 0.0 : *std::max_element(m.ego_pos_err.begin(), m.ego_pos_err.end()));
   s.set("ego_yaw_err_max_deg", m.ego_yaw_err_max * 180.0 / kPi);
   s.set("ego_speed_err_max_mps", m.ego_speed_err_max);
   s.set_int("ego_fallback_cycles", m.ego_fallback_cycles);
@@ -152,6 +153,8 @@ RunResult run_radar(const sim::Scenario& sc_in) {
                            {"updates", tc.updates},
                            {"rejected_updates", tc.rejected_updates},
                            {"absorbed", tc.absorbed}});
+  // The estimator's own figures (pos_rmse_m, ...), as in a race run with the estimator.
+  if (est.finish) est.finish(s);
   return r;
 }
 
@@ -192,9 +195,11 @@ std::vector<ScenarioModule> perception_modules() {
     m.scenarios.push_back(s);
   }
   {
-    // The issue's upper end, 80 m/s: an opponent on 1.11 x the ego's 260 km/h-capped profile
+    // Paper, Experiments "Perception and Prediction": on track at LVMS "the opponent vehicle
+    // maintained varying speeds and relative distances from the ego vehicle"; here the issue's
+    // upper end, 80 m/s: an opponent on 1.11 x the ego's 260 km/h-capped profile
     // (80 m/s where the ego is at its 72 m/s cap) starts 250 m behind, closes in the rear radar,
-    // overtakes on the outside line and pulls away in the front radar.
+    // overtakes on a line 4 m to the left and pulls away in the front radar.
     auto s = radar_scenario("radar_h2h_fast",
                             "Radar tracking of an opponent at up to 80 m/s overtaking the ego car on LVMS (40 s)",
                             "lvms", 40.0, 260.0);

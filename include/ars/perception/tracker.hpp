@@ -78,7 +78,9 @@ inline void clip_to_wedge(const Eigen::Vector2d& A, const Eigen::Vector2d& B, co
   t1 = 1.0;
   const Eigen::Vector2d a = A - w.apex, d = B - A;
   // Inside: right of the left edge and left of the right edge, g(t) = g0 + t gd >= 0 for both.
-  for (const auto& [g0, gd] : {std::pair{-cross(e_left, a), -cross(e_left, d)}, std::pair{cross(e_right, a), cross(e_right, d)}}) {
+  const std::pair<double, double> half_planes[2] = {{-cross(e_left, a), -cross(e_left, d)},
+                                                    {cross(e_right, a), cross(e_right, d)}};
+  for (const auto& [g0, gd] : half_planes) {
     if (gd == 0.0) {
       if (g0 < 0.0) t1 = -1.0;
     } else if (gd > 0.0) {
@@ -217,7 +219,8 @@ class OpponentTracker {
     if (s.velocity_window < 1 || s.velocity_window > OpponentTrack::kMaxWindow)
       throw InputError("TrackerSettings.velocity_window must be in [1, 16]");
     if (!(s.stop_accel_sigmas >= 0) || !(s.stop_decel > 0) || !(s.stop_horizon > 0) || !(s.stop_min_age >= 0))
-      throw InputError("TrackerSettings: stop_decel, stop_horizon > 0 and stop_accel_sigmas, stop_min_age >= 0 required");
+      throw InputError(
+          "TrackerSettings: stop_decel, stop_horizon > 0 and stop_accel_sigmas, stop_min_age >= 0 required");
     if (s.confirm_hits < 1 || s.max_misses < 1 || !(s.max_coast > 0))
       throw InputError("TrackerSettings: confirm_hits, max_misses >= 1 and max_coast > 0 required");
     estimation::UkfSettings us;

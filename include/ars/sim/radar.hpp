@@ -332,7 +332,10 @@ struct RadarPerceptionSettings {
 }
 
 /// Where the perception task takes the ego pose and velocity from (issue: "the ego state from
-/// the simulator's ground truth until the estimation issue lands, then the estimate"). It is
+/// the simulator's ground truth until the estimation issue lands, then the estimate"; paper,
+/// ARS2 perception: the clusters are transformed "from the ego-vehicle's radar frame to the
+/// global frame", i.e. with the localisation's pose, and the static removal compares with the
+/// estimated ego velocity). It is
 /// called once per perception cycle; `fallback` is set when it had to return the ground truth
 /// (no estimate yet), so the run can report it.
 using EgoSource = std::function<perception::EgoKinematics(const Simulator&, bool& fallback)>;
