@@ -116,10 +116,11 @@ if(TARGET ars-sim)
   # Plain Kalman updates (w == 1) under the same outliers: RMSE of 0.1 m or more (x8 the clean run).
   set_tests_properties(scenario:gnss_outliers_plain PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*\"pos_rmse_m\":(0\\.[1-9][0-9]*|[1-9][0-9.]*),")
-  # Top -> Side -> Top: two events and no position step over 0.1 m.
+  # Top -> Side -> Top: two events and no position step over 0.1 m, in the controller's
+  # (smoothed) view and in the filter's own estimate (the IMQ and std-dev inflation alone).
   foreach(sc gnss_failover gnss_failover_road)
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
-      "${_ok}.*\"failover_events\":2,\"failover_step_m\":${_f01},")
+      "${_ok}.*\"failover_events\":2,\"failover_step_m\":${_f01},\"max_raw_step_10ms_m\":[^,]*,\"failover_raw_step_m\":${_f01},")
   endforeach()
   add_test(NAME scenario:list COMMAND ars-sim list)
   set_tests_properties(scenario:list PROPERTIES PASS_REGULAR_EXPRESSION "demo_lvms")

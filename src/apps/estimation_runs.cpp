@@ -58,8 +58,11 @@ void add_metrics(const SimEstimator& est, Summary& s) {
   s.set("truth_position_jerk_mps3", m.truth_jerk.position_jerk());
   s.set("yaw_rmse_deg", m.yaw.rmse() * 180.0 / kPi);
   s.set_counts("rejected_measurements", est.rejected_counts());
+  s.set_int("imu_samples_merged", est.imu_samples_merged());
   s.set_int("failover_events", static_cast<long long>(est.failover().num_events()));
   s.set("failover_step_m", m.failover_step);
+  s.set("max_raw_step_10ms_m", m.max_raw_step_10ms);
+  s.set("failover_raw_step_m", m.failover_raw_step);
   s.set_int("gnss_outliers_injected", est.gnss_outliers_sent());
   s.set("denial_start_s", est.denial_start());
   s.set("wheel_odometry", est.config().wheel_odometry);

@@ -320,6 +320,53 @@ TEST_CASE("A late GNSS fix is fused against the state of its time stamp", "[eskf
   CHECK((a.state().p - Eigen::Vector3d(60 * 0.14 + 0.0196, 0, 0)).norm() > 0.05);  // it did correct
 }
 
+TEST_CASE("A late GNSS epoch (position, then velocity, same stamp) equals the on-time fusion", "[eskf]") {
+  // A receiver's epoch arrives 40 ms late as three updates with one time stamp. The second must
+  // see the first's correction in the stored state of that time; if it did not, the velocity
+  // would be corrected once by the position update's cross-covariance and again by its own
+  // residual against the uncorrected past (2.3x too far in the reviewer's reproduction).
+  auto make = [] {
+    Eskf<double> f;
+    NominalState<double> x;
+    x.v = Eigen::Vector3d(60, 0, 0);
+    Eskf<double>::Cov P = Eskf<double>::Cov::Identity() * 1e-4;
+    P.block<3, 3>(0, 0) *= 100;  // 10 cm position prior
+    P.block<3, 3>(3, 3) *= 25;   // 5 cm/s velocity prior
+    f.init(0.0, x, P);
+    return f;
+  };
+  ImuSample<double> s;
+  s.accel = Eigen::Vector3d(2.0, 0.0, kGravity);
+  Eskf<double> a = make(), b = make();
+  PositionMeasurement<double> mp;
+  mp.t = 0.1;
+  mp.p_map = Eigen::Vector3d(60 * 0.1 + 0.01 + 0.12, -0.08, 0.0);
+  mp.stddev = Eigen::Vector3d::Constant(0.02);
+  VelocityMeasurement<double> mv;
+  mv.t = 0.1;
+  mv.v_map = Eigen::Vector3d(60.2 + 0.05, 0.03, 0.0);
+  mv.stddev = Eigen::Vector3d::Constant(0.02);
+  for (int k = 1; k <= 28; ++k) {  // 5 ms steps to 0.14 s; P_pv builds up over the first 0.1 s
+    s.t = 0.005 * k;
+    (void)a.propagate(s);
+    (void)b.propagate(s);
+    if (k == 20) {
+      REQUIRE(a.update_position(mp).fused());
+      REQUIRE(a.update_velocity(mv).fused());
+    }
+  }
+  REQUIRE(b.update_position(mp).fused());
+  REQUIRE(b.update_velocity(mv).fused());
+  const double dv_on_time = (a.state().v - Eigen::Vector3d(60.28, 0, 0)).norm();
+  const double dv = (a.state().v - b.state().v).norm(), dp = (a.state().p - b.state().p).norm();
+  INFO("velocity correction " << dv_on_time << " m/s, late minus on-time: v " << dv << " m/s, p " << dp << " m");
+  REQUIRE(dv_on_time > 0.02);  // a correction worth comparing
+  // What remains is the neglected transition of the error over the 40 ms (dv * dt in position,
+  // the covariance used now instead of then): well under 5 % of the correction.
+  CHECK(dv < 0.05 * dv_on_time);
+  CHECK(dp < 0.005);
+}
+
 TEST_CASE("Rejections: each bad sample is counted with its reason and leaves the state alone", "[eskf]") {
   Eskf<double> f;
   ImuSample<double> s;
@@ -363,6 +410,14 @@ TEST_CASE("Rejections: each bad sample is counted with its reason and leaves the
   CHECK(pos(0.46, std::numeric_limits<double>::quiet_NaN(), 0.02) == Reject::NonFinite);
   CHECK(pos(0.46, 0.0, 0.0) == Reject::BadCovariance);
   CHECK(pos(0.6, 0.0, 0.02) == Reject::Future);
+  // Finite but absurd: a 1e200 m jump (the IMQ weight underflows: R / w^2 would be inf and the
+  // Joseph form NaN) and a 1e160 m "no fix" std dev sentinel (its square overflows).
+  CHECK(pos(0.46, 1e200, 0.02) == Reject::Outlier);
+  CHECK(pos(0.46, 0.0, 1e160) == Reject::BadCovariance);
+  // A forward jump of the IMU clock beyond max_imu_gap (a glitched stamp) is not integrated.
+  bad = s;
+  bad.t = 0.5 + 1e9;
+  CHECK(f.propagate(bad).reason == Reject::Gap);
   HeadingMeasurement<double> h;
   h.t = -0.2;  // before the stored history (and older than the history window)
   CHECK(f.update_heading(h).reason == Reject::Stale);
@@ -373,7 +428,11 @@ TEST_CASE("Rejections: each bad sample is counted with its reason and leaves the
   CHECK(f.rejected(Channel::Position, Reject::Duplicate) == 1);
   CHECK(f.rejected(Channel::Position, Reject::OutOfOrder) == 1);
   CHECK(f.rejected(Channel::Position, Reject::NonFinite) == 1);
-  CHECK(f.rejected(Channel::Position, Reject::BadCovariance) == 1);
+  CHECK(f.rejected(Channel::Position, Reject::BadCovariance) == 2);
+  CHECK(f.rejected(Channel::Position, Reject::Outlier) == 1);
+  CHECK(f.rejected(Channel::Imu, Reject::Gap) == 1);
+  CHECK(f.state().p.allFinite());
+  CHECK(f.covariance().allFinite());
   CHECK(f.rejected(Channel::Position, Reject::Future) == 1);
   CHECK(f.rejected(Channel::Heading, Reject::Stale) == 1);
   // Nothing rejected touched the state or the covariance.

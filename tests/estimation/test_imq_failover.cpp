@@ -9,6 +9,7 @@
 #include "ars/estimation/failover.hpp"
 #include "ars/estimation/imq.hpp"
 #include "ars/estimation/imu_fusion.hpp"
+#include "ars/estimation/output_smoother.hpp"
 #include "ars/estimation/wheel_odometry.hpp"
 #include "ars/model/dynamic_single_track.hpp"
 #include "ars/model/integrators.hpp"
@@ -262,4 +263,40 @@ TEST_CASE("Wheel-speed scale: learns a radius error in steady driving, ignores s
   for (int k = 0; k < 2000; ++k) (void)e2.learn(0.01, 60.0, 20.0, 0.0);
   CHECK(e2.scale() == Approx(1.03).epsilon(1e-6));
   CHECK_THROWS_AS(WheelScaleEstimator(WheelScaleSettings{0.0, 15.0, 0.03, 1.0}), ars::InputError);
+}
+
+TEST_CASE("Output smoother: a correction step reaches the consumer rate-limited, then decays exponentially",
+          "[smoother]") {
+  OutputSmootherSettings st;  // tau 0.3 s, 2 m/s, 0.2 rad/s
+  OutputSmoother sm(st);
+  // The filter jumps 0.5 m and 0.05 rad at once (GNSS back after a denial).
+  sm.absorb(Eigen::Vector2d(0.3, -0.4), 0.05);
+  CHECK(sm.position_offset().norm() == Approx(0.5));  // the consumer's pose has not moved yet
+  const double dt = 0.01;
+  double prev = sm.position_offset().norm(), prev_yaw = sm.yaw_offset();
+  double t = 0.0;
+  while (sm.position_offset().norm() > 1e-3 && t < 10.0) {
+    sm.step(dt);
+    t += dt;
+    const double now = sm.position_offset().norm();
+    // Per tick the consumer's pose moves by at most the rate limit (plus rounding)...
+    REQUIRE(prev - now <= st.max_rate_pos * dt + 1e-12);
+    REQUIRE(std::abs(prev_yaw - sm.yaw_offset()) <= st.max_rate_yaw * dt + 1e-12);
+    REQUIRE(now <= prev);  // ...and only ever towards the filter
+    prev = now;
+    prev_yaw = sm.yaw_offset();
+  }
+  // Analytic duration: rate-limited while k * |off| > rate * dt, i.e. down to
+  // |off| = 0.02 / (1 - e^(-1/30)) = 0.61 m, so here from the start exponential with tau: 0.5 m
+  // to 1 mm takes tau * ln(500) = 1.86 s (within one tick per ~factor of discretisation).
+  const double expected = st.tau * std::log(0.5 / 1e-3);
+  INFO("decay time " << t << " s, continuous-time " << expected << " s");
+  CHECK(t == Approx(expected).margin(0.1));
+  CHECK(std::abs(sm.yaw_offset()) < 1e-3 * 0.05 / 0.5 * 5.0);  // the yaw offset decays alike
+  // A large step is rate-limited: 5 m at 2 m/s leaves at least 5 - 2 * 0.5 = 4 m after 0.5 s.
+  OutputSmoother big(st);
+  big.absorb(Eigen::Vector2d(5.0, 0.0), 0.0);
+  for (int k = 0; k < 50; ++k) big.step(dt);
+  CHECK(big.position_offset().norm() >= 4.0 - 1e-9);
+  CHECK_THROWS_AS(OutputSmoother(OutputSmootherSettings{0.0, 2.0, 0.2}), ars::InputError);
 }

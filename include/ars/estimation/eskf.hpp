@@ -37,7 +37,9 @@ enum class Reject : int {
   Stale,           ///< older than the stored state history (too late to fuse)
   Future,          ///< stamped after the filter time
   NotInitialised,  ///< before init()
-  BadCovariance,   ///< a non-positive std dev or a singular innovation covariance
+  BadCovariance,   ///< a non-positive or overflowing std dev, a singular innovation covariance
+  Outlier,         ///< an IMQ weight so small (< min_weight) that the update carries no information
+  Gap,             ///< an IMU sample more than max_imu_gap after the filter time
   Count
 };
 
@@ -51,6 +53,8 @@ enum class Reject : int {
     case Reject::Future: return "future";
     case Reject::NotInitialised: return "not_initialised";
     case Reject::BadCovariance: return "bad_covariance";
+    case Reject::Outlier: return "outlier";
+    case Reject::Gap: return "gap";
     case Reject::Count: break;
   }
   return "unknown";
@@ -132,6 +136,15 @@ struct EskfSettings {
   Vec3<T> gnss_bias_sigma = Vec3<T>(T(0.006), T(0.006), T(0.012));  ///< [m]
   T gnss_bias_tau = T(5.0);    ///< [s]
   T max_imu_dt = T(0.02);      ///< longer IMU gaps are integrated in steps of this [s]
+  /// A larger forward jump of the IMU time is rejected (Reject::Gap), not integrated: a glitched
+  /// stamp would otherwise stall the loop, and after a real outage this long the owner should
+  /// re-initialise from an absolute fix (reset()).
+  double max_imu_gap = 1.0;    ///< [s]
+  /// Updates whose IMQ weight falls below this are counted as Reject::Outlier instead of being
+  /// fused with R / w^2 -> inf (which turns into NaN in the Joseph form).
+  T min_weight = T(1e-6);
+  /// Std devs above this are rejected as BadCovariance (their square overflows in float).
+  T max_stddev = T(1e6);
   double history = 0.5;        ///< how far back a late measurement may refer [s]
   double future_tolerance = 1e-6;  ///< a time stamp this far after the filter time is accepted [s]
   /// Heading updates correct yaw (and what correlates with it) but never roll and pitch (ARS2).
@@ -177,9 +190,10 @@ class Eskf {
   explicit Eskf(const EskfSettings<T>& s = {}) : s_(s) {
     if (!(s.accel_noise > T(0)) || !(s.gyro_noise > T(0)) || !(s.accel_bias_rw >= T(0)) ||
         !(s.gyro_bias_rw >= T(0)) || !(s.max_imu_dt > T(0)) || !(s.history > 0.0) ||
-        !(s.gnss_bias_sigma.array() > T(0)).all() || !(s.gnss_bias_tau > T(0)))
-      throw InputError("EskfSettings: noise densities, max_imu_dt, GNSS error sigma and tau must be > 0, bias random "
-                       "walks >= 0, history > 0");
+        !(s.gnss_bias_sigma.array() > T(0)).all() || !(s.gnss_bias_tau > T(0)) || !(s.max_imu_gap > 0.0) ||
+        !(s.min_weight >= T(0) && s.min_weight < T(1)) || !(s.max_stddev > T(0)))
+      throw InputError("EskfSettings: noise densities, max_imu_dt, max_imu_gap, max_stddev, GNSS error sigma and tau "
+                       "must be > 0, bias random walks >= 0, history > 0, min_weight in [0, 1)");
     for (const ImqSettings<T>* m : {&s.imq_position, &s.imq_velocity, &s.imq_heading, &s.imq_wheel})
       if (!(m->c > T(0))) throw InputError("EskfSettings: every IMQ threshold c must be > 0");
   }
@@ -197,6 +211,7 @@ class Eskf {
     omega_ = Vec3<T>::Zero();
     f_ = Vec3<T>::Zero();
     hist_n_ = 0;
+    cum_dp_ = cum_dv_ = cum_dth_ = cum_dbg_ = Vec3<T>::Zero();
     hist_head_ = 0;
     for (auto& l : last_t_) l = -1e300;
     last_t_[static_cast<int>(Channel::Imu)] = t;
@@ -204,6 +219,8 @@ class Eskf {
   }
 
   [[nodiscard]] bool initialised() const { return initialised_; }
+  /// Back to uninitialised (counts and settings kept): after an IMU gap, for a new init().
+  void reset() { initialised_ = false; }
   [[nodiscard]] double time() const { return t_; }
   [[nodiscard]] const NominalState<T>& state() const { return x_; }
   [[nodiscard]] const Cov& covariance() const { return P_; }
@@ -235,6 +252,7 @@ class Eskf {
       return reject(res, Channel::Imu, Reject::NonFinite);
     if (imu.t < t_) return reject(res, Channel::Imu, Reject::TimeBackwards);
     if (imu.t == t_) return reject(res, Channel::Imu, Reject::Duplicate);
+    if (imu.t - t_ > s_.max_imu_gap) return reject(res, Channel::Imu, Reject::Gap);
     double remaining = imu.t - t_;
     const double hmax = static_cast<double>(s_.max_imu_dt);
     while (remaining > 0.0) {
@@ -364,7 +382,7 @@ class Eskf {
   UpdateResult<T> update_position(const PositionMeasurement<T>& m) {
     UpdateResult<T> res;
     if (!check(res, Channel::Position, m.t, m.p_map.allFinite() && m.lever_arm.allFinite() && m.stddev.allFinite(),
-               (m.stddev.array() > T(0)).all()))
+               (m.stddev.array() > T(0)).all() && (m.stddev.array() <= s_.max_stddev).all()))
       return res;
     Eigen::Matrix<T, 3, kN> H;
     const Vec3<T> r = m.p_map - h_position(past_state(m.t), m.lever_arm, &H);
@@ -379,7 +397,7 @@ class Eskf {
   UpdateResult<T> update_velocity(const VelocityMeasurement<T>& m) {
     UpdateResult<T> res;
     if (!check(res, Channel::Velocity, m.t, m.v_map.allFinite() && m.lever_arm.allFinite() && m.stddev.allFinite(),
-               (m.stddev.array() > T(0)).all()))
+               (m.stddev.array() > T(0)).all() && (m.stddev.array() <= s_.max_stddev).all()))
       return res;
     Eigen::Matrix<T, 3, kN> H;
     const Past past = past_at(m.t);
@@ -393,7 +411,7 @@ class Eskf {
     UpdateResult<T> res;
     if (!check(res, Channel::Heading, m.t, std::isfinite(static_cast<double>(m.yaw)) &&
                                                std::isfinite(static_cast<double>(m.stddev)),
-               m.stddev > T(0)))
+               m.stddev > T(0) && m.stddev <= s_.max_stddev))
       return res;
     Eigen::Matrix<T, 1, kN> H;
     Eigen::Matrix<T, 1, 1> r;
@@ -412,7 +430,7 @@ class Eskf {
   UpdateResult<T> update_planar_velocity(const BodyVelocityMeasurement<T>& m) {
     UpdateResult<T> res;
     if (!check(res, Channel::WheelOdometry, m.t, m.v_body.allFinite() && m.stddev.allFinite(),
-               (m.stddev.array() > T(0)).all()))
+               (m.stddev.array() > T(0)).all() && (m.stddev.array() <= s_.max_stddev).all()))
       return res;
     Eigen::Matrix<T, 3, kN> H;
     const Vec3<T> r = m.v_body - h_planar_velocity(past_state(m.t), &H);
@@ -442,6 +460,10 @@ class Eskf {
     if (imq.norm == ImqNorm::Euclidean) w = imq_weight<T>(r.squaredNorm(), c);
     else if (imq.norm == ImqNorm::Mahalanobis) w = imq_weight<T>(res.nis, c);
     res.weight = w;
+    if (!(w >= s_.min_weight) || !(w > T(0))) {
+      res.reason = Reject::Outlier;
+      return res;
+    }
     const Eigen::Matrix<T, M, M> Rw = Rm / (w * w);
     const Eigen::Matrix<T, M, M> S = H * PHt + Rw;
     Eigen::LLT<Eigen::Matrix<T, M, M>> llt(S);
@@ -451,13 +473,20 @@ class Eskf {
     }
     Eigen::Matrix<T, kN, M> K = llt.solve(PHt.transpose()).transpose();
     if (freeze_tilt) K.template middleRows<2>(kTh).setZero();
-    dx_ = K * r;
+    const ErrorVec dx = K * r;
     Cov IKH = Cov::Identity();
     IKH.noalias() -= K * H;
-    Cov tmp;
+    Cov tmp, P_new;
     tmp.noalias() = IKH * P_;
-    P_.noalias() = tmp * IKH.transpose();
-    P_.noalias() += K * Rw * K.transpose();
+    P_new.noalias() = tmp * IKH.transpose();
+    P_new.noalias() += K * Rw * K.transpose();
+    // Finite inputs can still overflow (a residual of 1e200); such an update is refused whole.
+    if (!dx.allFinite() || !P_new.allFinite()) {
+      res.reason = Reject::BadCovariance;
+      return res;
+    }
+    dx_ = dx;
+    P_ = P_new;
     inject(dx_);
     res.status = UpdateStatus::Fused;
     return res;
@@ -479,13 +508,16 @@ class Eskf {
     Eigen::Matrix<T, kN, 3> cols = P_.template middleCols<3>(kTh) * G.transpose();
     P_.template middleCols<3>(kTh) = cols;
     P_ = (T(0.5) * (P_ + P_.transpose())).eval();  // eval: no aliasing
-    // The latest history entry is the present: keep it in step with the corrected state.
-    if (hist_n_ > 0) {
-      Past& h = hist_[(hist_head_ + kHistory - 1) % kHistory];
-      h.p = x_.p;
-      h.v = x_.v;
-      h.q = x_.q;
-    }
+    // Stored states older than now lack this correction; a later late measurement must see it
+    // (else a GNSS epoch's position, velocity and heading, all stamped 30-40 ms back, would each
+    // re-correct what the one before already did). The running totals below are subtracted
+    // from each entry's snapshot in past_at(), O(1) per update instead of rewriting the
+    // history. The correction is applied uniformly to the recent past: the error's transition
+    // over the window (dv * latency in position, < 1 mm at 40 ms) is neglected.
+    cum_dp_ += dx.template segment<3>(kP);
+    cum_dv_ += dx.template segment<3>(kV);
+    cum_dth_ += dth;
+    cum_dbg_ += dx.template segment<3>(kBg);
     omega_ = omega_ - dx.template segment<3>(kBg);
   }
 
@@ -494,6 +526,9 @@ class Eskf {
     double t = 0.0;
     Vec3<T> p = Vec3<T>::Zero(), v = Vec3<T>::Zero(), omega = Vec3<T>::Zero();
     Eigen::Quaternion<T> q = Eigen::Quaternion<T>::Identity();
+    /// The running correction totals when this entry was stored (see inject()).
+    Vec3<T> cum_dp = Vec3<T>::Zero(), cum_dv = Vec3<T>::Zero(), cum_dth = Vec3<T>::Zero(),
+            cum_dbg = Vec3<T>::Zero();
   };
 
   void step(const Vec3<T>& gyro, const Vec3<T>& accel, T dt) {
@@ -536,6 +571,10 @@ class Eskf {
     h.v = x_.v;
     h.q = x_.q;
     h.omega = omega_;
+    h.cum_dp = cum_dp_;
+    h.cum_dv = cum_dv_;
+    h.cum_dth = cum_dth_;
+    h.cum_dbg = cum_dbg_;
     hist_head_ = (hist_head_ + 1) % kHistory;
     hist_n_ = std::min(hist_n_ + 1, kHistory);
   }
@@ -547,9 +586,14 @@ class Eskf {
       const Past& h = hist_[(hist_head_ + kHistory - i) % kHistory];
       if (h.t <= t) {
         Past out = h;
+        // The corrections fused since this entry was stored (small angles add).
+        out.p += cum_dp_ - h.cum_dp;
+        out.v += cum_dv_ - h.cum_dv;
+        out.q = (quat_exp<T>(Vec3<T>(cum_dth_ - h.cum_dth)) * h.q).normalized();
+        out.omega -= cum_dbg_ - h.cum_dbg;
         const T dt = T(t - h.t);
-        out.p += h.v * dt;
-        out.q = (h.q * quat_exp<T>(h.omega * dt)).normalized();
+        out.p += out.v * dt;
+        out.q = (out.q * quat_exp<T>(out.omega * dt)).normalized();
         out.t = t;
         return out;
       }
@@ -621,6 +665,8 @@ class Eskf {
   bool initialised_ = false;
   Vec3<T> omega_ = Vec3<T>::Zero(), f_ = Vec3<T>::Zero();
   std::array<Past, kHistory> hist_{};
+  Vec3<T> cum_dp_ = Vec3<T>::Zero(), cum_dv_ = Vec3<T>::Zero(), cum_dth_ = Vec3<T>::Zero(),
+          cum_dbg_ = Vec3<T>::Zero();
   int hist_head_ = 0, hist_n_ = 0;
   std::array<double, static_cast<int>(Channel::Count)> last_t_{};
   std::array<std::array<long long, static_cast<int>(Reject::Count)>, static_cast<int>(Channel::Count)> rejected_{};

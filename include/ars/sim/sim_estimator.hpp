@@ -70,6 +70,9 @@ struct SimEstimatorMetrics {
   estimation::ErrorStats yaw;              ///< [rad]
   double max_step_10ms = 0.0;  ///< largest change of the position error between control ticks [m]
   double failover_step = 0.0;  ///< the same within 3 s after a receiver switch [m]
+  /// The same two of the filter's own estimate, before output smoothing: what the IMQ weights
+  /// and the failover's std-dev inflation achieve by themselves [m].
+  double max_raw_step_10ms = 0.0, failover_raw_step = 0.0;
   estimation::NeesStats nees{estimation::chi2_band_95(3)};  ///< filter position NEES (3 dof)
   estimation::JerkMeter jerk{0.01};        ///< of the controller's view
   estimation::JerkMeter raw_jerk{0.01};    ///< of the filter's own estimate (no output smoothing)
@@ -124,9 +127,6 @@ class SimEstimator {
     const double yaw_out = wrap_angle(yaw + smoother_.yaw_offset());
     const double c = std::cos(yaw), s = std::sin(yaw);
     const double vx = c * x.v.x() + s * x.v.y(), vy = -s * x.v.x() + c * x.v.y();
-    const Eigen::Vector3d e = eskf_.euler();
-    const Eigen::Vector3d& w = eskf_.omega_body();
-    const double yaw_rate = (std::sin(e.x()) * w.y() + std::cos(e.x()) * w.z()) / std::cos(e.y());
 
     // Score against the truth still in the observation.
     const Eigen::Vector2d p_true(o.x[DynState::X], o.x[DynState::Y]);
@@ -134,13 +134,18 @@ class SimEstimator {
       const Eigen::Vector2d err = p_out - p_true;
       m_.pos.add(err.norm());
       m_.yaw.add(wrap_angle(yaw_out - o.x[DynState::psi]));
+      const Eigen::Vector2d raw_err = x.p.head<2>() - p_true;
       if (have_prev_err_) {
-        const double step = (err - prev_err_).norm();
+        const double step = (err - prev_err_).norm(), raw_step = (raw_err - prev_raw_err_).norm();
         m_.max_step_10ms = std::max(m_.max_step_10ms, step);
+        m_.max_raw_step_10ms = std::max(m_.max_raw_step_10ms, raw_step);
+        if (failover_.num_events() > 0 && o.t - failover_.event(failover_.num_events() - 1).t <= 3.0)
+          m_.failover_raw_step = std::max(m_.failover_raw_step, raw_step);
         if (failover_.num_events() > 0 && o.t - failover_.event(failover_.num_events() - 1).t <= 3.0)
           m_.failover_step = std::max(m_.failover_step, step);
       }
       prev_err_ = err;
+      prev_raw_err_ = raw_err;
       have_prev_err_ = true;
       const Eigen::Vector3d e3 = x.p - Eigen::Vector3d(p_true.x(), p_true.y(), 0.0);
       m_.nees.add(estimation::nees<3>(e3, eskf_.covariance().block<3, 3>(0, 0)));
@@ -154,7 +159,7 @@ class SimEstimator {
     o.x[DynState::psi] = yaw_out;
     o.x[DynState::vx] = vx;
     o.x[DynState::vy] = vy;
-    o.x[DynState::r] = yaw_rate;
+    o.x[DynState::r] = yaw_rate();
     if (have_wheels_) {
       const double R = params_.wheel_radius;
       o.x[DynState::omega_f] = 0.5 * (wheel_.speed[0] + wheel_.speed[1]) / R;
@@ -172,15 +177,18 @@ class SimEstimator {
   [[nodiscard]] double denial_start() const { return denial_t0_; }
   [[nodiscard]] long long gnss_outliers_sent() const { return outliers_sent_; }
   [[nodiscard]] const estimation::WheelScaleEstimator& wheel_scale() const { return scale_; }
+  /// Fused IMU samples at the filter's present time (several units at one instant).
+  [[nodiscard]] long long imu_samples_merged() const { return imu_merged_; }
 
   /// Rejected samples per reason, over every channel and the IMU fusion.
   [[nodiscard]] std::map<std::string, long long> rejected_counts() const {
     std::map<std::string, long long> out;
+    out["not_initialised"] = not_initialised_drops_;  // wheel samples and fixes before the first fix
     for (int r = 0; r < static_cast<int>(estimation::Reject::Count); ++r) {
       long long n = fusion_.rejected(static_cast<estimation::Reject>(r));
       for (int ch = 0; ch < static_cast<int>(estimation::Channel::Count); ++ch)
         n += eskf_.rejected(static_cast<estimation::Channel>(ch), static_cast<estimation::Reject>(r));
-      out[estimation::to_string(static_cast<estimation::Reject>(r))] = n;
+      out[estimation::to_string(static_cast<estimation::Reject>(r))] += n;
     }
     return out;
   }
@@ -220,7 +228,19 @@ class SimEstimator {
   void on_imu(int i, const Simulator& s) {
     const ImuReading r = imus_[static_cast<std::size_t>(i)].sample(truth(s));
     const auto fused = fusion_.add(i, r.t, r.gyro, r.accel);
-    if (fused && eskf_.initialised() && fused->t > eskf_.time()) (void)eskf_.propagate(*fused);
+    if (fused) {
+      last_fused_accel_ = fused->accel;
+      have_fused_accel_ = true;
+      // Units that sample at the same instant give one fused sample each; the filter is already
+      // at that time after the first, and the later units' data stays in the fusion for the next
+      // interval (counted, not lost). Everything else goes to the filter, which counts what it
+      // refuses (not initialised yet, ...); after an IMU gap it re-initialises from a Top fix.
+      if (eskf_.initialised() && fused->t == eskf_.time()) {
+        ++imu_merged_;
+      } else if (eskf_.propagate(*fused).reason == estimation::Reject::Gap) {
+        eskf_.reset();
+      }
+    }
     drain(s.time());
   }
 
@@ -240,7 +260,11 @@ class SimEstimator {
   void on_wheels(const Simulator& s) {
     wheel_ = wheels_.sample(s);
     have_wheels_ = true;
-    if (!cfg_.wheel_odometry || !eskf_.initialised() || wheel_.t > eskf_.time()) return;
+    if (!cfg_.wheel_odometry) return;
+    if (!eskf_.initialised()) {
+      ++not_initialised_drops_;
+      return;
+    }
     estimation::WheelOdometrySettings<double> ws;
     ws.lf = params_.lf;
     ws.lr = params_.lr;
@@ -263,8 +287,10 @@ class SimEstimator {
       ws.std_vx_brake = 0.0;
     }
     const double v_fwd = estimation::Eskf<double>::h_planar_velocity(eskf_.state()).x();
-    const estimation::OdometryInputs<double> in{eskf_.omega_body().z(), eskf_.specific_force_body().y(),
-                                    eskf_.specific_force_body().x(), v_fwd};
+    // The planar model's yaw rate is the heading's rate, not the body z rate (6 % apart at 20
+    // degrees of bank): psi_dot = (sin(roll) w_y + cos(roll) w_z) / cos(pitch).
+    const estimation::OdometryInputs<double> in{yaw_rate(), eskf_.specific_force_body().y(),
+                                                eskf_.specific_force_body().x(), v_fwd};
     if (cfg_.wheel_scale) {
       // Learn the speed scale only while GNSS holds the filter's velocity (a fix fused lately).
       const auto raw = estimation::wheel_odometry<double>(ws, wheel_.t, wheel_.speed, wheel_.steer, in);
@@ -296,6 +322,13 @@ class SimEstimator {
     return std::max(1e3, target / hi);
   }
 
+  /// Heading rate from the bias-corrected body rates and the estimated roll and pitch [rad/s].
+  [[nodiscard]] double yaw_rate() const {
+    const Eigen::Vector3d e = eskf_.euler();
+    const Eigen::Vector3d& w = eskf_.omega_body();
+    return (std::sin(e.x()) * w.y() + std::cos(e.x()) * w.z()) / std::cos(e.y());
+  }
+
   void absorb(const estimation::UpdateResult<double>& u) {
     if (!u.fused() || !cfg_.smooth_output) return;
     const auto& dx = eskf_.last_correction();
@@ -312,7 +345,8 @@ class SimEstimator {
         failover_.report(src, f.t, valid);
         outliers_sent_ += f.outlier ? 1 : 0;
         if (!eskf_.initialised()) {
-          if (src == estimation::GnssSource::Top && valid) init_from(f, rx.spec().lever_arm);
+          if (src == estimation::GnssSource::Top && valid && have_fused_accel_) init_from(f, rx.spec().lever_arm);
+          else ++not_initialised_drops_;
           continue;
         }
         const double k = failover_.std_scale(src, f.t);
@@ -334,13 +368,20 @@ class SimEstimator {
 
   void init_from(const GnssFix& f, const Eigen::Vector3d& lever) {
     estimation::NominalState<double> x0;
-    x0.q = Eigen::Quaterniond(Eigen::AngleAxisd(f.heading, Eigen::Vector3d::UnitZ()));
-    x0.p = f.p_map - x0.q.toRotationMatrix() * lever;
-    x0.v = f.v_map;
+    // Roll and pitch levelled from the fused accelerometer (exact when not accelerating; the
+    // prior below covers 0.5 g of horizontal acceleration), yaw from the dual-antenna heading.
+    const Eigen::Vector3d& a = last_fused_accel_;
+    const double roll = std::atan2(a.y(), a.z()), pitch = std::atan2(-a.x(), std::hypot(a.y(), a.z()));
+    x0.q = Eigen::Quaterniond(Eigen::AngleAxisd(f.heading, Eigen::Vector3d::UnitZ()) *
+                              Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+                              Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()));
+    const Eigen::Matrix3d R = x0.q.toRotationMatrix();
+    x0.p = f.p_map - R * lever;
+    x0.v = f.v_map;  // the antenna's; its omega x l part (< 0.1 m/s) is inside the prior
     estimation::Eskf<double>::Cov P0 = estimation::Eskf<double>::Cov::Zero();
     Eigen::Matrix<double, estimation::Eskf<double>::kN, 1> d;
     d << f.p_std.array().square().matrix() * 4.0, Eigen::Vector3d::Constant(0.1 * 0.1),
-        Eigen::Vector3d(0.03 * 0.03, 0.03 * 0.03, 4.0 * f.heading_std * f.heading_std),
+        Eigen::Vector3d(0.1 * 0.1, 0.1 * 0.1, 4.0 * f.heading_std * f.heading_std),
         Eigen::Vector3d::Constant(0.05 * 0.05), Eigen::Vector3d::Constant(1e-3 * 1e-3),
         eskf_.settings().gnss_bias_sigma.array().square().matrix();
     P0.diagonal() = d;
@@ -369,8 +410,12 @@ class SimEstimator {
   double s_hint_ = -1.0;
   double denial_t0_ = -1.0;
   long long outliers_sent_ = 0;
+  long long not_initialised_drops_ = 0;
+  long long imu_merged_ = 0;
+  Eigen::Vector3d last_fused_accel_ = Eigen::Vector3d::Zero();
+  bool have_fused_accel_ = false;
   std::size_t seen_events_ = 0;
-  Eigen::Vector2d prev_err_ = Eigen::Vector2d::Zero();
+  Eigen::Vector2d prev_err_ = Eigen::Vector2d::Zero(), prev_raw_err_ = Eigen::Vector2d::Zero();
   bool have_prev_err_ = false;
   SimEstimatorMetrics m_{};
 };
