@@ -693,3 +693,47 @@ TEST_CASE("sensors: bad specs throw InputError", "[sensors]") {
   ws_throws([](sim::WheelSpeedSpec& s) { s.noise = -0.01; });
   ws_throws([](sim::WheelSpeedSpec& s) { s.steer_noise = -0.01; });
 }
+
+TEST_CASE("sensors: a solution change rescales the correlated error; latency beyond the queue is refused",
+          "[sensors]") {
+  // Single-point (1.2 m) for 20 s, then RTK fixed (1 cm): the first fixed fix must carry the
+  // fixed error level it reports. Before the rescale the correlated share grown under single
+  // (0.66 m) carried over, 65x the reported 1 cm. 300 seeds; the std of the first fixed fix's
+  // x error is then within 5 standard errors of the sample std dev: 0.01 * 5 / sqrt(598) = 2 mm.
+  constexpr int kSeeds = 300;
+  Series ex;
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    GnssSpec s;
+    s.solution_schedule = {{0.0, GnssSolution::Single}, {20.0, GnssSolution::Fixed}};
+    GnssReceiver rx(s, static_cast<std::uint64_t>(seed));
+    for (int i = 0; i <= 400; ++i) {
+      const double t = static_cast<double>(i) / s.rate_hz;
+      const auto k = truth(t, Eigen::Vector3d(0, 0, 0), Eigen::Vector3d::Zero(), 0.3);
+      rx.sample(k);
+      GnssFix f;
+      while (rx.poll(t + 1e6, f))
+        if (f.solution == GnssSolution::Fixed) {
+          ex.x.push_back(f.p_map.x() - (k.R_map_body * s.lever_arm).x());
+          REQUIRE(f.p_std.x() == Approx(0.01));
+        }
+    }
+  }
+  REQUIRE(ex.x.size() == kSeeds);  // exactly the one fixed epoch at t = 20 s per seed
+  INFO("first fixed fix: x error std " << ex.stddev() << " m, reported 0.01 m");
+  CHECK(std::abs(ex.stddev() - 0.01) < 5.0 * sd_se(0.01, kSeeds));
+
+  // 16 fixes in flight fill the queue; the spec is refused rather than silently dropping fixes.
+  GnssSpec late;
+  late.latency = 0.8;  // 16 epochs at 20 Hz
+  CHECK_THROWS_AS(GnssReceiver(late, 1), InputError);
+  late.latency = 0.7;  // 14 in flight: fine, and every fix still comes out
+  GnssReceiver ok(late, 1);
+  int out = 0;
+  for (int i = 0; i < 200; ++i) {
+    const double t = i / late.rate_hz;
+    ok.sample(truth(t, Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero(), 0.0));
+    GnssFix f;
+    while (ok.poll(t, f)) ++out;
+  }
+  CHECK(out == 200 - 14);  // the last 14 are still in flight at the end
+}

@@ -252,6 +252,10 @@ class GnssReceiver {
         spec.outlier_prob > 1 || spec.outlier_min < 0 || spec.outlier_max < spec.outlier_min)
       throw InputError("GnssSpec '" + spec.name + "': rate > 0, latency >= 0, probabilities and fractions in [0, 1], "
                        "0 <= outlier_min <= outlier_max");
+    // The queue holds the fixes in flight; one more than it holds would overwrite the next due.
+    if (spec.latency * spec.rate_hz >= static_cast<double>(kQueue - 1))
+      throw InputError("GnssSpec '" + spec.name + "': latency * rate_hz must stay below " + std::to_string(kQueue - 1) +
+                       " fixes in flight");
   }
 
   [[nodiscard]] GnssSpec& spec() { return s_; }
@@ -277,6 +281,13 @@ class GnssReceiver {
     // The correlated share walks on regardless of output, so it is continuous through gaps.
     const double a = std::exp(-dt / s_.correlation_time);
     const double sc = n.pos * std::sqrt(s_.correlated_fraction), sw = n.pos * std::sqrt(1.0 - s_.correlated_fraction);
+    // A new solution type brings its own error level: the correlated share is rescaled with it
+    // (an error grown under single-point must not survive into RTK-fixed fixes, where it would
+    // be 65x the reported std dev).
+    if (have_sol_ && sol != last_sol_ && last_pos_sigma_ > 0.0) corr_ *= n.pos / last_pos_sigma_;
+    have_sol_ = true;
+    last_sol_ = sol;
+    last_pos_sigma_ = n.pos;
     for (int i = 0; i < 3; ++i) {
       const double scale = i == 2 ? 2.0 : 1.0;
       corr_[i] = a * corr_[i] + std::sqrt(1.0 - a * a) * rng_.normal(0.0, sc * scale);
@@ -333,6 +344,9 @@ class GnssReceiver {
   GnssSpec s_;
   Rng rng_;
   Eigen::Vector3d corr_ = Eigen::Vector3d::Zero();
+  GnssSolution last_sol_ = GnssSolution::Fixed;
+  double last_pos_sigma_ = 0.0;
+  bool have_sol_ = false;
   std::array<GnssFix, kQueue> queue_{};
   std::size_t q_head_ = 0, q_n_ = 0;
 };
