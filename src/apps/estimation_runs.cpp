@@ -35,10 +35,11 @@ SimEstimatorConfig config_from(const sim::Scenario& sc, bool strict) {
     else if (key == "smooth_output") c.smooth_output = v != 0.0;
     else if (key == "wheel_scale") c.wheel_scale = v != 0.0;
     else if (key == "wheel_slip_model") c.wheel_slip_model = v != 0.0;
+    else if (key == "wheel_radius_error") c.wheels.radius_error = v;
     else if (strict)
       throw InputError("scenario '" + sc.name + "': unknown estimation parameter '" + key +
                        "' (known: wheel_odometry, imq, imq_paper, imq_sigma, outlier_prob, denial_s, denial_after, "
-                       "denial_duration, top_outage_start, top_outage_duration, warmup, smooth_output, wheel_scale, wheel_slip_model)");
+                       "denial_duration, top_outage_start, top_outage_duration, warmup, smooth_output, wheel_scale, wheel_slip_model, wheel_radius_error)");
   }
   return c;
 }

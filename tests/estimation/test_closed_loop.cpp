@@ -111,6 +111,21 @@ TEST_CASE("Closed loop on LVMS: RTK accuracy, consistency, outliers, denial, fai
       CHECK(r.m.max_step_10ms <= 0.05);
     }
   }
+  SECTION("A 0.4 % rolling-radius error: learnt while GNSS is good, so the denial stays bounded") {
+    SimEstimatorConfig e = clean;
+    e.wheels.radius_error = 0.004;  // the CAN speeds read 0.4 % slow: 0.29 m/s at 260 km/h
+    e.denial_s = 1030.0;
+    const Outcome learnt = run(e, 30.0);
+    e.wheel_scale = false;
+    const Outcome fixed = run(e, 30.0);
+    report("radius error, scale learnt", learnt);
+    report("radius error, no scale", fixed);
+    // Over 6 s at 70 m/s an unlearnt 0.4 % is up to 1.7 m of along-track drift if the odometry
+    // alone held the speed; the IMU and the filter's velocity state keep it well below that,
+    // and learning the scale must take most of the rest away.
+    CHECK(learnt.m.pos.max <= 0.3);
+    CHECK(learnt.m.pos.max < 0.7 * fixed.m.pos.max);
+  }
   SECTION("Top silent for 5 s: Side after 0.5 s, Top back, no step over 0.1 m") {
     SimEstimatorConfig f = clean;
     f.top_outage_start = 10.0;

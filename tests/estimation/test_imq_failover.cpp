@@ -250,12 +250,12 @@ TEST_CASE("Wheel-speed scale: learns a radius error in steady driving, ignores s
   WheelScaleEstimator est;
   const double true_scale = 1.004;  // a 0.4 % larger rolling radius than nominal (tyre growth)
   // Braking, slow and non-finite samples teach nothing.
-  CHECK_FALSE(est.learn(0.01, 60.0, 60.0 / 1.05, -8.0));
+  CHECK_FALSE(est.learn(0.01, 60.0, 60.0 / 1.05, -8.0));  // braking: slip, not radius
   CHECK_FALSE(est.learn(0.01, 5.0, 5.0 / true_scale, 0.0));
   CHECK_FALSE(est.learn(0.01, NAN, 60.0, 0.0));
   CHECK_FALSE(est.learn(0.0, 60.0, 60.0, 0.0));
   CHECK(est.scale() == 1.0);
-  // 60 s of steady driving at 100 Hz: first-order convergence, error e^(-60/8) ~ 6e-4 of 0.4 %.
+  // 60 s of steady driving at 100 Hz: first-order convergence, error e^(-60/3) ~ 2e-9 of 0.4 %.
   for (int k = 0; k < 6000; ++k) REQUIRE(est.learn(0.01, 60.0, 60.0 / true_scale, 0.3));
   CHECK(est.scale() == Approx(true_scale).epsilon(1e-5));
   // A nonsense ratio (a locked wheel) is clamped to the stated bound, never taken at face value.

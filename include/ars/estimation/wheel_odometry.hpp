@@ -102,16 +102,16 @@ template <typename T>
 /// times the free-rolling axle's slip): the CAN wheel speeds are spin times the nominal radius,
 /// but tyre growth with speed, wear, pressure and the rolling-resistance slip leave a scale
 /// error of a few 1e-3, i.e. 0.1-0.3 m/s at 260 km/h. Fused as white noise, that bias is
-/// averaged into the velocity and becomes the dominant drift once GNSS is lost (0.36 m over a
+/// averaged into the velocity and becomes the dominant drift once GNSS is lost (~0.4 m over a
 /// 6 s denial at 72 m/s for 1e-3). So the ratio of the GNSS-aided forward speed to the
-/// odometry's is low-pass filtered while GNSS is good, and held while it is not: the usual
-/// "effective rolling radius" estimation (e.g. Gustafsson 2010, "Statistical Sensor Fusion",
-/// sec. 13.3 wheel-speed odometry with scale calibration).
+/// odometry's is low-pass filtered while GNSS is good, and held while it is not (the usual
+/// effective-rolling-radius calibration of wheel-speed odometry). Measured in closed loop with
+/// a 0.4 % radius error: 6 s denial 1.46 m without it, 0.15 m with it.
 struct WheelScaleSettings {
-  double tau = 8.0;             ///< low-pass time constant of the ratio [s]
+  double tau = 3.0;             ///< low-pass time constant of the ratio [s]
   double min_speed = 15.0;      ///< below this the ratio is not learnt [m/s]
   double max_deviation = 0.03;  ///< the scale stays within 1 +- this [-]
-  double max_accel = 1.0;       ///< only steady driving teaches it: |a_x| below this [m/s^2]
+  double max_accel = 2.5;       ///< only |a_x| below this teaches it (braking slip beyond) [m/s^2]
 };
 
 class WheelScaleEstimator {

@@ -375,6 +375,9 @@ struct WheelSpeedSpec {
   double quantum_kph = 0.1;  ///< CAN resolution [km/h]
   double noise = 0.01;       ///< white noise before quantisation [m/s]
   double steer_noise = 2e-4; ///< road-wheel angle noise [rad]
+  /// The tyre's true rolling radius over the nominal one the CAN speeds assume, minus 1 (tyre
+  /// growth at speed, wear, pressure): the reported speeds are the true ones / (1 + this) [-].
+  double radius_error = 0.0;
 };
 
 struct WheelSpeedReading {
@@ -387,8 +390,9 @@ class WheelSpeedSensor {
  public:
   WheelSpeedSensor(const WheelSpeedSpec& spec, const model::VehicleParams& p, std::uint64_t seed)
       : s_(spec), radius_(p.wheel_radius), half_track_(0.5 * p.track_width), rng_(seed) {
-    if (!(spec.rate_hz > 0) || !(spec.quantum_kph > 0) || spec.noise < 0 || spec.steer_noise < 0)
-      throw InputError("WheelSpeedSpec: rate and quantum must be > 0, noise >= 0");
+    if (!(spec.rate_hz > 0) || !(spec.quantum_kph > 0) || spec.noise < 0 || spec.steer_noise < 0 ||
+        !(std::abs(spec.radius_error) < 0.5))
+      throw InputError("WheelSpeedSpec: rate and quantum must be > 0, noise >= 0, |radius_error| < 0.5");
   }
 
   /// The two wheels of an axle differ by the yaw rate times the half track.
@@ -402,7 +406,9 @@ class WheelSpeedSensor {
     WheelSpeedReading out;
     out.t = sim.time();
     const double q = s_.quantum_kph / 3.6;
-    for (std::size_t i = 0; i < 4; ++i) out.speed[i] = std::round((truth[i] + rng_.normal(0.0, s_.noise)) / q) * q;
+    const double scale = 1.0 / (1.0 + s_.radius_error);
+    for (std::size_t i = 0; i < 4; ++i)
+      out.speed[i] = std::round((truth[i] * scale + rng_.normal(0.0, s_.noise)) / q) * q;
     out.steer = x[DynState::delta] + rng_.normal(0.0, s_.steer_noise);
     return out;
   }
