@@ -287,18 +287,25 @@ TEST_CASE("Joseph form with the tilt-frozen heading gain: the exact covariance, 
   CHECK(f.covariance().block<2, 2>(6, 6).isApprox(P.block<2, 2>(6, 6), 1e-8));
 }
 
+namespace {
+/// A filter at 60 m/s along x with a 10 cm position prior and vel_var_scale x (1 cm/s)^2 on
+/// the velocity (the late-measurement tests run it twice, on time and late).
+Eskf<double> moving_filter(double vel_var_scale) {
+  Eskf<double> f;
+  NominalState<double> x;
+  x.v = Eigen::Vector3d(60, 0, 0);
+  Eskf<double>::Cov P = Eskf<double>::Cov::Identity() * 1e-4;
+  P.block<3, 3>(0, 0) *= 100;
+  P.block<3, 3>(3, 3) *= vel_var_scale;
+  f.init(0.0, x, P);
+  return f;
+}
+}  // namespace
+
 TEST_CASE("A late GNSS fix is fused against the state of its time stamp", "[eskf]") {
   // Same motion twice: fix fused on time, or 40 ms later (receiver latency). The late one uses
   // the stored state; the two results agree up to the error's transition over the latency.
-  auto make = [] {
-    Eskf<double> f;
-    NominalState<double> x;
-    x.v = Eigen::Vector3d(60, 0, 0);
-    Eskf<double>::Cov P = Eskf<double>::Cov::Identity() * 1e-4;
-    P.block<3, 3>(0, 0) *= 100;  // 10 cm position prior
-    f.init(0.0, x, P);
-    return f;
-  };
+  auto make = [] { return moving_filter(1.0); };
   ImuSample<double> s;
   s.accel = Eigen::Vector3d(2.0, 0.0, kGravity);
   Eskf<double> a = make(), b = make();
@@ -325,16 +332,7 @@ TEST_CASE("A late GNSS epoch (position, then velocity, same stamp) equals the on
   // see the first's correction in the stored state of that time; if it did not, the velocity
   // would be corrected once by the position update's cross-covariance and again by its own
   // residual against the uncorrected past (2.3x too far in the reviewer's reproduction).
-  auto make = [] {
-    Eskf<double> f;
-    NominalState<double> x;
-    x.v = Eigen::Vector3d(60, 0, 0);
-    Eskf<double>::Cov P = Eskf<double>::Cov::Identity() * 1e-4;
-    P.block<3, 3>(0, 0) *= 100;  // 10 cm position prior
-    P.block<3, 3>(3, 3) *= 25;   // 5 cm/s velocity prior
-    f.init(0.0, x, P);
-    return f;
-  };
+  auto make = [] { return moving_filter(25.0); };  // 5 cm/s velocity prior
   ImuSample<double> s;
   s.accel = Eigen::Vector3d(2.0, 0.0, kGravity);
   Eskf<double> a = make(), b = make();
