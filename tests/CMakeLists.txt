@@ -120,7 +120,7 @@ if(TARGET ars-sim)
   # (smoothed) view and in the filter's own estimate (the IMQ and std-dev inflation alone).
   foreach(sc gnss_failover gnss_failover_road)
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
-      "${_ok}.*\"failover_events\":2,\"failover_step_m\":${_f01},\"max_raw_step_10ms_m\":[^,]*,\"failover_raw_step_m\":${_f01},")
+      "${_ok}.*\"failover_events\":2,.*\"failover_step_m\":${_f01},\"max_raw_step_10ms_m\":[^,]*,\"failover_raw_step_m\":${_f01},")
   endforeach()
   add_test(NAME scenario:list COMMAND ars-sim list)
   set_tests_properties(scenario:list PROPERTIES PASS_REGULAR_EXPRESSION "demo_lvms")

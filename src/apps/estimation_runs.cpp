@@ -61,6 +61,18 @@ void add_metrics(const SimEstimator& est, Summary& s) {
   s.set_counts("rejected_measurements", est.rejected_counts());
   s.set_int("imu_samples_merged", est.imu_samples_merged());
   s.set_int("failover_events", static_cast<long long>(est.failover().num_events()));
+  {  // the kept switches themselves: time, from, to, why
+    const auto& fo = est.failover();
+    const std::size_t n = fo.num_events(), first = n > fo.kMaxEvents ? n - fo.kMaxEvents : 0;
+    std::string log = "[";
+    for (std::size_t i = first; i < n; ++i) {
+      const auto& e = fo.event(i);
+      log += std::string(i > first ? "," : "") + "{\"t\":" + std::to_string(e.t) + ",\"from\":\"" +
+             estimation::to_string(e.from) + "\",\"to\":\"" + estimation::to_string(e.to) + "\",\"reason\":\"" +
+             e.reason + "\"}";
+    }
+    s.set_json("failover_log", log + "]");
+  }
   s.set("failover_step_m", m.failover_step);
   s.set("max_raw_step_10ms_m", m.max_raw_step_10ms);
   s.set("failover_raw_step_m", m.failover_raw_step);

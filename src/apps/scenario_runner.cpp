@@ -226,6 +226,8 @@ void Summary::set_counts(const std::string& key, const std::map<std::string, lon
   put(extra, key, o + "}");
 }
 
+void Summary::set_json(const std::string& key, std::string encoded) { put(extra, key, std::move(encoded)); }
+
 std::string to_json(const Summary& s) {
   std::ostringstream o;
   o << "{\"scenario\":" << quoted(s.scenario) << ",\"seed\":" << s.seed << ",\"track\":" << quoted(s.track)

@@ -40,6 +40,8 @@ struct Summary {
   void set_int(const std::string& key, long long v);
   /// An object of counts, e.g. rejected measurements per reason.
   void set_counts(const std::string& key, const std::map<std::string, long long>& counts);
+  /// A value the caller has encoded as JSON already (an array of event objects, ...).
+  void set_json(const std::string& key, std::string encoded);
 };
 
 struct RunResult {

@@ -4,6 +4,8 @@
 
 #include <cmath>
 #include <limits>
+#include <stdexcept>
+#include <string>
 
 #include "ars/core/scalar.hpp"
 #include "ars/estimation/failover.hpp"
@@ -299,4 +301,25 @@ TEST_CASE("Output smoother: a correction step reaches the consumer rate-limited,
   for (int k = 0; k < 50; ++k) big.step(dt);
   CHECK(big.position_offset().norm() >= 4.0 - 1e-9);
   CHECK_THROWS_AS(OutputSmoother(OutputSmootherSettings{0.0, 2.0, 0.2}), ars::InputError);
+}
+
+TEST_CASE("Failover: switches keep counting past the stored events, the newest are kept", "[failover]") {
+  // Top valid 1.5 s, silent 1 s, over and over; Side always valid. Each 2.5 s cycle is one
+  // top_lost (0.5 s into the silence) and one top_back (after the 1 s return hold).
+  GnssFailover f;
+  const double dt = 0.05;
+  for (int k = 0; k <= static_cast<int>(40 * 2.5 / dt); ++k) {
+    const double t = k * dt, phase = std::fmod(t, 2.5);
+    f.report(GnssSource::Top, t, phase < 1.5);
+    f.report(GnssSource::Side, t, true);
+    f.tick(t);
+  }
+  INFO("switches " << f.num_events());
+  CHECK(f.num_events() >= 78);  // 2 per cycle over 40 cycles, the first cycle's loss included
+  CHECK(f.num_events() > GnssFailover::kMaxEvents);
+  const std::size_t last = f.num_events() - 1;
+  CHECK(f.event(last).to == (std::string(f.event(last).reason) == "top_back" ? GnssSource::Top : GnssSource::Side));
+  CHECK_NOTHROW(f.event(last + 1 - GnssFailover::kMaxEvents));
+  CHECK_THROWS_AS(f.event(0), std::out_of_range);
+  CHECK_THROWS_AS(f.event(last + 1), std::out_of_range);
 }

@@ -7,6 +7,7 @@
 /// smoothing). Transitions are kept as events.
 #include <algorithm>
 #include <array>
+#include <stdexcept>
 #include <cstddef>
 
 #include "ars/core/error.hpp"
@@ -89,8 +90,13 @@ class GnssFailover {
   }
 
   [[nodiscard]] GnssSource active() const { return active_; }
+  /// Every switch so far (keeps counting past the kMaxEvents stored ones).
   [[nodiscard]] std::size_t num_events() const { return n_events_; }
-  [[nodiscard]] const FailoverEvent& event(std::size_t i) const { return events_.at(i); }
+  /// Switch i of num_events(); the last kMaxEvents are kept (older ones throw std::out_of_range).
+  [[nodiscard]] const FailoverEvent& event(std::size_t i) const {
+    if (i >= n_events_ || i + kMaxEvents < n_events_) throw std::out_of_range("GnssFailover::event: not kept");
+    return events_[i % kMaxEvents];
+  }
 
  private:
   struct Rx {
@@ -103,7 +109,8 @@ class GnssFailover {
   }
   void switch_to(GnssSource to, double t, const char* why) {
     if (to == active_) return;
-    if (n_events_ < kMaxEvents) events_[n_events_++] = {t, active_, to, why};
+    events_[n_events_ % kMaxEvents] = {t, active_, to, why};  // a ring: the newest kMaxEvents
+    ++n_events_;
     active_ = to;
     t_switch_ = t;
     switched_ = true;

@@ -74,6 +74,7 @@ struct SimEstimatorMetrics {
   /// and the failover's std-dev inflation achieve by themselves [m].
   double max_raw_step_10ms = 0.0, failover_raw_step = 0.0;
   estimation::NeesStats nees{estimation::chi2_band_95(3)};  ///< filter position NEES (3 dof)
+  /// Sampled at the control rate (SimEstimator sets the period from the simulator's settings).
   estimation::JerkMeter jerk{0.01};        ///< of the controller's view
   estimation::JerkMeter raw_jerk{0.01};    ///< of the filter's own estimate (no output smoothing)
   estimation::JerkMeter truth_jerk{0.01};  ///< of the ground truth, for reference
@@ -98,6 +99,8 @@ class SimEstimator {
     if (!(cfg.denial_duration >= 0) || !(cfg.top_outage_duration >= 0) || cfg.outlier_prob < 0 || cfg.outlier_prob > 1 ||
         !(cfg.imq_sigma > 0))
       throw InputError("SimEstimatorConfig: durations >= 0, outlier_prob in [0, 1], imq_sigma > 0");
+    const double control_dt = 1.0 / sim.settings().control_rate_hz;  // filter() runs once per control tick
+    m_.jerk = m_.raw_jerk = m_.truth_jerk = estimation::JerkMeter(control_dt);
     for (auto* rx : {&top_, &side_}) {
       rx->spec().outlier_prob = cfg.outlier_prob;
       rx->spec().outages.reserve(4);
@@ -341,7 +344,10 @@ class SimEstimator {
       GnssReceiver& rx = rxi == 0 ? top_ : side_;
       const estimation::GnssSource src = rxi == 0 ? estimation::GnssSource::Top : estimation::GnssSource::Side;
       while (rx.poll(t_now, f)) {
-        const bool valid = f.solution != GnssSolution::None && f.p_map.allFinite() && f.v_map.allFinite();
+        // Priority needs carrier-phase accuracy: a single-point Top (1 m class) must not keep
+        // the primary role over an RTK Side; whatever is active is still fused at its own std dev.
+        const bool valid = (f.solution == GnssSolution::Fixed || f.solution == GnssSolution::Float) &&
+                           f.p_map.allFinite() && f.v_map.allFinite();
         failover_.report(src, f.t, valid);
         outliers_sent_ += f.outlier ? 1 : 0;
         if (!eskf_.initialised()) {
