@@ -294,11 +294,10 @@ class SimEstimator {
     // degrees of bank): psi_dot = (sin(roll) w_y + cos(roll) w_z) / cos(pitch).
     const estimation::OdometryInputs<double> in{yaw_rate(), eskf_.specific_force_body().y(),
                                                 eskf_.specific_force_body().x(), v_fwd};
-    if (cfg_.wheel_scale) {
-      // Learn the speed scale only while GNSS holds the filter's velocity (a fix fused lately).
+    // Learn the speed scale only while GNSS holds the filter's velocity (a fix fused lately).
+    if (cfg_.wheel_scale && last_wheel_t_ >= 0 && wheel_.t - last_gnss_fused_t_ <= 0.25) {
       const auto raw = estimation::wheel_odometry<double>(ws, wheel_.t, wheel_.speed, wheel_.steer, in);
-      if (last_wheel_t_ >= 0 && wheel_.t - last_gnss_fused_t_ <= 0.25)
-        (void)scale_.learn(wheel_.t - last_wheel_t_, v_fwd, raw.v_body.x(), in.a_x);
+      (void)scale_.learn(wheel_.t - last_wheel_t_, v_fwd, raw.v_body.x(), in.a_x);
     }
     last_wheel_t_ = wheel_.t;
     std::array<double, 4> speeds = wheel_.speed;
@@ -317,10 +316,13 @@ class SimEstimator {
     const double c_lin = std::max(1e3, rear_tyre_.forces(0.0, a_lin, Fz_r).Fy / a_lin);
     const double target = std::abs(Fy_r);
     if (!(target > 0.05 * c_lin * a_lin) || !std::isfinite(target)) return c_lin;  // linear range
+    // 20 halvings: 0.2 rad / 2^20 = 2e-7 rad, far below the odometry's 30 % slip std dev; the
+    // loop runs at the wheel rate, so no more magic-formula calls than that.
     double lo = 0.0, hi = 0.2;  // [rad]; the peak is well inside 0.2 for racing slicks
-    for (int i = 0; i < 40; ++i) {
+    for (int i = 0; i < 20; ++i) {
       const double mid = 0.5 * (lo + hi);
-      (rear_tyre_.forces(0.0, mid, Fz_r).Fy < target ? lo : hi) = mid;
+      if (rear_tyre_.forces(0.0, mid, Fz_r).Fy < target) lo = mid;
+      else hi = mid;
     }
     return std::max(1e3, target / hi);
   }
