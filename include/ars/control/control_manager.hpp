@@ -1,11 +1,13 @@
 #pragma once
 /// @file control_manager.hpp
 /// Multi-mode lateral control manager: the LMPC runs as primary and pure pursuit as backup, both
-/// computed every cycle (the paper's ARS3 keeps earlier lateral controllers running as backups
-/// "if MPC fails"). The manager hands over to the backup when the primary fails (an infeasible
-/// or failed QP, a non-finite command, a solve over its time budget, a steering jump) and back
-/// once the primary has been healthy for a while, blending so the steering does not step. Every
-/// switch is an event with its time and reason.
+/// computed every cycle. The design is ars's own: the paper prints pure pursuit as ARS1's and an
+/// MPC as ARS2's lateral controller (secs. ARS1 and ARS2; the table of ARS1-3 differences) and
+/// compares the two (sec. Experiments, "Planning and Control"), but describes no backup or
+/// switching between them. The manager hands over to the backup when the primary fails (an
+/// infeasible or failed QP, a non-finite command, a solve over its time budget, a steering
+/// jump) and back once the primary has been healthy for a while, blending so the steering does
+/// not step. Every switch is an event with its time and reason.
 ///
 /// The solve time is measured by the caller and passed in, so tests can inject deadline misses
 /// deterministically. No allocation after construction (the event log is preallocated; events

@@ -4,6 +4,10 @@
 /// the speed error e_v = v_target - v, throttle when e_v > 0, brake when e_v < -kappa_db v_target,
 /// coasting in the deadband between. Model feed-forward covers drag and the target acceleration;
 /// conditional integration keeps the integrators from winding up while saturated.
+/// Target speed: v_target = min(v_max, v_raceline). The paper (sec. ARS1) prints
+/// max(v_max, v_raceline), which never asks for less than the race-control cap v_max (no braking
+/// for corners slower than it) and exceeds the cap wherever the raceline is faster; for a cap
+/// only min makes sense, so we read max as a typo.
 #include <algorithm>
 #include <cmath>
 
@@ -41,6 +45,7 @@ class LongitudinalController {
   /// rpm and overall_ratio: engine speed [rpm] and gear*final drive for the throttle feed-forward.
   [[nodiscard]] LongitudinalCommand step(double v_raceline, double a_raceline, double v, double rpm,
                                          double overall_ratio, double dt) {
+    // min, not the paper's printed max(v_max, v_raceline): an evident typo (see the file comment).
     const double v_target = std::min(v_raceline, s_.v_max);
     const double e = v_target - v;
     const double a_ff = v_raceline > s_.v_max ? 0.0 : a_raceline;

@@ -3,7 +3,13 @@
 /// Error-state extended Kalman filter for a race car: nominal position, velocity, orientation
 /// (unit quaternion), accelerometer/gyro biases and the active GNSS receiver's slowly varying
 /// position error (first-order Gauss-Markov; RTK errors are time-correlated and a filter that
-/// took them as white would grow overconfident): 18 error states, as the paper's ARS1. Driven by a (fused) IMU and corrected by
+/// took them as white would grow overconfident). 18 error states, 3 each: dp, dv, dtheta, d b_a,
+/// d b_g, d b_gnss. The count is the paper's ARS1 (x in R^18) but not its state vector: the
+/// paper's 18 are position, velocity and orientation "and their first-order derivatives". Here,
+/// in the error-state formulation of Sola 2017 (ch. 5-7), the IMU samples are the propagation's
+/// input, so angular rate and acceleration are not states; what the filter must estimate
+/// instead are the IMU biases the samples carry and the receiver's correlated error (see
+/// docs/estimation.md). Driven by a (fused) IMU and corrected by
 /// GNSS position, velocity and dual-antenna heading with lever arms and by single-track wheel
 /// odometry. The orientation error is the global (map-frame) rotation vector of Sola 2017,
 /// "Quaternion kinematics for the error-state Kalman filter", ch. 7, so yaw is exactly the

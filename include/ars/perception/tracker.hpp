@@ -3,10 +3,13 @@
 /// Multi-opponent tracking on radar clusters (paper, ARS2 perception and the LVRC improvements):
 ///  - association by the cost J = alpha ||x_k - x_hat|| + beta |v_k - v_hat| between a cluster and
 ///    a track's prediction (position and radial velocity), inside a gate; the minimum-cost
-///    cluster of each track goes to its filter (greedy, lowest cost first);
-///  - a UKF (ars::estimation::Ukf, Merwe sigma points) per track on a constant-acceleration
-///    point-mass model, measuring the car's centre and the radial velocity u . v; between
-///    detections it keeps predicting (FOV gaps);
+///    cluster of each track goes to its filter (greedy, lowest cost first). The paper prints a
+///    cost on the opponent's pose and velocity without its form; this weighted sum is ours;
+///  - a UKF (ars::estimation::Ukf, Merwe sigma points) per track on a Singer point-mass model
+///    (estimation::SingerAcceleration: position, velocity and an acceleration that decays with
+///    time constant accel_tau, process noise the white-jerk Q of jerk_psd; the paper: "a
+///    point-mass motion model"), measuring the car's centre and the radial velocity u . v;
+///    between detections it keeps predicting (FOV gaps), the acceleration fading to zero;
 ///  - reference-point correction: a cluster's centroid lies on the faces the sensor sees, not at
 ///    the car's centre; the expected offset of the visible faces (car size a setting) is removed
 ///    using the track's heading;

@@ -2,8 +2,12 @@
 /// @file race_driver.hpp
 /// The race driver used by the demo and the scenarios: lateral control by Pure Pursuit (ARS1) or
 /// by the LMPC with Pure Pursuit as backup under the control manager (ARS2 plus the failover),
-/// the throttle/brake PID pair on a speed profile, and RPM-based gear selection, wired to the
-/// simulator's observation.
+/// the throttle/brake PID pair on a speed profile, and RPM-based gear selection (with the
+/// downshift protections by default), wired to the simulator's observation. The path it follows
+/// is whatever it is given; the demo and the scenarios give it the track's centreline. By
+/// default (abs = false) it brakes through the slip guard (brake_slip) and limits the throttle
+/// by traction control (tc_slip); the ABS of ars/control/abs.hpp brakes only with abs = true
+/// (the lvrc_spin_* scenarios; abs_straight runs the ABS on its own, without this driver).
 #include <chrono>
 #include <memory>
 
