@@ -49,12 +49,25 @@ function(ars_install_package)
     DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/ars)
 endfunction()
 
-# One Catch2 test program, registered test case by test case with CTest.
+# One Catch2 test program, registered test case by test case with CTest:
+#   ars_add_test(name [PCH host|NONE] sources...)
+# It reuses the precompiled headers of target `host` (default ars_test_pch, see tests/), which
+# needs the same compile definitions and flags; a source built with other flags (say another
+# -march) takes PCH NONE.
 function(ars_add_test name)
-  add_executable(${name} ${ARGN})
+  cmake_parse_arguments(ARG "" "PCH" "" ${ARGN})
+  add_executable(${name} ${ARG_UNPARSED_ARGUMENTS})
+  # One translation unit per test program: the files of a module instantiate the same Eigen
+  # kernels and ars templates, and a unity build compiles and optimises them once.
+  set_target_properties(${name} PROPERTIES UNITY_BUILD ${ARS_UNITY_BUILD})
   target_link_libraries(${name} PRIVATE ars::core ars_test_main)
   ars_set_warnings(${name})
-  target_compile_definitions(${name} PRIVATE
-    ARS_SHARED_DATA_DIR="${ARS_SHARED_DATA_DIR}" ARS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  target_compile_definitions(${name} PRIVATE ${ARS_TEST_DEFINITIONS})
+  if(NOT ARG_PCH)
+    set(ARG_PCH ars_test_pch)
+  endif()
+  if(NOT ARG_PCH STREQUAL "NONE" AND TARGET ${ARG_PCH})
+    target_precompile_headers(${name} REUSE_FROM ${ARG_PCH})
+  endif()
   catch_discover_tests(${name} TEST_PREFIX "${name}:" PROPERTIES SKIP_RETURN_CODE 4)
 endfunction()

@@ -3,9 +3,12 @@
 # are skipped, and nothing is asked of the network when all are there. Runs as root or via sudo.
 set -euo pipefail
 
-# Core build: compiler, CMake, Ninja, Eigen. Tests: Catch2 v2. Components: yaml-cpp (ars::io),
-# Ceres (ceres::Jet checks of the models). Benchmarks: Google Benchmark.
-packages=(g++ cmake ninja-build pkg-config libeigen3-dev catch2 libyaml-cpp-dev libceres-dev libbenchmark-dev)
+# Core build: compiler, CMake, Ninja, Eigen. Tests: Catch2 v2, and clang 14 with its sanitizer
+# runtimes (the asan preset: it compiles the test build in less than half GCC's time).
+# Components: yaml-cpp (ars::io), Ceres (ceres::Jet checks of the models). Benchmarks: Google
+# Benchmark.
+packages=(g++ clang libclang-rt-14-dev cmake ninja-build pkg-config libeigen3-dev catch2 libyaml-cpp-dev libceres-dev
+  libbenchmark-dev)
 
 missing=()
 for p in "${packages[@]}"; do
@@ -27,5 +30,13 @@ fi
 
 echo "install-deps: installing ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
-"${SUDO[@]}" apt-get update -qq
-"${SUDO[@]}" apt-get install -y -qq --no-install-recommends "${missing[@]}"
+# apt and dpkg print a line per package and a progress bar; keep that in a log, shown on failure.
+log=$(mktemp)
+trap 'rm -f "$log"' EXIT
+if ! { "${SUDO[@]}" apt-get update -qq && \
+       "${SUDO[@]}" apt-get install -y -qq --no-install-recommends -o Dpkg::Use-Pty=0 "${missing[@]}"; } >"$log" 2>&1; then
+  cat "$log" >&2
+  echo "install-deps: apt-get failed (log above)" >&2
+  exit 1
+fi
+echo "install-deps: installed ${#missing[@]} packages"

@@ -30,6 +30,8 @@ if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
   add_library(ars_apps STATIC apps/scenario_runner.cpp apps/control_runs.cpp apps/estimation_runs.cpp
     apps/perception_runs.cpp)
   target_include_directories(ars_apps PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/apps)
+  # The four runners all instantiate the simulator, the race driver and the controllers.
+  set_target_properties(ars_apps PROPERTIES UNITY_BUILD ${ARS_UNITY_BUILD})
   target_link_libraries(ars_apps PUBLIC ars::core ars_plot)
   if(TARGET ars_io)
     target_link_libraries(ars_apps PUBLIC ars_io)

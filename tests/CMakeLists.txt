@@ -5,12 +5,36 @@ include(Catch)
 set(ARS_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "shared test data folder")
 
 add_library(ars_test_main OBJECT test_main.cpp)
+# Catch2's runner is 30 s of optimiser time under the sanitizers and never hot: build it at -O0.
+set_source_files_properties(test_main.cpp PROPERTIES COMPILE_OPTIONS -O0)
 target_link_libraries(ars_test_main PUBLIC Catch2::Catch2 ars::core)
 target_include_directories(ars_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 if(ARS_WITH_CERES)
   find_package(Ceres QUIET)
 endif()
+
+# Compile definitions every test program shares (a reused precompiled header needs them equal).
+set(ARS_TEST_DEFINITIONS ARS_SHARED_DATA_DIR="${ARS_SHARED_DATA_DIR}" ARS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+if(Ceres_FOUND)
+  list(APPEND ARS_TEST_DEFINITIONS ARS_HAVE_CERES=1)
+endif()
+
+# Precompiled headers: Catch2, Eigen and the standard library are parsed once, not once per test
+# file (about 3 s of clang front-end time each). Two hosts, because the optim and control tests
+# configure Eigen before including it (eigen_malloc_guard.hpp: EIGEN_RUNTIME_NO_MALLOC and a
+# counting eigen_assert), and that configuration must be in the header before Eigen is.
+set(_ars_pch_headers <catch2/catch.hpp> <Eigen/Dense> <algorithm> <array> <cmath> <cstdint> <filesystem>
+  <fstream> <functional> <iostream> <limits> <map> <memory> <optional> <sstream> <string> <utility> <vector>)
+foreach(_host ars_test_pch ars_test_pch_eigen_guard)
+  add_library(${_host} OBJECT pch_host.cpp)
+  target_link_libraries(${_host} PRIVATE Catch2::Catch2 ars::core)
+  target_compile_definitions(${_host} PRIVATE ${ARS_TEST_DEFINITIONS})
+  ars_set_warnings(${_host})
+endforeach()
+target_precompile_headers(ars_test_pch PRIVATE ${_ars_pch_headers})
+target_precompile_headers(ars_test_pch_eigen_guard PRIVATE
+  "${CMAKE_CURRENT_SOURCE_DIR}/optim/eigen_malloc_guard.hpp" ${_ars_pch_headers})
 
 # One program per module: every .cpp in tests/<module>/ belongs to test_<module>.
 foreach(module core model track sim control planning plot io optim perception estimation)
@@ -19,13 +43,19 @@ foreach(module core model track sim control planning plot io optim perception es
     continue()
   endif()
   file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/*.cpp)
+  if(module MATCHES "^(control|estimation|perception)$")
+    list(APPEND _srcs ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)  # its allocation tests count
+  endif()
   if(_srcs)
-    ars_add_test(test_${module} ${_srcs})
+    set(_pch ars_test_pch)
+    if(module STREQUAL "optim" OR module STREQUAL "control")
+      set(_pch ars_test_pch_eigen_guard)
+    endif()
+    ars_add_test(test_${module} PCH ${_pch} ${_srcs})
     if(Ceres_FOUND)
       # Only the Jet header is used; Ceres's include directories come with its target.
       target_include_directories(test_${module} SYSTEM PRIVATE
         $<TARGET_PROPERTY:Ceres::ceres,INTERFACE_INCLUDE_DIRECTORIES>)
-      target_compile_definitions(test_${module} PRIVATE ARS_HAVE_CERES=1)
     endif()
   endif()
 endforeach()

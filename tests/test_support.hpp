@@ -16,6 +16,9 @@ inline std::filesystem::path shared_data_dir() {
 /// Exit code that CTest reports as "skipped" (SKIP_RETURN_CODE in ars_add_test).
 inline constexpr int kSkipReturnCode = 4;
 
+/// The international mile, in which the ovals' lengths are published.
+inline constexpr double kMile = 1609.344;  ///< [m]
+
 }  // namespace ars::test
 
 /// Skips the current test case (CTest runs each case on its own) when a data file is absent.

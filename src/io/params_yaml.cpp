@@ -109,7 +109,10 @@ model::VehicleParams parse_vehicle_params(const std::string& yaml, const std::st
   model::VehicleParams p = model::av24();
   auto table = fields(p);
   std::set<std::string> seen;
-  for (const auto& [key, node] : flat) {
+  for (const auto& entry : flat) {
+    // Not a structured binding: clang 14 (the test build's compiler) cannot capture one in a lambda.
+    const std::string& key = entry.first;
+    const YAML::Node& node = entry.second;
     if (key == "name") {
       p.name = node.as<std::string>();
       seen.insert(key);

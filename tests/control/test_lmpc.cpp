@@ -251,8 +251,9 @@ TEST_CASE("LMPC step does not allocate after construction", "[control][lmpc][all
   // Positive controls: both counters see allocations.
   {
     const long long n0 = test::allocation_count();
-    auto* v = new std::vector<int>(8);
-    delete v;
+    // A direct call, not a new-expression: clang may elide a new/delete pair it can see whole.
+    void* volatile v = ::operator new(64);
+    ::operator delete(v);
     CHECK(test::allocation_count() > n0);
     const int e0 = ars_test::eigen_forbidden_allocations();
     Eigen::internal::set_is_malloc_allowed(false);

@@ -13,12 +13,12 @@
 using namespace ars;
 
 namespace {
-track::Track circle(double R) { return test::circle_track(R, 6.0, 2000); }
+track::Track segment_circle(double R) { return test::circle_track(R, 6.0, 2000); }
 }  // namespace
 
 TEST_CASE("path segment on a circle matches the closed form in the vehicle frame", "[control][segment]") {
   const double R = 200.0;
-  const track::Track trk = circle(R);
+  const track::Track trk = segment_circle(R);
   control::PathSegmentSettings ps;
   ps.step = 3.0;
   control::PathSegmenter seg(ps);
@@ -51,7 +51,7 @@ TEST_CASE("path segment on a circle matches the closed form in the vehicle frame
 }
 
 TEST_CASE("path segment update allocates nothing and rejects a non-finite pose", "[control][segment][alloc]") {
-  const track::Track trk = circle(150.0);
+  const track::Track trk = segment_circle(150.0);
   control::PathSegmenter seg;
   control::PathSegment<25> out;
   seg.update(trk, trk.to_cartesian(10.0, 0.5), trk.heading(10.0), out);

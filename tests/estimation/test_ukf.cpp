@@ -92,8 +92,8 @@ std::pair<double, double> chi2_band(int k, int runs) {
 TEST_CASE("UKF on a linear model equals the linear Kalman filter", "[estimation][ukf]") {
   ars::Rng rng(1);
   const ConstantVelocity cv(0.8);
-  const PositionMeasurement pos(0.5, 0.7);
-  Ukf<ConstantVelocity, PositionMeasurement> ukf(cv, pos);
+  const PlanarPositionMeasurement pos(0.5, 0.7);
+  Ukf<ConstantVelocity, PlanarPositionMeasurement> ukf(cv, pos);
   LinearKf<4, 2> kf;
   kf.x << 120.0, -35.0, 42.0, 3.0;
   kf.P = Eigen::Vector4d(4.0, 9.0, 2.0, 1.0).asDiagonal();
@@ -123,7 +123,7 @@ TEST_CASE("UKF on a linear model equals the linear Kalman filter", "[estimation]
 TEST_CASE("UKF on constant acceleration with position+velocity equals the linear KF", "[estimation][ukf]") {
   ars::Rng rng(2);
   const ConstantAcceleration ca(2.0);
-  Ukf<ConstantAcceleration, PositionVelocityMeasurement> ukf(ca, PositionVelocityMeasurement(0.4, 0.2));
+  Ukf<ConstantAcceleration, PlanarPositionVelocityMeasurement> ukf(ca, PlanarPositionVelocityMeasurement(0.4, 0.2));
   LinearKf<6, 4> kf;
   kf.x << 10.0, 5.0, 30.0, -2.0, 1.0, 0.5;
   kf.P = Eigen::Matrix<double, 6, 6>::Identity();
@@ -151,12 +151,12 @@ TEST_CASE("UKF on constant acceleration with position+velocity equals the linear
 
 TEST_CASE("UKF accepts a second sensor model on the same state", "[estimation][ukf]") {
   const ConstantVelocity cv(0.5);
-  Ukf<ConstantVelocity, PositionMeasurement> ukf(cv, PositionMeasurement(0.5, 0.5));
+  Ukf<ConstantVelocity, PlanarPositionMeasurement> ukf(cv, PlanarPositionMeasurement(0.5, 0.5));
   LinearKf<4, 4> kf;
   kf.x << 1.0, 2.0, 3.0, 4.0;
   kf.P = Eigen::Matrix4d::Identity() * 2.0;
   ukf.init(kf.x, kf.P);
-  const PositionVelocityMeasurement pv(0.3, 0.1);
+  const PlanarPositionVelocityMeasurement pv(0.3, 0.1);
   const Eigen::Vector4d z(1.5, 1.8, 3.3, 3.9);
   const auto r = ukf.update(pv, z, pv.R());
   REQUIRE(r.ok());
@@ -231,7 +231,7 @@ TEST_CASE("UKF prediction through a 2 s gap follows the analytic CV covariance",
       0.2, 0.0, 0.3, 0.05,   //
       0.0, -0.1, 0.05, 0.4;
   const Eigen::Vector4d x0(10.0, 20.0, 30.0, -5.0);
-  Ukf<ConstantVelocity, PositionMeasurement> ukf(cv, PositionMeasurement(1.0, 1.0));
+  Ukf<ConstantVelocity, PlanarPositionMeasurement> ukf(cv, PlanarPositionMeasurement(1.0, 1.0));
   ukf.init(x0, P0);
   double prev_var = P0(0, 0);
   for (int k = 1; k <= 20; ++k) {
@@ -247,7 +247,7 @@ TEST_CASE("UKF prediction through a 2 s gap follows the analytic CV covariance",
   }
   CHECK(rel_err(ukf.x(), cv_F(2.0) * x0) < 1e-12);
   // One 2 s step gives the same covariance.
-  Ukf<ConstantVelocity, PositionMeasurement> one(cv, PositionMeasurement(1.0, 1.0));
+  Ukf<ConstantVelocity, PlanarPositionMeasurement> one(cv, PlanarPositionMeasurement(1.0, 1.0));
   one.init(x0, P0);
   REQUIRE(one.predict(2.0) == UkfStatus::Ok);
   CHECK(rel_err(one.P(), ukf.P()) < 1e-9);
@@ -268,7 +268,7 @@ TEST_CASE("UKF prediction through a 2 s gap follows the analytic CV covariance",
 
 TEST_CASE("UKF rejects NaN input and leaves the estimate untouched", "[estimation][ukf]") {
   const double nan = std::numeric_limits<double>::quiet_NaN();
-  Ukf<ConstantVelocity, PositionMeasurement> ukf(ConstantVelocity(1.0), PositionMeasurement(0.5, 0.5));
+  Ukf<ConstantVelocity, PlanarPositionMeasurement> ukf(ConstantVelocity(1.0), PlanarPositionMeasurement(0.5, 0.5));
   CHECK(ukf.predict(0.1) == UkfStatus::InvalidInput);  // not initialised
   ukf.init(Eigen::Vector4d(1, 2, 3, 4), Eigen::Matrix4d::Identity());
   const Eigen::Vector4d x = ukf.x();
@@ -338,7 +338,7 @@ TEST_CASE("UKF reports failures as statuses, never NaN", "[estimation][ukf]") {
 TEST_CASE("UKF chi2 gate rejects outliers without applying them", "[estimation][ukf]") {
   UkfSettings s;
   s.gate_nis = 9.2103;  // chi2_2(0.99)
-  Ukf<ConstantVelocity, PositionMeasurement> ukf(ConstantVelocity(1.0), PositionMeasurement(0.5, 0.5), s);
+  Ukf<ConstantVelocity, PlanarPositionMeasurement> ukf(ConstantVelocity(1.0), PlanarPositionMeasurement(0.5, 0.5), s);
   ukf.init(Eigen::Vector4d(0, 0, 10, 0), Eigen::Matrix4d::Identity());
   REQUIRE(ukf.predict(0.1) == UkfStatus::Ok);
   const Eigen::Vector4d x = ukf.x();
@@ -352,7 +352,7 @@ TEST_CASE("UKF chi2 gate rejects outliers without applying them", "[estimation][
 }
 
 TEST_CASE("UKF settings and model parameters are validated", "[estimation][ukf]") {
-  using Filter = Ukf<ConstantVelocity, PositionMeasurement>;
+  using Filter = Ukf<ConstantVelocity, PlanarPositionMeasurement>;
   const auto with = [](auto mutate) {
     UkfSettings s;
     mutate(s);
@@ -364,8 +364,8 @@ TEST_CASE("UKF settings and model parameters are validated", "[estimation][ukf]"
   CHECK_THROWS_AS(Filter({}, {}, with([](UkfSettings& s) { s.gate_nis = std::nan(""); })), ars::InputError);
   CHECK_THROWS_AS(ConstantVelocity(-1.0), ars::InputError);
   CHECK_THROWS_AS(ConstantAcceleration(std::nan("")), ars::InputError);
-  CHECK_THROWS_AS(PositionMeasurement(0.0, 1.0), ars::InputError);
-  CHECK_THROWS_AS(PositionVelocityMeasurement(1.0, -1.0), ars::InputError);
+  CHECK_THROWS_AS(PlanarPositionMeasurement(0.0, 1.0), ars::InputError);
+  CHECK_THROWS_AS(PlanarPositionVelocityMeasurement(1.0, -1.0), ars::InputError);
   // Default weights: alpha = 1, beta = 2, kappa = 0 -> W0m = 0, W0c = 2, Wi = 1/(2n).
   const Filter f;
   CHECK(f.mean_weights()[0] == 0.0);
@@ -406,7 +406,7 @@ TEST_CASE("UKF process noise matrices are the exact discretisations", "[estimati
 }
 
 TEST_CASE("UKF predict and update do not allocate", "[estimation][ukf][alloc]") {
-  Ukf<ConstantAcceleration, PositionMeasurement> ukf(ConstantAcceleration(1.0), PositionMeasurement(0.5, 0.5));
+  Ukf<ConstantAcceleration, PlanarPositionMeasurement> ukf(ConstantAcceleration(1.0), PlanarPositionMeasurement(0.5, 0.5));
   ukf.init(Eigen::Matrix<double, 6, 1>::Zero(), Eigen::Matrix<double, 6, 6>::Identity());
   Ukf<ConstantVelocity, RangeBearing> rb(ConstantVelocity(1.0), RangeBearing{});
   rb.init(Eigen::Vector4d(50, 5, 1, 0), Eigen::Matrix4d::Identity());
@@ -439,8 +439,8 @@ TEST_CASE("UKF linear time update equals the unscented one on the Singer model",
   // with the sigma-point update to rounding (1e-9 relative on O(10) entries), through many
   // predict/update cycles and both Taylor branches of the model (dt / tau below and above 1e-2).
   const SingerAcceleration model(10.0, 2.0);
-  Ukf<SingerAcceleration, PositionMeasurement> fast(model, PositionMeasurement(0.3, 0.3));
-  Ukf<SingerNoHook, PositionMeasurement> ref(SingerNoHook{model}, PositionMeasurement(0.3, 0.3));
+  Ukf<SingerAcceleration, PlanarPositionMeasurement> fast(model, PlanarPositionMeasurement(0.3, 0.3));
+  Ukf<SingerNoHook, PlanarPositionMeasurement> ref(SingerNoHook{model}, PlanarPositionMeasurement(0.3, 0.3));
   Eigen::Matrix<double, 6, 1> x0;
   x0 << 10.0, -3.0, 40.0, 2.0, -5.0, 1.0;
   Eigen::Matrix<double, 6, 6> P0 = Eigen::Matrix<double, 6, 6>::Identity();

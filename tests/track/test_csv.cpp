@@ -13,11 +13,11 @@
 #include "test_support.hpp"
 
 using ars::kPi;
+using ars::test::kMile;
 using ars::track::Track;
 
 namespace {
 
-constexpr double kMile = 1609.344;  // [m]
 
 /// A 12-station square-ish loop in racetrack-database form (one row per station).
 std::string racetrack_rows(const std::string& extra_column = "") {

@@ -8,13 +8,14 @@
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/track/embedded.hpp"
+#include "test_support.hpp"
 
 using ars::kPi;
+using ars::test::kMile;
 using ars::track::Track;
 
 namespace {
 
-constexpr double kMile = 1609.344;  // [m], international mile
 constexpr double kFoot = 0.3048;    // [m]
 constexpr double kDeg = kPi / 180.0;
 

@@ -432,16 +432,16 @@ Eigen::Matrix<double, N, N> checked_cov(const Eigen::Matrix<double, N, 1>& sigma
 }  // namespace detail
 
 /// Position (x, y) of any state whose first two entries are the map-frame position.
-struct PositionMeasurement {
+struct PlanarPositionMeasurement {
   static constexpr int kNz = 2;
 
-  PositionMeasurement() = default;
-  PositionMeasurement(double sigma_x, double sigma_y)
-      : cov_(detail::checked_cov<2>(Eigen::Vector2d(sigma_x, sigma_y), "PositionMeasurement")) {}
+  PlanarPositionMeasurement() = default;
+  PlanarPositionMeasurement(double sigma_x, double sigma_y)
+      : cov_(detail::checked_cov<2>(Eigen::Vector2d(sigma_x, sigma_y), "PlanarPositionMeasurement")) {}
 
   template <class Derived>
   [[nodiscard]] Eigen::Vector2d h(const Eigen::MatrixBase<Derived>& x) const {
-    static_assert(Derived::RowsAtCompileTime >= 2, "PositionMeasurement needs (x, y, ...)");
+    static_assert(Derived::RowsAtCompileTime >= 2, "PlanarPositionMeasurement needs (x, y, ...)");
     return x.template head<2>();
   }
   [[nodiscard]] const Eigen::Matrix2d& R() const { return cov_; }
@@ -451,17 +451,17 @@ struct PositionMeasurement {
 };
 
 /// Position and velocity (x, y, vx, vy) of any state laid out as (x, y, vx, vy, ...).
-struct PositionVelocityMeasurement {
+struct PlanarPositionVelocityMeasurement {
   static constexpr int kNz = 4;
 
-  PositionVelocityMeasurement() = default;
-  PositionVelocityMeasurement(double sigma_pos, double sigma_vel)
+  PlanarPositionVelocityMeasurement() = default;
+  PlanarPositionVelocityMeasurement(double sigma_pos, double sigma_vel)
       : cov_(detail::checked_cov<4>(Eigen::Vector4d(sigma_pos, sigma_pos, sigma_vel, sigma_vel),
-                                  "PositionVelocityMeasurement")) {}
+                                  "PlanarPositionVelocityMeasurement")) {}
 
   template <class Derived>
   [[nodiscard]] Eigen::Vector4d h(const Eigen::MatrixBase<Derived>& x) const {
-    static_assert(Derived::RowsAtCompileTime >= 4, "PositionVelocityMeasurement needs (x, y, vx, vy, ...)");
+    static_assert(Derived::RowsAtCompileTime >= 4, "PlanarPositionVelocityMeasurement needs (x, y, vx, vy, ...)");
     return x.template head<4>();
   }
   [[nodiscard]] const Eigen::Matrix4d& R() const { return cov_; }
@@ -470,7 +470,7 @@ struct PositionVelocityMeasurement {
   Eigen::Matrix4d cov_ = Eigen::Matrix4d::Identity();
 };
 
-using CvPositionUkf = Ukf<ConstantVelocity, PositionMeasurement>;
-using CaPositionUkf = Ukf<ConstantAcceleration, PositionMeasurement>;
+using CvPositionUkf = Ukf<ConstantVelocity, PlanarPositionMeasurement>;
+using CaPositionUkf = Ukf<ConstantAcceleration, PlanarPositionMeasurement>;
 
 }  // namespace ars::estimation

@@ -40,7 +40,7 @@ class KinematicSingleTrack {
   [[nodiscard]] State<T> derivative(const State<T>& x, const Input<T>& u,
                                     std::type_identity_t<Eigen::Matrix<T, kNx, kNx>>* J_xdot_x = nullptr,
                                     std::type_identity_t<Eigen::Matrix<T, kNx, kNu>>* J_xdot_u = nullptr) const {
-    const auto f = [this](const auto& xs, const auto& us) { return eval(xs, us); };
+    const auto f = [this](const auto& xs, const auto& us) { return this->eval(xs, us); };
     return evaluate_with_jacobians<kNx, kNx, kNu>(f, x, u, J_xdot_x, J_xdot_u);
   }
 

@@ -88,7 +88,7 @@ class SimEstimator {
   /// Adds the sensor tasks to `sim` (which must outlive this object, as must `track`).
   SimEstimator(Simulator& sim, const track::Track& track, const model::DynamicSingleTrack& model,
                const SimEstimatorConfig& cfg, std::uint64_t seed)
-      : cfg_(cfg), sim_(sim), track_(track), params_(model.params()), front_tyre_(model.front_tyre()), rear_tyre_(model.rear_tyre()),
+      : cfg_(cfg), track_(track), params_(model.params()), front_tyre_(model.front_tyre()), rear_tyre_(model.rear_tyre()),
         eskf_(tuned(cfg)), fusion_(mounts()), failover_(cfg.failover), smoother_(cfg.smoother),
         top_(gnss_top(), detail::sensor_seed(seed, 11)),
         side_(gnss_side(), detail::sensor_seed(seed, 12)),
@@ -397,7 +397,6 @@ class SimEstimator {
   }
 
   SimEstimatorConfig cfg_;
-  Simulator& sim_;
   const track::Track& track_;
   model::VehicleParams params_;
   model::AxleTyre front_tyre_, rear_tyre_;
