@@ -1,16 +1,154 @@
 // ars-sim: the scenario runner, the regression harness for the paper's experiments.
 //   ars-sim list
 //   ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]
+//   ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <initializer_list>
 #include <iostream>
 
+#include "ars/sim/radar.hpp"
+#include "ars/sim/sensors.hpp"
 #include "cli.hpp"
 #include "scenario_runner.hpp"
 
 namespace {
 int usage(std::ostream& os, int code) {
   os << "usage: ars-sim list\n"
-        "       ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]\n";
+        "       ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]\n"
+        "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n";
   return code;
+}
+
+/// One CSV file: a header line naming the columns, then rows of numbers.
+class CsvOut {
+ public:
+  CsvOut(const std::filesystem::path& file, const char* header) : path_(file), f_(file) {
+    if (!f_) throw ars::InputError("cannot write '" + file.string() + "'");
+    f_ << header << '\n';
+  }
+  void row(std::initializer_list<double> values) {
+    char buf[32];
+    bool first = true;
+    for (const double v : values) {
+      std::snprintf(buf, sizeof buf, "%.10g", v);
+      f_ << (first ? "" : ",") << buf;
+      first = false;
+    }
+    f_ << '\n';
+  }
+  void close() {
+    f_.close();
+    if (!f_) throw ars::InputError("error while writing '" + path_.string() + "'");
+    std::cerr << "wrote " << path_.string() << "\n";
+  }
+
+ private:
+  std::filesystem::path path_;
+  std::ofstream f_;
+};
+
+/// export-sensors: drives the scenario on ground truth (its driver, never the estimator) and
+/// writes what the simulated sensors measured, one CSV per sensor (columns in the header line):
+///   imu.csv       125 Hz IMU at the CoG, body frame (x forward, y left, z up), mount removed:
+///                 t [s], gyro gx,gy,gz [rad/s], specific force ax,ay,az [m/s^2]; bias and noise
+///   truth.csv     the CoG's true state at each imu.csv row: t, map ENU x,y,z [m], vx,vy,vz [m/s],
+///                 ZYX roll,pitch,yaw [rad]
+///   gnss.csv      20 Hz RTK fixes of the roof receiver ("top"): validity time t and arrival time
+///                 t_arrival [s]; antenna position x,y,z and std devs sx,sy,sz [m]; antenna
+///                 velocity vx,vy,vz and std devs [m/s]; dual-antenna heading (vehicle yaw) and
+///                 its std dev [rad]; the antenna lever arm from the CoG, body frame [m]
+///   radar.csv     one row per detection of the front (sensor 0) and rear (sensor 1) ARS548
+///                 radars at 20 Hz: polar measurement, std devs and quality fields
+///   ego.csv       the ego car's true planar pose and body velocity at each radar frame
+///   opponents.csv every opponent's true position and velocity at each radar frame
+int export_sensors(ars::apps::Args& args) {
+  using namespace ars;
+  if (args.empty()) throw std::invalid_argument("export-sensors needs a scenario name or file");
+  sim::Scenario sc = apps::find_scenario(args.next());
+  std::string out;
+  while (!args.empty()) {
+    const std::string a = args.next();
+    if (a == "--out") {
+      out = args.value(a);
+    } else if (a == "--seed") {
+      const auto seed = args.integer(a);
+      if (seed < 0) throw std::invalid_argument("--seed must be >= 0");
+      sc.seed = static_cast<std::uint64_t>(seed);
+    } else if (a == "--duration") {
+      sc.t_max = args.number(a);
+      if (!(sc.t_max > 0)) throw std::invalid_argument("--duration must be > 0");
+      sc.laps = 0;
+    } else {
+      throw std::invalid_argument("unknown option '" + a + "'");
+    }
+  }
+  if (out.empty()) throw std::invalid_argument("export-sensors needs --out DIR");
+  const std::filesystem::path dir(out);
+  std::filesystem::create_directories(dir);
+
+  const auto ctx = apps::prepare_race(sc);
+  apps::DriverBundle driver = apps::make_race_driver(*ctx);
+  sim::Simulator& s = *ctx->sim;
+  using sim::detail::sensor_seed;
+  sim::ImuModel imu(sim::novatel_imu("imu", Eigen::Vector3d::Zero()), sensor_seed(sc.seed, 31));
+  sim::GnssReceiver gnss(sim::gnss_top(), sensor_seed(sc.seed, 11));
+  sim::RadarModelSettings rs;
+  rs.seed = sc.seed * 7919 + 17;
+  sim::RadarModel radar({perception::front_radar(), perception::rear_radar()}, rs);
+  perception::RadarFrame frame;
+
+  CsvOut imu_csv(dir / "imu.csv", "t,gx,gy,gz,ax,ay,az");
+  CsvOut truth_csv(dir / "truth.csv", "t,x,y,z,vx,vy,vz,roll,pitch,yaw");
+  CsvOut gnss_csv(dir / "gnss.csv",
+                  "t,t_arrival,x,y,z,sx,sy,sz,vx,vy,vz,svx,svy,svz,heading,heading_std,lever_x,lever_y,lever_z");
+  CsvOut radar_csv(dir / "radar.csv",
+                   "t,sensor,range,azimuth,elevation,range_rate,range_std,azimuth_std,elevation_std,range_rate_std,"
+                   "rcs,existence_probability,multi_target_probability,ambiguous");
+  CsvOut ego_csv(dir / "ego.csv", "t,x,y,psi,vx,vy,yaw_rate");
+  CsvOut opp_csv(dir / "opponents.csv", "t,index,x,y,vx,vy");
+
+  s.add_task(imu.spec().rate_hz, [&](const sim::Simulator& x) {
+    const sim::TruthKinematics k = sim::truth_kinematics(x);
+    const sim::ImuReading r = imu.sample(k);
+    imu_csv.row({r.t, r.gyro.x(), r.gyro.y(), r.gyro.z(), r.accel.x(), r.accel.y(), r.accel.z()});
+    truth_csv.row({k.t, k.p_map.x(), k.p_map.y(), k.p_map.z(), k.v_map.x(), k.v_map.y(), k.v_map.z(), k.roll,
+                   k.pitch, k.yaw});
+  });
+  s.add_task(gnss.spec().rate_hz, [&](const sim::Simulator& x) {
+    const sim::TruthKinematics k = sim::truth_kinematics(x);
+    gnss.sample(k);
+    const Eigen::Vector3d& l = gnss.spec().lever_arm;
+    sim::GnssFix f;
+    while (gnss.poll(k.t + gnss.spec().latency, f))  // the fix just measured (none in an outage)
+      gnss_csv.row({f.t, f.t_arrival, f.p_map.x(), f.p_map.y(), f.p_map.z(), f.p_std.x(), f.p_std.y(), f.p_std.z(),
+                    f.v_map.x(), f.v_map.y(), f.v_map.z(), f.v_std.x(), f.v_std.y(), f.v_std.z(), f.heading,
+                    f.heading_std, l.x(), l.y(), l.z()});
+  });
+  s.add_task(rs.rate_hz, [&](const sim::Simulator& x) {
+    const perception::EgoKinematics e = sim::ground_truth_ego(x);
+    ego_csv.row({x.time(), e.x, e.y, e.psi, e.vx, e.vy, e.yaw_rate});
+    for (std::size_t i = 0; i < x.opponents().size(); ++i) {
+      const sim::OpponentState& o = x.opponents()[i];
+      opp_csv.row({x.time(), static_cast<double>(i), o.p.x(), o.p.y(), o.v * std::cos(o.psi), o.v * std::sin(o.psi)});
+    }
+    for (int sensor = 0; sensor < 2; ++sensor) {
+      radar.measure(x, sensor, frame);
+      for (const perception::RadarDetection& d : frame.detections)
+        radar_csv.row({frame.t, static_cast<double>(sensor), d.range, d.azimuth, d.elevation, d.range_rate,
+                       d.range_std, d.azimuth_std, d.elevation_std, d.range_rate_std, d.rcs,
+                       d.existence_probability, d.multi_target_probability, d.ambiguous ? 1.0 : 0.0});
+    }
+  });
+  const sim::RunStatus st = s.run(driver.drive);
+  for (CsvOut* f : {&imu_csv, &truth_csv, &gnss_csv, &radar_csv, &ego_csv, &opp_csv}) f->close();
+  if (st != sim::RunStatus::Completed && st != sim::RunStatus::TimeLimit) {
+    std::cerr << "ars-sim: export-sensors: the run ended with " << sim::to_string(st) << " at t = " << s.time()
+              << " s\n";
+    return 1;
+  }
+  return 0;
 }
 }  // namespace
 
@@ -25,6 +163,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (cmd == "-h" || cmd == "--help") return usage(std::cout, 0);
+    if (cmd == "export-sensors") return export_sensors(args);
     if (cmd != "run") {
       std::cerr << "ars-sim: unknown command '" << cmd << "'\n";
       return usage(std::cerr, 2);
