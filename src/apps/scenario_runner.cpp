@@ -222,8 +222,16 @@ void Summary::set(const std::string& key, bool v) { put(extra, key, v ? "true" :
 void Summary::set_int(const std::string& key, long long v) { put(extra, key, std::to_string(v)); }
 void Summary::set_counts(const std::string& key, const std::map<std::string, long long>& counts) {
   std::string o = "{";
-  for (const auto& [k, n] : counts) o += (o.size() > 1 ? "," : "") + quoted(k) + ":" + std::to_string(n);
-  put(extra, key, o + "}");
+  // Appends, not const char* + std::string: that form (an insert at the front of a temporary)
+  // draws GCC 12's -Wrestrict false positive (GCC bug 105329) at -O3.
+  for (const auto& [k, n] : counts) {
+    if (o.size() > 1) o += ',';
+    o += quoted(k);
+    o += ':';
+    o += std::to_string(n);
+  }
+  o += '}';
+  put(extra, key, std::move(o));
 }
 
 void Summary::set_json(const std::string& key, std::string encoded) { put(extra, key, std::move(encoded)); }
