@@ -43,7 +43,7 @@ if(ARS_BUILD_TESTS)
   add_test(NAME example:eskf_from_csv:bad_number COMMAND example_eskf_from_csv
     "${_bad}/imu_bad_number.csv" "${_bad}/gnss_short_row.csv" "${_bad}/out.csv")
   set_tests_properties(example:eskf_from_csv:bad_number PROPERTIES
-    PASS_REGULAR_EXPRESSION "imu_bad_number\\.csv:3: column 4: not a number: 'x1'")
+    PASS_REGULAR_EXPRESSION "imu_bad_number\\.csv:3: column 4: not a finite number: 'x1'")
   add_test(NAME example:eskf_from_csv:column_count COMMAND example_eskf_from_csv
     "${_bad}/imu.csv" "${_bad}/gnss_short_row.csv" "${_bad}/out.csv")
   set_tests_properties(example:eskf_from_csv:column_count PROPERTIES

@@ -18,7 +18,6 @@
 // count, a bad number: "FILE:LINE: ...").
 #include <Eigen/Geometry>
 #include <algorithm>
-#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -27,43 +26,8 @@
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/numeric_csv.hpp"
 #include "ars/estimation/eskf.hpp"
-
-namespace {
-
-using Rows = std::vector<std::vector<double>>;
-
-// Reads a CSV file whose first line must be `header`; every other line holds one number per column.
-Rows read_csv(const std::string& path, const std::string& header) {
-  std::ifstream in(path);
-  if (!in) throw ars::InputError("cannot open '" + path + "'");
-  const std::size_t columns = static_cast<std::size_t>(std::count(header.begin(), header.end(), ',')) + 1;
-  std::string line;
-  if (std::getline(in, line) && !line.empty() && line.back() == '\r') line.pop_back();
-  if (line != header) throw ars::ParseError(path, 1, "expected the header '" + header + "'");
-  Rows rows;
-  for (int line_no = 2; std::getline(in, line); ++line_no) {
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    std::vector<double> row;
-    for (std::size_t pos = 0; pos <= line.size();) {
-      const std::size_t end = std::min(line.find(',', pos), line.size());
-      double v = 0.0;
-      const auto [p, ec] = std::from_chars(line.data() + pos, line.data() + end, v);
-      if (ec != std::errc() || p != line.data() + end || !std::isfinite(v))
-        throw ars::ParseError(path, line_no, "column " + std::to_string(row.size() + 1) + ": not a number: '" +
-                                                 line.substr(pos, end - pos) + "'");
-      row.push_back(v);
-      pos = end + 1;
-    }
-    if (row.size() != columns)
-      throw ars::ParseError(path, line_no, "expected " + std::to_string(columns) + " columns, got " +
-                                               std::to_string(row.size()));
-    rows.push_back(std::move(row));
-  }
-  return rows;
-}
-
-}  // namespace
 
 int main(int argc, char** argv) try {
   using namespace ars::estimation;
@@ -71,11 +35,12 @@ int main(int argc, char** argv) try {
     std::cerr << "usage: example_eskf_from_csv IMU.csv GNSS.csv OUT.csv [TRUTH.csv]\n";
     return 2;
   }
-  const Rows imu = read_csv(argv[1], "t,gx,gy,gz,ax,ay,az");
-  const Rows gnss = read_csv(argv[2], "t,t_arrival,x,y,z,sx,sy,sz,vx,vy,vz,svx,svy,svz,heading,heading_std,"
+  const ars::NumericCsv imu = ars::read_numeric_csv(argv[1], "t,gx,gy,gz,ax,ay,az");
+  const ars::NumericCsv gnss = ars::read_numeric_csv(argv[2], "t,t_arrival,x,y,z,sx,sy,sz,vx,vy,vz,svx,svy,svz,heading,heading_std,"
                                       "lever_x,lever_y,lever_z");
-  const Rows truth = argc == 5 ? read_csv(argv[4], "t,x,y,z,vx,vy,vz,roll,pitch,yaw") : Rows{};
-  if (!truth.empty() && truth.size() != imu.size())
+  const ars::NumericCsv truth = argc == 5 ? ars::read_numeric_csv(argv[4], "t,x,y,z,vx,vy,vz,roll,pitch,yaw")
+                                           : ars::NumericCsv{};
+  if (truth.rows() > 0 && truth.rows() != imu.rows())
     throw ars::InputError(std::string(argv[4]) + ": needs one row per IMU row");
 
   // Settings: the noise densities of one 125 Hz IMU held over each sample interval; the rest
@@ -91,15 +56,15 @@ int main(int argc, char** argv) try {
   std::size_t g = 0;  // next GNSS row
   double se = 0.0;
   int n_err = 0;
-  for (std::size_t i = 0; i < imu.size(); ++i) {
-    const std::vector<double>& m = imu[i];
+  for (std::size_t i = 0; i < imu.rows(); ++i) {
+    const double* m = imu.row(i);
     const ImuSample<double> sample{m[0], {m[1], m[2], m[3]}, {m[4], m[5], m[6]}};
     if (!eskf.initialised()) {
       // Start at the first fix that has arrived: position and yaw from GNSS, roll and pitch
       // levelled from the accelerometer (exact at constant speed; the fixes of the first second
       // correct the tilt an accelerating car shows), generous initial std devs.
-      if (g >= gnss.size() || gnss[g][1] > sample.t) continue;
-      const std::vector<double>& f = gnss[g++];
+      if (g >= gnss.rows() || gnss.value(g, 1) > sample.t) continue;
+      const double* f = gnss.row(g++);
       const Eigen::Vector3d a = sample.accel;
       NominalState<double> x0;
       x0.q = Eigen::AngleAxisd(f[14], Eigen::Vector3d::UnitZ()) *
@@ -114,8 +79,8 @@ int main(int argc, char** argv) try {
     }
     eskf.propagate(sample);
     // Every fix that has arrived by now, fused at its own (earlier) validity time.
-    for (; g < gnss.size() && gnss[g][1] <= sample.t; ++g) {
-      const std::vector<double>& f = gnss[g];
+    for (; g < gnss.rows() && gnss.value(g, 1) <= sample.t; ++g) {
+      const double* f = gnss.row(g);
       const Eigen::Vector3d lever(f[16], f[17], f[18]);
       eskf.update_position({f[0], {f[2], f[3], f[4]}, lever, {f[5], f[6], f[7]}});
       eskf.update_velocity({f[0], {f[8], f[9], f[10]}, lever, {f[11], f[12], f[13]}});
@@ -128,17 +93,17 @@ int main(int argc, char** argv) try {
     std::snprintf(buf, sizeof buf, "%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.4f,%.6f,%.6f,%.6f,%.4f\n", sample.t, x.p.x(),
                   x.p.y(), x.p.z(), x.v.x(), x.v.y(), x.v.z(), e.x(), e.y(), e.z(), pos_std);
     out << buf;
-    if (!truth.empty() && std::abs(truth[i][0] - sample.t) > 1e-6)
+    if (truth.rows() > 0 && std::abs(truth.value(i, 0) - sample.t) > 1e-6)
       throw ars::ParseError(argv[4], static_cast<int>(i) + 2, "time differs from the IMU row's");
-    if (!truth.empty() && sample.t > 3.0) {  // after a 3 s warm-up
-      se += std::pow(x.p.x() - truth[i][1], 2) + std::pow(x.p.y() - truth[i][2], 2);
+    if (truth.rows() > 0 && sample.t > 3.0) {  // after a 3 s warm-up
+      se += std::pow(x.p.x() - truth.value(i, 1), 2) + std::pow(x.p.y() - truth.value(i, 2), 2);
       ++n_err;
     }
   }
   if (!eskf.initialised()) throw ars::InputError("no GNSS fix arrived during the IMU data");
   const long long fused = eskf.fused(Channel::Position);
   std::printf("%zu IMU samples, %zu GNSS fixes: %lld position, %lld velocity, %lld heading updates fused\n",
-              imu.size(), gnss.size(), fused, eskf.fused(Channel::Velocity), eskf.fused(Channel::Heading));
+              imu.rows(), gnss.rows(), fused, eskf.fused(Channel::Velocity), eskf.fused(Channel::Heading));
   if (2 * fused < static_cast<long long>(g)) {
     std::printf("FAIL: most fixes were refused (the filter diverged)\n");
     return 1;

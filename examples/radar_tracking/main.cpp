@@ -21,54 +21,17 @@
 // impossible speed, or (with the truth) no track of an opponent or a mean error above 1 m.
 // Bad input ("FILE:LINE: ..."): exit 2.
 #include <algorithm>
-#include <charconv>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 #include <iostream>
 #include <string>
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/numeric_csv.hpp"
 #include "ars/perception/pipeline.hpp"
 #include "ars/perception/tracker.hpp"
 #include "ars/track/embedded.hpp"
-
-namespace {
-
-using Rows = std::vector<std::vector<double>>;
-
-// Reads a CSV file whose first line must be `header`; every other line holds one number per column.
-Rows read_csv(const std::string& path, const std::string& header) {
-  std::ifstream in(path);
-  if (!in) throw ars::InputError("cannot open '" + path + "'");
-  const std::size_t columns = static_cast<std::size_t>(std::count(header.begin(), header.end(), ',')) + 1;
-  std::string line;
-  if (std::getline(in, line) && !line.empty() && line.back() == '\r') line.pop_back();
-  if (line != header) throw ars::ParseError(path, 1, "expected the header '" + header + "'");
-  Rows rows;
-  for (int line_no = 2; std::getline(in, line); ++line_no) {
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    std::vector<double> row;
-    for (std::size_t pos = 0; pos <= line.size();) {
-      const std::size_t end = std::min(line.find(',', pos), line.size());
-      double v = 0.0;
-      const auto [p, ec] = std::from_chars(line.data() + pos, line.data() + end, v);
-      if (ec != std::errc() || p != line.data() + end || !std::isfinite(v))
-        throw ars::ParseError(path, line_no, "column " + std::to_string(row.size() + 1) + ": not a number: '" +
-                                                 line.substr(pos, end - pos) + "'");
-      row.push_back(v);
-      pos = end + 1;
-    }
-    if (row.size() != columns)
-      throw ars::ParseError(path, line_no, "expected " + std::to_string(columns) + " columns, got " +
-                                               std::to_string(row.size()));
-    rows.push_back(std::move(row));
-  }
-  return rows;
-}
-
-}  // namespace
 
 int main(int argc, char** argv) try {
   using namespace ars::perception;
@@ -77,11 +40,11 @@ int main(int argc, char** argv) try {
     return 2;
   }
   const ars::track::Track track = ars::track::load(argv[1]);
-  const Rows det = read_csv(argv[2], "t,sensor,range,azimuth,elevation,range_rate,range_std,azimuth_std,"
-                                     "elevation_std,range_rate_std,rcs,existence_probability,"
-                                     "multi_target_probability,ambiguous");
-  const Rows ego_rows = read_csv(argv[3], "t,x,y,psi,vx,vy,yaw_rate");
-  const Rows truth = argc == 5 ? read_csv(argv[4], "t,index,x,y,vx,vy") : Rows{};
+  const ars::NumericCsv det = ars::read_numeric_csv(argv[2], "t,sensor,range,azimuth,elevation,range_rate,range_std,azimuth_std,"
+                                                         "elevation_std,range_rate_std,rcs,existence_probability,"
+                                                         "multi_target_probability,ambiguous");
+  const ars::NumericCsv ego_rows = ars::read_numeric_csv(argv[3], "t,x,y,psi,vx,vy,yaw_rate");
+  const ars::NumericCsv truth = argc == 5 ? ars::read_numeric_csv(argv[4], "t,index,x,y,vx,vy") : ars::NumericCsv{};
 
   // Settings: the two mounts the detections come from, and the pipeline's and tracker's
   // defaults (quality thresholds, 1 m/s static threshold, DBSCAN eps, confirmation after 4 hits).
@@ -93,15 +56,16 @@ int main(int argc, char** argv) try {
   std::size_t d = 0, o = 0;  // next detection row, next truth row
   double err_sum = 0.0, next_print = 0.0;
   int err_n = 0, off_track = 0, bad_speed = 0;
-  for (const std::vector<double>& e : ego_rows) {
+  for (std::size_t fi = 0; fi < ego_rows.rows(); ++fi) {
+    const double* e = ego_rows.row(fi);
     const double t = e[0];
     const EgoKinematics ego{e[1], e[2], e[3], e[4], e[5], e[6]};
     for (int sensor = 0; sensor < 2; ++sensor) {  // the rows are ordered by time, then sensor
       frame.t = t;
       frame.sensor = sensor;
       frame.detections.clear();
-      for (; d < det.size() && det[d][0] <= t + 1e-9 && static_cast<int>(det[d][1]) == sensor; ++d) {
-        const std::vector<double>& r = det[d];
+      for (; d < det.rows() && det.value(d, 0) <= t + 1e-9 && static_cast<int>(det.value(d, 1)) == sensor; ++d) {
+        const double* r = det.row(d);
         frame.detections.push_back({.range = r[2], .azimuth = r[3], .elevation = r[4], .range_rate = r[5],
                                     .range_std = r[6], .azimuth_std = r[7], .elevation_std = r[8],
                                     .range_rate_std = r[9], .rcs = r[10], .existence_probability = r[11],
@@ -111,15 +75,15 @@ int main(int argc, char** argv) try {
     }
     // Checks on the confirmed tracks; with the truth, the distance to the nearest opponent.
     const std::size_t o0 = o;
-    while (o < truth.size() && truth[o][0] <= t + 1e-9) ++o;
+    while (o < truth.rows() && truth.value(o, 0) <= t + 1e-9) ++o;
     for (const OpponentTrack& tr : tracker.tracks()) {
       if (!tr.confirmed()) continue;
       const double v = tr.velocity().norm();
       if (!track.contains(tr.position())) ++off_track;
       if (!(v < 120.0)) ++bad_speed;
       double dmin = 1e9;
-      for (std::size_t k = o0; k < o; ++k) dmin = std::min(dmin, std::hypot(tr.position().x() - truth[k][2],
-                                                                             tr.position().y() - truth[k][3]));
+      for (std::size_t k = o0; k < o; ++k) dmin = std::min(dmin, std::hypot(tr.position().x() - truth.value(k, 2),
+                                                                             tr.position().y() - truth.value(k, 3)));
       if (dmin < 5.0) {
         err_sum += dmin;
         ++err_n;
@@ -130,15 +94,15 @@ int main(int argc, char** argv) try {
     }
     if (t >= next_print) next_print = t + 2.0;
   }
-  if (d != det.size()) throw ars::InputError(std::string(argv[2]) + ": rows after the last EGO.csv frame or out of order");
+  if (d != det.rows()) throw ars::InputError(std::string(argv[2]) + ": rows after the last EGO.csv frame or out of order");
   const TrackerCounts& c = tracker.counts();
-  std::printf("%zu frames, %zu detections: %d tracks born, %d confirmed, %d deleted\n", ego_rows.size(), det.size(),
+  std::printf("%zu frames, %zu detections: %d tracks born, %d confirmed, %d deleted\n", ego_rows.rows(), det.rows(),
               c.births, c.confirmations, c.deletions);
   if (off_track > 0 || bad_speed > 0) {
     std::printf("FAIL: %d confirmed track samples off the track, %d with an impossible speed\n", off_track, bad_speed);
     return 1;
   }
-  if (truth.empty()) return 0;
+  if (truth.rows() == 0) return 0;
   const double mean = err_n > 0 ? err_sum / err_n : 1e9;
   std::printf("mean distance of the confirmed tracks to their opponent: %.2f m over %d samples\n", mean, err_n);
   return mean < 1.0 ? 0 : 1;

@@ -43,7 +43,10 @@ message(STATUS "ars: ${_n_headers} installed headers, each alone and all togethe
 # generated, so nothing of these objects is linked).
 add_library(ars_headers_check OBJECT ${_alone_srcs} "${CMAKE_CURRENT_BINARY_DIR}/all_headers.cpp")
 target_link_libraries(ars_headers_check PRIVATE ars::core)
-target_compile_options(ars_headers_check PRIVATE -fsyntax-only -Wall -Wextra -Werror)
+# With ars's own strict warnings: a team that builds with them must not see any from our headers
+# (and this is where GCC's warnings meet the headers, the test build being clang).
+target_compile_options(ars_headers_check PRIVATE -fsyntax-only -Wall -Wextra -Wpedantic -Wshadow -Wconversion
+  -Wno-sign-conversion -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual -Werror)
 if(ars_io_FOUND)
   target_link_libraries(ars_headers_check PRIVATE ars::io)
 endif()
