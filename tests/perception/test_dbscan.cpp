@@ -12,6 +12,10 @@
 #include "ars/core/error.hpp"
 #include "ars/core/rng.hpp"
 #include "ars/perception/dbscan.hpp"
+#include "ars/perception/pipeline.hpp"
+#include "ars/sim/race_driver.hpp"
+#include "ars/sim/radar.hpp"
+#include "ars/track/embedded.hpp"
 
 using ars::perception::Dbscan;
 using ars::perception::DbscanResult;
@@ -405,9 +409,51 @@ TEST_CASE("dbscan rejects bad settings, naming the field", "[perception][dbscan]
   CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.min_cluster_size = 0; })),
                     Contains("min_cluster_size"));
   CHECK_THROWS_AS(Dbscan(bad([](DbscanSettings& s) { s.eps = 0.0; })), ars::InputError);
+  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.eps = std::numeric_limits<double>::infinity(); })),
+                    Contains("eps"));
   Dbscan db;
   CHECK_THROWS_AS(db.set_settings(bad([](DbscanSettings& s) { s.min_points = -3; })), ars::InputError);
   CHECK(db.settings().min_points == DbscanSettings{}.min_points);  // unchanged after the throw
+}
+
+TEST_CASE("dbscan rejects an eps whose square underflows or overflows", "[perception][dbscan]") {
+  // eps^2 must be a normal double: 2^-511 <= eps < 2^512. Beyond, eps^2 is 0, a subnormal
+  // short of precision or inf, and the answer would depend on the grid the cost model picks.
+  using Catch::Matchers::Contains;
+  const auto with_eps = [](double eps) {
+    DbscanSettings s;
+    s.eps = eps;
+    return s;
+  };
+  const double lo = 0x1p-511, hi = 0x1.fffffffffffffp+511;
+  CHECK(lo * lo == std::numeric_limits<double>::min());
+  CHECK(std::isfinite(hi * hi));
+  CHECK(std::nextafter(lo, 0.0) * std::nextafter(lo, 0.0) < std::numeric_limits<double>::min());
+  CHECK_FALSE(std::isfinite(std::nextafter(hi, 1e300) * std::nextafter(hi, 1e300)));
+  CHECK(ars::perception::kDbscanMinEps == lo);
+  CHECK(ars::perception::kDbscanMaxEps == hi);
+  CHECK_NOTHROW(Dbscan(with_eps(lo)));
+  CHECK_NOTHROW(Dbscan(with_eps(hi)));
+  for (double eps : {std::nextafter(lo, 0.0), 1e-160, 1e-300, std::nextafter(hi, 1e300), 1e155, 1e300}) {
+    INFO("eps " << eps);
+    CHECK_THROWS_AS(Dbscan(with_eps(eps)), ars::InputError);
+  }
+  // The message names the value (in full: 1e-160 must not print as 0.000000) and the range.
+  CHECK_THROWS_WITH(Dbscan(with_eps(1e-160)),
+                    Contains("eps") && Contains("got 1e-160") && Contains("1.4916681462400413e-154") &&
+                        Contains("1.3407807929942596e+154"));
+  CHECK_THROWS_WITH(Dbscan(with_eps(3e154)), Contains("got 3e+154"));
+  // At the ends of the range the answers are still exact: two points eps apart are neighbours.
+  for (double eps : {lo, hi}) {
+    const Cloud pts{Eigen::Vector4d(0, 0, 0, 0), Eigen::Vector4d(eps, 0, 0, 0),
+                    Eigen::Vector4d(0, 0, 0, 3.0 * eps)};
+    DbscanSettings s = with_eps(eps);
+    s.min_points = 2;
+    const auto r = ars::perception::dbscan(pts, s);
+    INFO("eps " << eps);
+    CHECK(r.num_clusters() == 1);
+    CHECK(r.labels == std::vector<int>{0, 0, -1});
+  }
 }
 
 TEST_CASE("min_cluster_size drops clusters whose borders were claimed elsewhere", "[perception][dbscan]") {
@@ -488,4 +534,86 @@ TEST_CASE("dbscan accepts a user-specialised PointTraits", "[perception][dbscan]
   Dbscan db;
   const std::vector<int> ref = db.run(pts).labels;
   CHECK(db.run(soa).labels == ref);
+}
+
+// Realistic radar frames from the simulator's radar model: the front ARS548 on LVMS and on the
+// road course, ego at 45 m/s, one opponent 20 m ahead, walls filling the frame (800 detections),
+// multipath ghosts and false alarms; all detections go to DBSCAN in the map frame with the
+// ego-compensated radial velocity (the pipeline's input with its static filter off, i.e. the
+// walls kept). The walls make long dense chains: thousands of pairs and ~60 clusters.
+namespace {
+std::vector<Cloud> radar_model_frames(const char* track_name, int frames) {
+  using namespace ars;
+  using S = model::DynState;
+  const track::Track trk = track::embedded(track_name);
+  const model::DynamicSingleTrack model{model::av24()};
+  planning::SpeedProfileSettings ps;
+  ps.v_max = 60.0;
+  const auto profile = sim::centreline_speed_profile(trk, model.params(), ps);
+  sim::Simulator sm(trk, model);
+  const double s_ego = 750.0;
+  sim::OpponentSpec o;
+  o.s0 = s_ego + 20.0;
+  o.lateral_offset = 2.0;
+  sm.add_opponent(o, profile);
+  const Eigen::Vector2d p = trk.position(s_ego);
+  sm.set_ego(model.rolling_state(p.x(), p.y(), trk.heading(s_ego), 45.0), 3);
+  sim::RadarModelSettings rs;
+  rs.wall_points = 2000;
+  sim::RadarModel radar({perception::front_radar()}, rs);
+  const auto& x = sm.ego();
+  const perception::EgoKinematics ego{x[S::X], x[S::Y], x[S::psi], x[S::vx], x[S::vy], x[S::r]};
+  const perception::RadarMount& m = radar.mounts()[0];
+  const Eigen::Vector3d v_radar = perception::R_vehicle_radar(m).transpose() * perception::radar_velocity_vehicle(m, ego);
+  const double cm = std::cos(ego.psi + m.yaw), sn = std::sin(ego.psi + m.yaw);
+  const Eigen::Vector3d p_sensor = perception::vehicle_to_map(ego, m.t_vehicle_radar);
+  std::vector<Cloud> out;
+  perception::RadarFrame f;
+  for (int k = 0; k < frames; ++k) {
+    radar.measure(sm, 0, f);
+    Cloud c;
+    for (const auto& d : f.detections) {
+      const Eigen::Vector3d u = perception::spherical_to_cartesian(1.0, d.azimuth, d.elevation);
+      const Eigen::Vector2d um(cm * u.x() - sn * u.y(), sn * u.x() + cm * u.y());
+      const Eigen::Vector2d pm = p_sensor.head<2>() + d.range * um;
+      c.emplace_back(pm.x(), pm.y(), p_sensor.z() + d.range * u.z(),
+                     d.range_rate - perception::static_range_rate(u, v_radar));
+    }
+    out.push_back(std::move(c));
+  }
+  return out;
+}
+}  // namespace
+
+TEST_CASE("dbscan equals the brute force on radar-model frames with walls", "[perception][dbscan]") {
+  const DbscanSettings s = ars::perception::PipelineSettings{}.dbscan;
+  Dbscan db(s);
+  for (const char* name : {"lvms", "road"}) {
+    for (const Cloud& frame : radar_model_frames(name, 2)) {
+      REQUIRE(frame.size() == 800);
+      const DbscanResult& r = db.run(frame);
+      INFO(name << ": " << r.num_clusters() << " clusters, grid " << db.grid_dimensions());
+      CHECK(r.num_clusters() > 20);  // the walls break into many chains
+      check_against_reference(frame, s, r);
+    }
+  }
+}
+
+TEST_CASE("dbscan equals the brute force when the pairs outgrow the pair store", "[perception][dbscan]") {
+  // Pairs per point, roughly: spread 0.25 ~280 (more than the 32 the store may grow to: the
+  // grid is searched twice), 1.2 ~11 (more than the 8 reserved: the store grows once), 4.0
+  // ~0.1; then the dense ball again with the grown store.
+  ars::Rng rng(31);
+  DbscanSettings s;
+  s.eps = 1.0;
+  s.min_points = 5;
+  Dbscan db(s);
+  db.reserve(600);
+  for (double spread : {0.25, 1.2, 4.0, 0.25}) {
+    Cloud pts;
+    for (int i = 0; i < 600; ++i)
+      pts.emplace_back(spread * rng.normal(), spread * rng.normal(), 0.3 * spread * rng.normal(), spread * rng.normal());
+    INFO("spread " << spread);
+    check_against_reference(pts, s, db.run(pts));
+  }
 }

@@ -1,6 +1,7 @@
 // Dbscan keeps its buffers: repeated calls on clouds no larger than before allocate nothing.
 #include <catch2/catch.hpp>
 
+#include <new>
 #include <vector>
 
 #include "alloc_counter.hpp"
@@ -50,10 +51,21 @@ TEST_CASE("dbscan does not allocate once its buffers are sized", "[perception][d
     CHECK(ars::test::allocation_count() - b0 == 0);
   }
   SECTION("the counter does see allocations") {
+    // The object lives in storage from a direct ::operator new call (never elided) and its
+    // address escapes through an empty asm that clobbers memory: a compiler that sees a local
+    // object's whole lifetime may elide its vectors' new/delete pairs (clang 14 at -O1 does:
+    // libstdc++'s allocator calls __builtin_operator_new, which it may drop), and the count
+    // would stay 0. Only the object's own buffers are counted, not its storage.
+    void* storage = ::operator new(sizeof(ars::perception::Dbscan));
     const long long b0 = ars::test::allocation_count();
-    ars::perception::Dbscan fresh(s);
-    fresh.run(first);
-    CHECK(ars::test::allocation_count() - b0 > 0);
+    auto* fresh = new (storage) ars::perception::Dbscan(s);
+    asm volatile("" : : "g"(fresh) : "memory");
+    fresh->run(first);
+    asm volatile("" : : "g"(fresh) : "memory");
+    const long long seen = ars::test::allocation_count() - b0;
+    fresh->~Dbscan();
+    ::operator delete(storage);
+    CHECK(seen > 0);
   }
 }
 

@@ -6,8 +6,11 @@
 ///
 /// Definitions used here (Ester et al., Def. 1-6), on scaled coordinates q_d = p_d * (1 / scale_d)
 /// (the reciprocal is formed once: four divisions per point cost ~1 us of a 20 us frame):
-///  - N_eps(p) = { q : |p - q| <= eps }, Euclidean, inclusive, p itself included; the squared
-///    distance is evaluated as dx*dx + dy*dy + dz*dz + dv*dv in double on the scaled coordinates.
+///  - N_eps(p) = { q : |p - q| <= eps }, Euclidean, inclusive, p itself included, decided as
+///    ((dx*dx + dy*dy) + dz*dz) + dv*dv <= eps*eps on the scaled coordinates in IEEE double
+///    without fused multiply-add (each square and each partial sum rounded): the answer of
+///    scikit-learn's DBSCAN and of the unfused arithmetic, under any -ffp-contract or -march the
+///    header is compiled with (see dist2 / dist2_ieee).
 ///  - p is a core point iff |N_eps(p)| >= min_points (MinPts, counting p itself).
 ///  - Clusters are the connected components of core points under "within eps" (density
 ///    reachability restricted to cores); every non-core point with a core point within eps is a
@@ -20,31 +23,37 @@
 /// Non-finite input: a detection with a NaN/inf coordinate (or one whose scaled value overflows)
 /// is labelled noise, counted in DbscanResult::num_invalid, and takes no part in any
 /// neighbourhood. A radar frame with one bad return must not abort the pipeline; the count keeps
-/// it visible. Bad settings (eps <= 0, min_points < 1, scale <= 0, subnormal or non-finite) throw
-/// ars::InputError, naming the field.
+/// it visible. Bad settings (eps outside [2^-511, 2^512), where eps^2 would underflow or overflow;
+/// min_points < 1; scale <= 0, subnormal or non-finite) throw ars::InputError, naming the field.
 ///
 /// Neighbour search: a dense uniform grid in scaled space over a subset of the 4 dimensions,
 /// chosen per call from the data's extent by a small cost model (cells of side >= eps, so the
 /// neighbours of a point lie in the 3^k surrounding cells; a side is doubled when the table
-/// would exceed max(256, 4 n) cells). Points are binned by a counting sort; every pair of
-/// neighbouring cells is visited once (half stencil), each stencil row as one contiguous range,
-/// so the expected cost is O(n) for data of bounded density. The pairs found while counting
-/// neighbours are kept (up to 4 n) so that linking clusters does not search the grid again.
+/// would exceed max(256, 16 n) cells). Points are binned by a counting sort; every pair of
+/// neighbouring cells is visited once (half stencil), each stencil row as one contiguous range
+/// whose candidates are stored without a branch, so the expected cost is O(n) for data of
+/// bounded density. The pairs found while counting neighbours are kept (8 per point, growing
+/// once to 32) so that linking clusters does not search the grid again.
 /// Why not a hash of the 4D cell: 3^4 = 81 probes per occupied cell at a few ns each would
 /// already exceed the 30 us budget of an 800-point frame; a radar frame's extent is bounded,
 /// so a dense table of O(n) cells fits and needs no probing. Outliers only coarsen the grid
 /// (and clamping to the table keeps the search exact), never break it.
 ///
 /// Memory: a Dbscan object keeps every buffer between calls. A call allocates only when it sees
-/// more points than any earlier call or reserve(); calls on the same or fewer points do not
-/// allocate at all (the buffers are sized for the worst case of n points up front).
+/// more points than any earlier call or reserve(), or, once in the object's life per reserved
+/// size, when its pairs within eps exceed 8 per reserved point: the pair store then grows to 32
+/// per point and keeps that size (denser calls search the grid twice instead of growing more).
+/// So after a warm-up on representative frames, calls on the same or fewer points do not
+/// allocate (reserve() sizes everything else for the worst case of n points up front).
 #include <Eigen/Core>
 #include <algorithm>
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <concepts>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <span>
 #include <string>
@@ -164,10 +173,28 @@ struct DbscanResult {
   }
 };
 
+/// The eps range: eps * eps must be a normal double (2^-1022 <= eps^2 <= DBL_MAX), i.e.
+/// 2^-511 <= eps < 2^512 (about 1.49e-154 to 1.34e154). Outside it eps^2 underflows (to zero or
+/// a subnormal that has lost its precision) or overflows to inf, and the neighbour test would
+/// then answer for whichever grid the cost model picks rather than for eps.
+inline constexpr double kDbscanMinEps = 0x1p-511;
+inline constexpr double kDbscanMaxEps = 0x1.fffffffffffffp+511;
+
+namespace detail {
+// Shortest round-trip form: 1e-160 must not print as std::to_string's 0.000000.
+inline std::string dbscan_number(double x) {
+  char buf[32];
+  const auto r = std::to_chars(buf, buf + sizeof buf, x);
+  return std::string(buf, r.ptr);
+}
+}  // namespace detail
+
 /// Throws ars::InputError naming the first bad field.
 inline void validate(const DbscanSettings& s) {
-  if (!(std::isfinite(s.eps) && s.eps > 0.0))
-    throw InputError("DbscanSettings.eps must be finite and > 0, got " + std::to_string(s.eps));
+  if (!(s.eps >= kDbscanMinEps && s.eps <= kDbscanMaxEps))  // NaN fails both
+    throw InputError("DbscanSettings.eps must be in [" + detail::dbscan_number(kDbscanMinEps) + ", " +
+                     detail::dbscan_number(kDbscanMaxEps) + "] (eps^2 a normal double), got " +
+                     detail::dbscan_number(s.eps));
   if (s.min_points < 1)
     throw InputError("DbscanSettings.min_points must be >= 1, got " + std::to_string(s.min_points));
   if (s.min_cluster_size < 1)
@@ -211,7 +238,8 @@ class Dbscan {
     res_.clusters.reserve(n);
     res_.member_offsets.reserve(n + 1);
     cell_start_.reserve(static_cast<std::size_t>(cell_budget(n)) + 1);
-    edges_.resize(kEdgesPerPoint * n + 64);  // fixed size; n_edges_ counts the used part
+    // n_edges_ counts the used part; a store grown by a dense call (grow_edges) is kept.
+    edges_.resize(std::max(edges_.size(), kEdgesPerPoint * n + 64));
     reserved_ = n;
   }
 
@@ -221,7 +249,14 @@ class Dbscan {
     using Traits = PointTraits<C>;
     const std::size_t n = static_cast<std::size_t>(Traits::size(cloud));
     begin(n);
-    for (std::size_t i = 0; i < n; ++i) add(i, Traits::point(cloud, i));
+    // The bounding box in locals: as members, every update would be a store and reload (they
+    // may alias the point buffers), a chain of store-forwarding latencies through the loop.
+    P4 lo, hi;
+    lo.fill(std::numeric_limits<double>::infinity());
+    hi.fill(-std::numeric_limits<double>::infinity());
+    for (std::size_t i = 0; i < n; ++i) add(i, Traits::point(cloud, i), lo, hi);
+    lo_ = lo;
+    hi_ = hi;
     finish();
     return res_;
   }
@@ -246,8 +281,12 @@ class Dbscan {
     std::int64_t cells = 1;
   };
 
+  struct Edge {  // a pair within eps, sorted indices
+    int i, j;
+  };
+
   static std::int64_t cell_budget(std::size_t m) {
-    return std::clamp<std::int64_t>(4 * static_cast<std::int64_t>(m), 256, std::int64_t{1} << 28);
+    return std::clamp<std::int64_t>(16 * static_cast<std::int64_t>(m), 256, std::int64_t{1} << 28);
   }
 
   void begin(std::size_t n) {
@@ -258,26 +297,26 @@ class Dbscan {
     vq_.resize(n);
     vorig_.resize(n);
     res_.num_invalid = 0;
-    lo_.fill(std::numeric_limits<double>::infinity());
-    hi_.fill(-std::numeric_limits<double>::infinity());
   }
 
-  void add(std::size_t i, const Eigen::Vector4d& p) {
+  void add(std::size_t i, const Eigen::Vector4d& p, P4& lo, P4& hi) {
     P4& r = raw_[i];
     P4 q;
-    double probe = 0.0;  // q - q is 0 for finite q, NaN for NaN/inf: one test for all four
+    // q * 0 is (+-)0 for finite q, NaN for NaN/inf: one test for all four. (Not q - q: under
+    // -ffp-contract=fast that may become fma(p, 1/scale, -q), the product's rounding error.)
+    double probe = 0.0;
     for (int d = 0; d < 4; ++d) {
       r[d] = p[d];
       q[d] = p[d] * inv_scale_[d];
-      probe += q[d] - q[d];
+      probe += q[d] * 0.0;
     }
     if (probe != 0.0) {
       ++res_.num_invalid;
       return;
     }
     for (int d = 0; d < 4; ++d) {
-      lo_[d] = std::min(lo_[d], q[d]);
-      hi_[d] = std::max(hi_[d], q[d]);
+      lo[d] = std::min(lo[d], q[d]);
+      hi[d] = std::max(hi[d], q[d]);
     }
     vq_[m_] = q;
     vorig_[m_] = static_cast<int>(i);
@@ -310,23 +349,14 @@ class Dbscan {
 
     plan_grid();
     bin();
-    eps2_ = s_.eps * s_.eps;
+    eps2_ = s_.eps * s_.eps;  // a normal double (validate): no underflow, no overflow
+    eps2_lo_ = eps2_ * (1.0 - kRel);
+    eps2_hi_ = eps2_ * (1.0 + kRel);
 
     // Phase 1: |N_eps| for every point (each neighbouring pair visited once). The pairs found
-    // are kept, up to a fixed capacity, so that phase 2 need not search the grid again.
+    // are kept so that phase 2 need not search the grid again.
     std::fill(count_.begin(), count_.end(), 1);
-    n_edges_ = 0;
-    bool edges_complete = false;
-    if (s_.min_points > 1) {
-      edges_complete = true;
-      const std::size_t cap = edges_.size();
-      for_each_pair([](int, int) { return true; }, [&](int i, int j, double d2) {
-        ++count_[i];
-        ++count_[j];
-        if (n_edges_ < cap) edges_[n_edges_++] = Edge{i, j, d2};
-        else edges_complete = false;
-      });
-    }
+    const bool edges_complete = collect_pairs();
     for (std::size_t s = 0; s < m; ++s) core_s_[s] = count_[s] >= s_.min_points ? 1 : 0;
 
     // Phase 2: clusters are connected components of the core graph (Ester et al., Lemma 1-2:
@@ -337,18 +367,21 @@ class Dbscan {
       best_d2_[s] = std::numeric_limits<double>::infinity();
       best_core_[s] = -1;
     }
-    const auto link = [this](int i, int j, double d2) {
+    const auto link = [this](int i, int j) {
       const bool ci = core_s_[i] != 0, cj = core_s_[j] != 0;
       if (ci && cj) {
         unite(i, j);
       } else if (ci) {
-        offer_border(j, i, d2);
+        offer_border(j, i);
       } else if (cj) {
-        offer_border(i, j, d2);
+        offer_border(i, j);
       }
     };
     if (edges_complete) {
-      for (std::size_t e = 0; e < n_edges_; ++e) link(edges_[e].i, edges_[e].j, edges_[e].d2);
+      // Last pair first: the roots are the largest indices, so a pair (i, j), i < j, taken
+      // after those of larger i mostly finds j already below its final root, and unite stops
+      // after a step or two (on the radar frames ~4% fewer instructions per call than in order).
+      for (std::size_t e = n_edges_; e-- > 0;) link(edges_[e].i, edges_[e].j);
     } else {
       for_each_pair(
           [this](int i, int j) {
@@ -502,26 +535,36 @@ class Dbscan {
     }
   }
 
-  // Calls visit(i, j_begin, j_end) so that the candidate pairs (i, j), j in [j_begin, j_end),
-  // cover every unordered pair of sorted indices in neighbouring cells exactly once.
-  template <class Visit>
-  void for_each_range(Visit&& visit) const {
+  // Calls block(a, b, j0, j1, own) for every occupied cell [a, b) (sorted indices) and each
+  // row [j0, j1) of its forward half stencil, so that the candidate pairs (i, j), i in [a, b),
+  // j in [j0, j1) cover every unordered pair of points in neighbouring cells exactly once. The
+  // cell's own row (own = true, j0 = a: the rest of this cell and all of cell x+1, or
+  // everything when k == 0) contributes only the pairs with j > i.
+  template <class Block>
+  void for_each_block(Block&& block) const {
     for (int a = 0; a < m_;) {
       const int c = scell_[a];
       const int b = cell_start_[c + 1];
-      // Own row: the rest of this cell and all of cell x+1 (one table cell when k == 0).
-      const int own_end = plan_.k == 0 ? m_ : cell_start_[c + 2];
-      for (int i = a; i < b; ++i) visit(i, i + 1, own_end);
+      block(a, b, a, plan_.k == 0 ? m_ : cell_start_[c + 2], true);
       for (int o = 0; o < n_off_; ++o) {
         const auto cn = static_cast<std::size_t>(c + off_[o]);
         const int b0 = cell_start_[cn - 1], b1 = cell_start_[cn + 2];
-        if (b0 == b1) continue;
-        for (int i = a; i < b; ++i) visit(i, b0, b1);
+        if (b0 != b1) block(a, b, b0, b1, false);
       }
       a = b;
     }
   }
 
+  // The squared distance as the compiler sees fit: under -ffp-contract=fast (GCC's default
+  // outside ISO mode, with -march=native or -mfma) it becomes fused multiply-adds, under
+  // -ffp-contract=off four rounded squares summed in order. Both are within gamma_4 * S of the
+  // exact sum S of the four squares (Higham, "Accuracy and Stability of Numerical Algorithms",
+  // 2nd ed., Sec. 3.1: a sum of n non-negative terms, in any order, with or without fusing),
+  // gamma_4 = 4u / (1 - 4u) ~ 4.4e-16. So when this value is not within a relative kRel of a
+  // threshold, the reference value dist2_ieee() is on the same side of it; only within that
+  // band is the reference computed (within_eps, offer_border). kRel = 2^-46 ~ 1.4e-14 covers
+  // twice gamma_4 with a wide margin, and also the absolute error of squares that underflow
+  // into subnormals (<= 2^-1075 each, <= 2^-52 of eps^2 since eps^2 >= 2^-1022).
   [[nodiscard]] static double dist2(const P4& a, const P4& b) {
     const double dx = a[0] - b[0];
     const double dy = a[1] - b[1];
@@ -530,38 +573,192 @@ class Dbscan {
     return dx * dx + dy * dy + dz * dz + dv * dv;
   }
 
-  // Calls fn(i, j, d2) once for every unordered pair of sorted indices within eps for which
+  // The reference squared distance, whatever the compiler flags: each of the four squares and
+  // each partial sum rounded to double, summed in the order x, y, z, v_r, i.e. what
+  // ((dx*dx + dy*dy) + dz*dz) + dv*dv gives in IEEE double without fused multiply-add. This is
+  // what scikit-learn compares (its trees sum (x1_j - x2_j)^2 in a loop and test the sum
+  // <= r * r; its brute force tests squared distances <= radius^2), and what the O(n^2)
+  // reference in the tests computes. Every intermediate passes through a volatile, so no
+  // product can be fused into the following addition (a volatile read is an opaque value,
+  // not a product), not even under -ffp-contract=fast. Slow (a store and a load per step):
+  // only for values in the kRel band of a decision.
+  [[nodiscard]] static double dist2_ieee(const P4& a, const P4& b) {
+    volatile double t = 0.0;
+    double sum = 0.0;
+    for (int d = 0; d < 4; ++d) {
+      const double x = a[d] - b[d];
+      t = x * x;
+      const double sq = t;
+      t = sum + sq;
+      sum = t;
+    }
+    return sum;
+  }
+
+  // The neighbour test: dist2_ieee(a, b) <= fl(eps * eps), decided from the fast value
+  // wherever that is provably the same answer.
+  [[nodiscard]] bool within_eps(const P4& a, const P4& b) const {
+    const double d2 = dist2(a, b);
+    if (d2 <= eps2_lo_) return true;
+    if (d2 > eps2_hi_) return false;
+    return dist2_ieee(a, b) <= eps2_;
+  }
+
+  // Calls fn(i, j) once for every unordered pair of sorted indices within eps for which
   // pre(i, j) holds (pre runs before the distance, to skip pairs that cannot matter).
   template <class Pre, class Fn>
   void for_each_pair(Pre&& pre, Fn&& fn) {
     const P4* q = sq_.data();
-    const double e2 = eps2_;
-    for_each_range([&](int i, int j0, int j1) {
-      for (int j = j0; j < j1; ++j) {
-        if (!pre(i, j)) continue;
-        const double d2 = dist2(q[i], q[j]);
-        if (d2 <= e2) fn(i, j, d2);
-      }
+    for_each_block([&](int a, int b, int j0, int j1, bool own) {
+      for (int i = a; i < b; ++i)
+        for (int j = own ? i + 1 : j0; j < j1; ++j)
+          if (pre(i, j) && within_eps(q[i], q[j])) fn(i, j);
     });
   }
 
+  // Phase 1: stores every pair within eps in edges_ while the store has room, and counts both
+  // ends in count_; returns whether every pair was stored. In each (cell, stencil row) block
+  // every candidate is written to the next slot and the slot pointer advances only when it is
+  // within eps, so the candidate loop has no data-dependent branch (a radar frame's
+  // candidates pass about two times in three).
+  bool collect_pairs() {
+    const P4* q = sq_.data();
+    int* cnt = count_.data();
+    std::size_t ne = 0;
+    bool stored = true;
+    for_each_block([&](int a, int b, int j0, int j1, bool own) {
+      const std::int64_t rows = b - a, cols = j1 - j0;
+      const std::int64_t total = own ? rows * cols - rows * (rows + 1) / 2 : rows * cols;
+      if (total <= 0) return;
+      const auto need = static_cast<std::size_t>(total);
+      if (stored && edges_.size() - ne < need) stored = grow_edges(ne + need);
+      if (!stored) {  // the store is full: count only, phase 2 searches the grid again
+        for (int i = a; i < b; ++i)
+          for (int j = own ? i + 1 : j0; j < j1; ++j)
+            if (within_eps(q[i], q[j])) {
+              ++cnt[i];
+              ++cnt[j];
+            }
+        return;
+      }
+      Edge* const e0 = edges_.data() + ne;
+      Edge* const e = own ? scan_block<true>(e0, a, b, j0, j1) : scan_block<false>(e0, a, b, j0, j1);
+      ne = static_cast<std::size_t>(e - edges_.data());
+    });
+    for (std::size_t k = 0; k < ne; ++k) {
+      ++cnt[edges_[k].i];
+      ++cnt[edges_[k].j];
+    }
+    n_edges_ = ne;
+    return stored;
+  }
+
+  // Two doubles as one value (GCC/Clang vector extension: an SSE2 register on x86-64, NEON on
+  // AArch64, a pair of scalars elsewhere): a point's four coordinates are two of them.
+  using V2 = double __attribute__((vector_size(16)));
+  static V2 load2(const double* p) {
+    V2 v;
+    std::memcpy(&v, p, sizeof v);
+    return v;
+  }
+
+  // One block's candidates: i in [a, b), j from (Own ? i + 1 : j0) up to j1, as a loop per
+  // row with q[i] held in two registers. Returns the end of the pairs written from `out`. (A
+  // single loop over the block's candidates, wrapping i and j by hand, was measured slower:
+  // it re-derived i, j and q[i] at every step, and the rows' varying lengths cost less than
+  // that.) The squared distance is summed as (dx^2 + dz^2) + (dy^2 + dv^2), a different
+  // order from dist2 but within the same bound (see there), so the band test holds for it.
+  template <bool Own>
+  Edge* scan_block(Edge* const out, int a, int b, int j0, int j1) const {
+    const P4* q = sq_.data();
+    const double lo = eps2_lo_, hi = eps2_hi_;
+    Edge* e = out;
+    std::ptrdiff_t sure = 0;  // candidates within eps2_lo_; fewer than stored: some in the band
+    for (int i = a; i < b; ++i) {
+      const V2 qi01 = load2(q[i].data()), qi23 = load2(q[i].data() + 2);
+      for (int j = Own ? i + 1 : j0; j < j1; ++j) {
+        const V2 d01 = load2(q[j].data()) - qi01, d23 = load2(q[j].data() + 2) - qi23;
+        const V2 s2 = d01 * d01 + d23 * d23;  // (dx^2 + dz^2) + (dy^2 + dv^2): see dist2
+        const double d2 = s2[0] + s2[1];
+        *e = Edge{i, j};
+        e += d2 <= hi ? 1 : 0;
+        sure += d2 <= lo ? 1 : 0;
+      }
+    }
+    if (e - out != sure) {  // rare: recheck this block's pairs against the reference and compact
+      Edge* w = out;
+      for (Edge* r = out; r != e; ++r)
+        if (dist2_ieee(q[r->i], q[r->j]) <= eps2_) *w++ = *r;
+      e = w;
+    }
+    return e;
+  }
+
+  // The pair store holds kEdgesPerPoint slots per reserved point; the first call that needs
+  // more grows it once to kMaxEdgesPerPoint per reserved point, so later calls on as many
+  // points allocate nothing. Denser calls search the grid a second time instead.
+  bool grow_edges(std::size_t need) {
+    const std::size_t limit = kMaxEdgesPerPoint * reserved_ + 64;
+    if (need > limit) return false;
+    if (edges_.size() < limit) edges_.resize(limit);
+    return true;
+  }
+
+  // Union-find in Rem's form with splicing (Patwary, Blair, Manne, "Experiments on
+  // union-find algorithms for the disjoint-set data structure", SEA 2010, found it the fastest
+  // of the variants they compared): parent_[x] >= x, a root is the largest index of its set.
+  // unite walks both paths at once and stops as soon as they meet, so an edge inside an
+  // already joined set costs two loads.
   int find(int x) {
-    while (parent_[x] != x) {
-      parent_[x] = parent_[parent_[x]];
-      x = parent_[x];
+    int* p = parent_.data();
+    while (p[x] != x) {
+      p[x] = p[p[x]];  // path halving keeps parent_[x] >= x
+      x = p[x];
     }
     return x;
   }
-  void unite(int a, int b) {
-    a = find(a);
-    b = find(b);
-    if (a == b) return;
-    if (a < b) parent_[b] = a;
-    else parent_[a] = b;
+  void unite(int x, int y) {
+    int* p = parent_.data();
+    while (p[x] != p[y]) {
+      if (p[x] < p[y]) {
+        if (p[x] == x) {
+          p[x] = p[y];
+          return;
+        }
+        const int z = p[x];
+        p[x] = p[y];
+        x = z;
+      } else {
+        if (p[y] == y) {
+          p[y] = p[x];
+          return;
+        }
+        const int z = p[y];
+        p[y] = p[x];
+        y = z;
+      }
+    }
   }
-  void offer_border(int border, int core, double d2) {
+  // A border point joins its nearest core: the least dist2_ieee, ties to the lower input
+  // index. The fast value decides wherever the two distances are provably apart (see dist2);
+  // otherwise both reference values are computed, so that the choice is the same under any
+  // contraction setting. kTiny covers squares of differences below ~1e-154, whose error is
+  // absolute (subnormal), not relative.
+  void offer_border(int border, int core) {
+    const P4* q = sq_.data();
+    const double d2 = dist2(q[border], q[core]);
     const int cur = best_core_[border];
-    if (d2 < best_d2_[border] || (d2 == best_d2_[border] && sorig_[core] < sorig_[cur])) {
+    bool take = cur < 0;
+    if (!take) {
+      const double best = best_d2_[border];
+      if (d2 < best * (1.0 - kRel) - kTiny) {
+        take = true;
+      } else if (d2 <= best * (1.0 + kRel) + kTiny) {
+        const double a = dist2_ieee(q[border], q[core]), b = dist2_ieee(q[border], q[cur]);
+        take = a < b || (a == b && sorig_[core] < sorig_[cur]);
+      }
+    }
+    if (take) {
       best_d2_[border] = d2;
       best_core_[border] = core;
     }
@@ -570,14 +767,21 @@ class Dbscan {
   void label() {
     const auto m = static_cast<std::size_t>(m_);
     const auto n = static_cast<std::size_t>(n_);
+    // Every point straight below its root first: parent_[x] >= x, so a descending pass finds
+    // each parent already pointing at its root (one load a point, no find loops below).
+    int* par = parent_.data();
+    for (std::size_t s = m; s-- > 0;) par[s] = par[par[s]];
+    int noise = 0;
     for (std::size_t s = 0; s < m; ++s) {
       const int i = sorig_[s];
-      const bool c = core_s_[s] != 0;
-      res_.core[i] = c ? 1 : 0;
-      const int s_int = static_cast<int>(s);
-      root_orig_[i] = c ? find(s_int) : (best_core_[s] >= 0 ? find(best_core_[s]) : -1);
-      if (root_orig_[i] < 0) ++res_.num_noise;
+      const std::uint8_t c = core_s_[s];
+      res_.core[i] = c;
+      const int bc = best_core_[s];
+      const int r = c != 0 ? par[s] : par[std::max(bc, 0)];
+      root_orig_[i] = (c != 0 || bc >= 0) ? r : -1;
+      noise += (c == 0 && bc < 0) ? 1 : 0;
     }
+    res_.num_noise = noise;
     std::fill(cid_of_root_.begin(), cid_of_root_.end(), -1);
     // Ids in order of first appearance; summaries accumulated in the same pass (clusters has
     // capacity for n, so push_back never allocates).
@@ -647,15 +851,22 @@ class Dbscan {
   // of one distance test (tuned on the 800-point radar benchmark).
   static constexpr double kRangeCost = 2.0;
   static constexpr double kCellClearCost = 0.05;
-  // Pairs within eps kept from phase 1, per point; denser data searches the grid twice instead.
-  static constexpr std::size_t kEdgesPerPoint = 4;
+  // Pairs within eps kept from phase 1, per point: reserved, and the most the store grows to
+  // (grow_edges); denser data searches the grid twice instead. 8 covers the radar model's
+  // frames with walls (3-4 pairs per point) with room; 8 bytes a slot, so 64 bytes a point.
+  static constexpr std::size_t kEdgesPerPoint = 8;
+  static constexpr std::size_t kMaxEdgesPerPoint = 32;
+  // The band around a decision within which the reference distance is computed (see dist2).
+  static constexpr double kRel = 0x1p-46;
+  static constexpr double kTiny = 0x1p-1000;
 
   DbscanSettings s_;
   std::array<double, 4> inv_scale_{};
   std::size_t reserved_ = 0;
   int n_ = 0;  // input points
   int m_ = 0;  // finite points
-  double eps2_ = 1.0;
+  double eps2_ = 1.0;                  // fl(eps * eps)
+  double eps2_lo_ = 1.0, eps2_hi_ = 1.0;  // eps2_ * (1 -+ kRel)
   P4 lo_{}, hi_{};  // bounding box of the scaled finite points
   Plan plan_;
   std::array<std::int64_t, 13> off_{};  // row offsets: (3^3 - 1) / 2 at most
@@ -670,15 +881,11 @@ class Dbscan {
   std::vector<int> count_;             // |N_eps| per sorted point
   std::vector<std::uint8_t> core_s_;   // core flag per sorted point
   std::vector<int> parent_;            // union-find over sorted indices
-  std::vector<double> best_d2_;        // border: squared distance to the nearest core so far
+  std::vector<double> best_d2_;        // border: dist2 to the nearest core so far
   std::vector<int> best_core_;         // border: that core (sorted index)
   std::vector<int> root_orig_;         // per input index: union-find root, -1 if none
   std::vector<int> cid_of_root_;       // root -> cluster id (then scratch)
-  struct Edge {
-    int i, j;
-    double d2;
-  };
-  std::vector<Edge> edges_;            // phase-1 pairs within eps, kEdgesPerPoint n slots
+  std::vector<Edge> edges_;            // phase-1 pairs within eps (see grow_edges)
   std::size_t n_edges_ = 0;            // slots used
   DbscanResult res_;
 };
