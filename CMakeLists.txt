@@ -38,12 +38,14 @@ ars_export_component(core TARGETS ars_core)
 # ---- optional compiled components (src/) -----------------------------------------------------
 add_subdirectory(src)
 
-if(ARS_BUILD_EXAMPLES)
-  add_subdirectory(examples)
-endif()
+# Tests before examples: Ninja 1.11 starts ready jobs in the order the build file declares
+# them, and the test programs hold the build's longest compile (test_estimation).
 if(ARS_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(ARS_BUILD_EXAMPLES)
+  add_subdirectory(examples)
 endif()
 if(ARS_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)

@@ -37,7 +37,8 @@ target_precompile_headers(ars_test_pch_eigen_guard PRIVATE
   "${CMAKE_CURRENT_SOURCE_DIR}/optim/eigen_malloc_guard.hpp" ${_ars_pch_headers})
 
 # One program per module: every .cpp in tests/<module>/ belongs to test_<module>.
-foreach(module core model track sim control planning plot io optim perception estimation)
+# Longest compiles first (see the top-level CMakeLists.txt on the job order).
+foreach(module estimation perception optim sim control planning model track core plot io)
   if(module STREQUAL "io" AND NOT TARGET ars_io)
     message(STATUS "ars: no ars::io (yaml-cpp), its tests are not built")
     continue()
@@ -168,3 +169,29 @@ if(TARGET ars-raceline)
   add_test(NAME raceline:bad_track COMMAND ars-raceline no_such_track -o ${CMAKE_CURRENT_BINARY_DIR}/x.csv)
   set_tests_properties(raceline:bad_track PROPERTIES WILL_FAIL ON)
 endif()
+add_subdirectory(fp_contract)
+
+# Header hygiene: every public header compiles alone (a translation unit that includes only it,
+# twice). Parsing is all it takes, so -fsyntax-only, here in the clang test build where it costs
+# half of GCC's time; tests/consumer compiles all the installed headers together with GCC.
+file(GLOB_RECURSE _ars_headers RELATIVE ${PROJECT_SOURCE_DIR}/include CONFIGURE_DEPENDS
+  ${PROJECT_SOURCE_DIR}/include/ars/*.hpp)
+if(TARGET ars_io)
+  file(GLOB_RECURSE _io_headers RELATIVE ${PROJECT_SOURCE_DIR}/src/io/include CONFIGURE_DEPENDS
+    ${PROJECT_SOURCE_DIR}/src/io/include/ars/*.hpp)
+  list(APPEND _ars_headers ${_io_headers})
+endif()
+set(_alone_srcs "")
+foreach(_h IN LISTS _ars_headers)
+  string(MAKE_C_IDENTIFIER "${_h}" _id)
+  set(_src "${CMAKE_CURRENT_BINARY_DIR}/header_alone/${_id}.cpp")
+  file(CONFIGURE OUTPUT "${_src}" CONTENT "#include <${_h}>\n#include <${_h}>  // and twice: include guards\n")
+  list(APPEND _alone_srcs "${_src}")
+endforeach()
+add_library(ars_headers_alone OBJECT ${_alone_srcs})
+target_link_libraries(ars_headers_alone PRIVATE ars::core)
+if(TARGET ars_io)
+  target_link_libraries(ars_headers_alone PRIVATE ars::io)
+endif()
+ars_set_warnings(ars_headers_alone)
+target_compile_options(ars_headers_alone PRIVATE -fsyntax-only)
