@@ -3,6 +3,7 @@ find_package(benchmark REQUIRED)
 function(ars_add_benchmark name)
   add_executable(${name} ${ARGN})
   target_link_libraries(${name} PRIVATE ars::core benchmark::benchmark benchmark::benchmark_main)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests)  # shared scene fixtures
   ars_set_warnings(${name})
 endfunction()
 

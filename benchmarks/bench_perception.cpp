@@ -15,6 +15,7 @@
 #include "ars/sim/race_driver.hpp"
 #include "ars/sim/radar.hpp"
 #include "ars/track/embedded.hpp"
+#include "radar_model_frames.hpp"  // tests/: the frames the DBSCAN tests use
 
 namespace {
 
@@ -178,47 +179,8 @@ BENCHMARK(BM_RadarModelFrame800)->Unit(benchmark::kMicrosecond);
 // of a pipeline whose static filter lets the walls through: the walls make dense chains,
 // ~2,100-2,900 pairs within eps and ~60 clusters per frame, against ~3 clusters of mostly
 // isolated clutter in bench_dbscan's synthetic frame. Goal <= 30 us like the synthetic frame.
-std::vector<std::vector<perception::RadarPoint>> radar_model_dbscan_frames(const char* track_name) {
-  const track::Track trk = track::embedded(track_name);
-  const model::DynamicSingleTrack mdl{model::av24()};
-  planning::SpeedProfileSettings ps;
-  ps.v_max = 60.0;
-  const auto profile = sim::centreline_speed_profile(trk, mdl.params(), ps);
-  sim::Simulator sm(trk, mdl);
-  const double s_ego = 750.0;
-  sim::OpponentSpec o;
-  o.s0 = s_ego + 20.0;
-  o.lateral_offset = 2.0;
-  sm.add_opponent(o, profile);
-  const Eigen::Vector2d p = trk.position(s_ego);
-  sm.set_ego(mdl.rolling_state(p.x(), p.y(), trk.heading(s_ego), 45.0), 3);
-  sim::RadarModelSettings rs;
-  rs.wall_points = 2000;
-  sim::RadarModel radar({perception::front_radar()}, rs);
-  const auto& x = sm.ego();
-  const perception::EgoKinematics ego{x[S::X], x[S::Y], x[S::psi], x[S::vx], x[S::vy], x[S::r]};
-  const perception::RadarMount& m = radar.mounts()[0];
-  const Eigen::Vector3d v_radar =
-      perception::R_vehicle_radar(m).transpose() * perception::radar_velocity_vehicle(m, ego);
-  const double cm = std::cos(ego.psi + m.yaw), sn = std::sin(ego.psi + m.yaw);
-  const Eigen::Vector3d p_sensor = perception::vehicle_to_map(ego, m.t_vehicle_radar);
-  std::vector<std::vector<perception::RadarPoint>> frames(8);
-  perception::RadarFrame f;
-  for (auto& pts : frames) {
-    radar.measure(sm, 0, f);
-    for (const auto& d : f.detections) {
-      const Eigen::Vector3d u = perception::spherical_to_cartesian(1.0, d.azimuth, d.elevation);
-      const Eigen::Vector2d um(cm * u.x() - sn * u.y(), sn * u.x() + cm * u.y());
-      const Eigen::Vector2d pm = p_sensor.head<2>() + d.range * um;
-      pts.push_back({pm.x(), pm.y(), p_sensor.z() + d.range * u.z(),
-                     d.range_rate - perception::static_range_rate(u, v_radar)});
-    }
-  }
-  return frames;
-}
-
 void BM_DbscanRadarModelFrame(benchmark::State& st, const char* track_name) {
-  const auto frames = radar_model_dbscan_frames(track_name);
+  const auto frames = test::radar_model_frames<perception::RadarPoint>(track_name, 8);
   perception::Dbscan db(perception::PipelineSettings{}.dbscan);
   db.reserve(800);
   for (const auto& f : frames) db.run(f);  // warm-up: buffers at their final size

@@ -16,6 +16,7 @@
 #include "ars/sim/race_driver.hpp"
 #include "ars/sim/radar.hpp"
 #include "ars/track/embedded.hpp"
+#include "radar_model_frames.hpp"
 
 using ars::perception::Dbscan;
 using ars::perception::DbscanResult;
@@ -536,60 +537,13 @@ TEST_CASE("dbscan accepts a user-specialised PointTraits", "[perception][dbscan]
   CHECK(db.run(soa).labels == ref);
 }
 
-// Realistic radar frames from the simulator's radar model: the front ARS548 on LVMS and on the
-// road course, ego at 45 m/s, one opponent 20 m ahead, walls filling the frame (800 detections),
-// multipath ghosts and false alarms; all detections go to DBSCAN in the map frame with the
-// ego-compensated radial velocity (the pipeline's input with its static filter off, i.e. the
-// walls kept). The walls make long dense chains: thousands of pairs and ~60 clusters.
-namespace {
-std::vector<Cloud> radar_model_frames(const char* track_name, int frames) {
-  using namespace ars;
-  using S = model::DynState;
-  const track::Track trk = track::embedded(track_name);
-  const model::DynamicSingleTrack model{model::av24()};
-  planning::SpeedProfileSettings ps;
-  ps.v_max = 60.0;
-  const auto profile = sim::centreline_speed_profile(trk, model.params(), ps);
-  sim::Simulator sm(trk, model);
-  const double s_ego = 750.0;
-  sim::OpponentSpec o;
-  o.s0 = s_ego + 20.0;
-  o.lateral_offset = 2.0;
-  sm.add_opponent(o, profile);
-  const Eigen::Vector2d p = trk.position(s_ego);
-  sm.set_ego(model.rolling_state(p.x(), p.y(), trk.heading(s_ego), 45.0), 3);
-  sim::RadarModelSettings rs;
-  rs.wall_points = 2000;
-  sim::RadarModel radar({perception::front_radar()}, rs);
-  const auto& x = sm.ego();
-  const perception::EgoKinematics ego{x[S::X], x[S::Y], x[S::psi], x[S::vx], x[S::vy], x[S::r]};
-  const perception::RadarMount& m = radar.mounts()[0];
-  const Eigen::Vector3d v_radar = perception::R_vehicle_radar(m).transpose() * perception::radar_velocity_vehicle(m, ego);
-  const double cm = std::cos(ego.psi + m.yaw), sn = std::sin(ego.psi + m.yaw);
-  const Eigen::Vector3d p_sensor = perception::vehicle_to_map(ego, m.t_vehicle_radar);
-  std::vector<Cloud> out;
-  perception::RadarFrame f;
-  for (int k = 0; k < frames; ++k) {
-    radar.measure(sm, 0, f);
-    Cloud c;
-    for (const auto& d : f.detections) {
-      const Eigen::Vector3d u = perception::spherical_to_cartesian(1.0, d.azimuth, d.elevation);
-      const Eigen::Vector2d um(cm * u.x() - sn * u.y(), sn * u.x() + cm * u.y());
-      const Eigen::Vector2d pm = p_sensor.head<2>() + d.range * um;
-      c.emplace_back(pm.x(), pm.y(), p_sensor.z() + d.range * u.z(),
-                     d.range_rate - perception::static_range_rate(u, v_radar));
-    }
-    out.push_back(std::move(c));
-  }
-  return out;
-}
-}  // namespace
+// Realistic radar frames with walls: see radar_model_frames.hpp.
 
 TEST_CASE("dbscan equals the brute force on radar-model frames with walls", "[perception][dbscan]") {
   const DbscanSettings s = ars::perception::PipelineSettings{}.dbscan;
   Dbscan db(s);
   for (const char* name : {"lvms", "road"}) {
-    for (const Cloud& frame : radar_model_frames(name, 2)) {
+    for (const Cloud& frame : ars::test::radar_model_frames<Eigen::Vector4d>(name, 2)) {
       REQUIRE(frame.size() == 800);
       const DbscanResult& r = db.run(frame);
       INFO(name << ": " << r.num_clusters() << " clusters, grid " << db.grid_dimensions());
