@@ -14,8 +14,7 @@ endforeach()
 
 if(ARS_BUILD_TESTS)
   enable_testing()
-  # Same cache entry as tests/CMakeLists.txt (examples/ is configured first).
-  set(ARS_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" CACHE PATH "shared test data folder")
+  # ARS_SHARED_DATA_DIR: defined in tests/CMakeLists.txt, which is configured first.
 
   # The sensor data of the ESKF and radar examples: written by ars-sim before they run.
   set(_sensors "${CMAKE_CURRENT_BINARY_DIR}/sensors")

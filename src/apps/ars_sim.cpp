@@ -2,13 +2,13 @@
 //   ars-sim list
 //   ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]
 //   ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]
-#include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <initializer_list>
 #include <iostream>
+#include <utility>
 
 #include "ars/sim/radar.hpp"
+#include "ars/sim/run_log.hpp"
 #include "ars/sim/sensors.hpp"
 #include "cli.hpp"
 #include "scenario_runner.hpp"
@@ -20,34 +20,6 @@ int usage(std::ostream& os, int code) {
         "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n";
   return code;
 }
-
-/// One CSV file: a header line naming the columns, then rows of numbers.
-class CsvOut {
- public:
-  CsvOut(const std::filesystem::path& file, const char* header) : path_(file), f_(file) {
-    if (!f_) throw ars::InputError("cannot write '" + file.string() + "'");
-    f_ << header << '\n';
-  }
-  void row(std::initializer_list<double> values) {
-    char buf[32];
-    bool first = true;
-    for (const double v : values) {
-      std::snprintf(buf, sizeof buf, "%.10g", v);
-      f_ << (first ? "" : ",") << buf;
-      first = false;
-    }
-    f_ << '\n';
-  }
-  void close() {
-    f_.close();
-    if (!f_) throw ars::InputError("error while writing '" + path_.string() + "'");
-    std::cerr << "wrote " << path_.string() << "\n";
-  }
-
- private:
-  std::filesystem::path path_;
-  std::ofstream f_;
-};
 
 /// export-sensors: drives the scenario on ground truth (its driver, never the estimator) and
 /// writes what the simulated sensors measured, one CSV per sensor (columns in the header line):
@@ -99,21 +71,23 @@ int export_sensors(ars::apps::Args& args) {
   sim::RadarModel radar({perception::front_radar(), perception::rear_radar()}, rs);
   perception::RadarFrame frame;
 
-  CsvOut imu_csv(dir / "imu.csv", "t,gx,gy,gz,ax,ay,az");
-  CsvOut truth_csv(dir / "truth.csv", "t,x,y,z,vx,vy,vz,roll,pitch,yaw");
-  CsvOut gnss_csv(dir / "gnss.csv",
-                  "t,t_arrival,x,y,z,sx,sy,sz,vx,vy,vz,svx,svy,svz,heading,heading_std,lever_x,lever_y,lever_z");
-  CsvOut radar_csv(dir / "radar.csv",
-                   "t,sensor,range,azimuth,elevation,range_rate,range_std,azimuth_std,elevation_std,range_rate_std,"
-                   "rcs,existence_probability,multi_target_probability,ambiguous");
-  CsvOut ego_csv(dir / "ego.csv", "t,x,y,psi,vx,vy,yaw_rate");
-  CsvOut opp_csv(dir / "opponents.csv", "t,index,x,y,vx,vy");
+  // One run log per file (RunLog writes the header line and the rows).
+  sim::RunLog imu_csv({"t", "gx", "gy", "gz", "ax", "ay", "az"});
+  sim::RunLog truth_csv({"t", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw"});
+  sim::RunLog gnss_csv({"t", "t_arrival", "x", "y", "z", "sx", "sy", "sz", "vx", "vy", "vz", "svx", "svy", "svz",
+                        "heading", "heading_std", "lever_x", "lever_y", "lever_z"});
+  sim::RunLog radar_csv({"t", "sensor", "range", "azimuth", "elevation", "range_rate", "range_std", "azimuth_std",
+                         "elevation_std", "range_rate_std", "rcs", "existence_probability", "multi_target_probability",
+                         "ambiguous"});
+  sim::RunLog ego_csv({"t", "x", "y", "psi", "vx", "vy", "yaw_rate"});
+  sim::RunLog opp_csv({"t", "index", "x", "y", "vx", "vy"});
+  const auto row = [](sim::RunLog& log, std::initializer_list<double> values) { log.append(values); };
 
   s.add_task(imu.spec().rate_hz, [&](const sim::Simulator& x) {
     const sim::TruthKinematics k = sim::truth_kinematics(x);
     const sim::ImuReading r = imu.sample(k);
-    imu_csv.row({r.t, r.gyro.x(), r.gyro.y(), r.gyro.z(), r.accel.x(), r.accel.y(), r.accel.z()});
-    truth_csv.row({k.t, k.p_map.x(), k.p_map.y(), k.p_map.z(), k.v_map.x(), k.v_map.y(), k.v_map.z(), k.roll,
+    row(imu_csv, {r.t, r.gyro.x(), r.gyro.y(), r.gyro.z(), r.accel.x(), r.accel.y(), r.accel.z()});
+    row(truth_csv, {k.t, k.p_map.x(), k.p_map.y(), k.p_map.z(), k.v_map.x(), k.v_map.y(), k.v_map.z(), k.roll,
                    k.pitch, k.yaw});
   });
   s.add_task(gnss.spec().rate_hz, [&](const sim::Simulator& x) {
@@ -122,27 +96,31 @@ int export_sensors(ars::apps::Args& args) {
     const Eigen::Vector3d& l = gnss.spec().lever_arm;
     sim::GnssFix f;
     while (gnss.poll(k.t + gnss.spec().latency, f))  // the fix just measured (none in an outage)
-      gnss_csv.row({f.t, f.t_arrival, f.p_map.x(), f.p_map.y(), f.p_map.z(), f.p_std.x(), f.p_std.y(), f.p_std.z(),
+      row(gnss_csv, {f.t, f.t_arrival, f.p_map.x(), f.p_map.y(), f.p_map.z(), f.p_std.x(), f.p_std.y(), f.p_std.z(),
                     f.v_map.x(), f.v_map.y(), f.v_map.z(), f.v_std.x(), f.v_std.y(), f.v_std.z(), f.heading,
                     f.heading_std, l.x(), l.y(), l.z()});
   });
   s.add_task(rs.rate_hz, [&](const sim::Simulator& x) {
     const perception::EgoKinematics e = sim::ground_truth_ego(x);
-    ego_csv.row({x.time(), e.x, e.y, e.psi, e.vx, e.vy, e.yaw_rate});
+    row(ego_csv, {x.time(), e.x, e.y, e.psi, e.vx, e.vy, e.yaw_rate});
     for (std::size_t i = 0; i < x.opponents().size(); ++i) {
       const sim::OpponentState& o = x.opponents()[i];
-      opp_csv.row({x.time(), static_cast<double>(i), o.p.x(), o.p.y(), o.v * std::cos(o.psi), o.v * std::sin(o.psi)});
+      row(opp_csv, {x.time(), static_cast<double>(i), o.p.x(), o.p.y(), o.v * std::cos(o.psi), o.v * std::sin(o.psi)});
     }
     for (int sensor = 0; sensor < 2; ++sensor) {
       radar.measure(x, sensor, frame);
       for (const perception::RadarDetection& d : frame.detections)
-        radar_csv.row({frame.t, static_cast<double>(sensor), d.range, d.azimuth, d.elevation, d.range_rate,
+        row(radar_csv, {frame.t, static_cast<double>(sensor), d.range, d.azimuth, d.elevation, d.range_rate,
                        d.range_std, d.azimuth_std, d.elevation_std, d.range_rate_std, d.rcs,
                        d.existence_probability, d.multi_target_probability, d.ambiguous ? 1.0 : 0.0});
     }
   });
   const sim::RunStatus st = s.run(driver.drive);
-  for (CsvOut* f : {&imu_csv, &truth_csv, &gnss_csv, &radar_csv, &ego_csv, &opp_csv}) f->close();
+  for (const auto& [log, name] : {std::pair{&imu_csv, "imu.csv"}, {&truth_csv, "truth.csv"}, {&gnss_csv, "gnss.csv"},
+                                   {&radar_csv, "radar.csv"}, {&ego_csv, "ego.csv"}, {&opp_csv, "opponents.csv"}}) {
+    log->write_csv(dir / name);
+    std::cerr << "wrote " << (dir / name).string() << "\n";
+  }
   if (st != sim::RunStatus::Completed && st != sim::RunStatus::TimeLimit) {
     std::cerr << "ars-sim: export-sensors: the run ended with " << sim::to_string(st) << " at t = " << s.time()
               << " s\n";
