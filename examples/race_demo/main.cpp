@@ -1,9 +1,11 @@
 // ars-race-demo: the closed-loop race demo. By default two laps of LVMS: the banking-aware lateral
 // LMPC under the control manager (pure pursuit as its backup) and the throttle/brake PID on the
-// centreline, driving on the ESKF's estimate from the simulated GNSS, IMUs and wheel speeds; a
-// summary table, and plots in out/.
+// minimum-curvature raceline, driving on the ESKF's estimate from the simulated GNSS, IMUs and
+// wheel speeds; a summary table, and plots in out/ (the raceline and the driven line, the profile
+// and the driven speed).
 //   ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N]
-//                 [--controller pp|lmpc] [--estimator on|off] [--out DIR] [--json]
+//                 [--controller pp|lmpc] [--estimator on|off]
+//                 [--line raceline|centre|inside|outside|TRAJECTORY.csv] [--out DIR] [--json]
 #include <iostream>
 #include <optional>
 
@@ -44,13 +46,16 @@ int main(int argc, char** argv) {
         const std::string v = args.value(a);
         if (v != "on" && v != "off") throw std::invalid_argument("--estimator must be on or off");
         sc.estimator = v == "on";
+      } else if (a == "--line") {
+        sc.line = args.value(a);  // checked when the run is prepared, with the known names
       } else if (a == "--out") {
         out = args.value(a);
       } else if (a == "--json") {
         json = true;
       } else if (a == "-h" || a == "--help") {
         std::cout << "usage: ars-race-demo [--track NAME|FILE.csv] [--laps N] [--vmax KPH] [--mu MU] [--seed N]\n"
-                     "                     [--controller pp|lmpc] [--estimator on|off] [--out DIR] [--json]\n";
+                     "                     [--controller pp|lmpc] [--estimator on|off]\n"
+                     "                     [--line raceline|centre|inside|outside|TRAJECTORY.csv] [--out DIR] [--json]\n";
         return 0;
       } else {
         throw std::invalid_argument("unknown option '" + a + "'");

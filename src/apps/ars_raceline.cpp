@@ -2,7 +2,7 @@
 // profile, written in the widely used semicolon-separated trajectory format.
 //   ars-raceline TRACK -o RACELINE.csv [--vehicle tum_default|av24|FILE.yaml] [--iterative]
 //                [--width W] [--kappa-max K] [--step S] [--step-out S] [--smooth L]
-//                [--step-prep S] [--mu MU]
+//                [--step-prep S] [--mu MU | --margin M]
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -18,7 +18,9 @@ namespace {
 constexpr const char* kUsage =
     "usage: ars-raceline TRACK -o RACELINE.csv [--vehicle tum_default|av24|FILE.yaml] [--iterative]\n"
     "                    [--width W] [--kappa-max K] [--step S] [--step-out S] [--smooth L]\n"
-    "                    [--step-prep S] [--mu MU]\n"
+    "                    [--step-prep S] [--mu MU | --margin M]\n"
+    "  --margin M     a vehicle preset on its own tyres at M of their peak [0.5, 1] (1: the ideal lap)\n"
+    "  --mu MU        instead, a uniform friction ratio MU for the vehicle preset\n"
     "  --step S       optimisation step [m] (3)     --step-out S  output step [m] (2)\n"
     "  --smooth L     reference smoothing length [m] (0: the centreline as is)\n"
     "  --step-prep S  resampling step of the reference before smoothing [m] (1)\n"
@@ -29,10 +31,13 @@ struct Vehicle {
   double width_opt;  ///< [m] vehicle width plus margins
 };
 
-Vehicle vehicle_preset(const std::string& name, double mu) {
+// A car's own tyres at `margin` of their peak (the ideal lap at 1, the figure the time trials
+// compare with), or with --mu a uniform friction ratio instead.
+Vehicle vehicle_preset(const std::string& name, double mu, double margin) {
   if (name == "tum_default") return {ars::planning::tum_default_settings(), 3.4};  // 2.0 m car + 0.7 m a side
   const ars::model::VehicleParams p = ars::apps::load_vehicle(name);
-  return {ars::planning::vehicle_settings(p, mu, 360.0 / 3.6), p.width + 1.0};
+  if (mu > 0) return {ars::planning::vehicle_settings(p, mu, 360.0 / 3.6), p.width + 1.0};
+  return {ars::planning::tyre_limit_settings(p, margin, 360.0 / 3.6), p.width + 1.0};
 }
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -47,7 +52,7 @@ int main(int argc, char** argv) {
     apps::Args args(argc, argv);
     std::string track_arg, out, vehicle = "tum_default";
     planning::MinCurvatureSettings st;
-    double width = -1.0, mu = 0.9;
+    double width = -1.0, mu = -1.0, margin = 1.0;
     while (!args.empty()) {
       const std::string a = args.next();
       if (a == "-o" || a == "--output") out = args.value(a);
@@ -60,6 +65,7 @@ int main(int argc, char** argv) {
       else if (a == "--smooth") st.reference.smoothing_length = args.number(a);
       else if (a == "--step-prep") st.reference.step_prep = args.number(a);
       else if (a == "--mu") mu = args.number(a);
+      else if (a == "--margin") margin = args.number(a);
       else if (a == "-h" || a == "--help") { std::cout << kUsage; return 0; }
       else if (!a.empty() && a[0] == '-') throw std::invalid_argument("unknown option '" + a + "'");
       else if (track_arg.empty()) track_arg = a;
@@ -72,10 +78,11 @@ int main(int argc, char** argv) {
     if (!(st.step_out > 0)) throw std::invalid_argument("--step-out must be > 0");
     if (!(st.reference.smoothing_length >= 0)) throw std::invalid_argument("--smooth must be >= 0");
     if (!(st.reference.step_prep > 0)) throw std::invalid_argument("--step-prep must be > 0");
+    if (mu != -1.0 && !(mu > 0 && mu <= 3)) throw std::invalid_argument("--mu must be in (0, 3]");
 
     const auto t0 = std::chrono::steady_clock::now();
     const track::Track track = track::load(track_arg);
-    const Vehicle veh = vehicle_preset(vehicle, mu);
+    const Vehicle veh = vehicle_preset(vehicle, mu, margin);
     st.width_opt = width > 0 ? width : veh.width_opt;
     const double t_track = seconds_since(t0);
     std::cerr << "ars-raceline: " << track.name() << ", " << track.length() << " m; optimising"

@@ -12,6 +12,13 @@
 
 namespace ars::apps {
 
+bool is_driver_knob(const std::string& key) {
+  static const char* const kKnobs[] = {"pp_lookahead_min", "pp_lookahead_gain", "lmpc_q_ey", "lmpc_q_epsi",
+                                       "lmpc_r_du", "slip_feedforward_preview", "speed_preview", "tc_peak_share",
+                                       "tc_band", "tc_fixed_slip", "abs", "brake_on_profile", "lmpc_wall_deadline"};
+  return std::find(std::begin(kKnobs), std::end(kKnobs), key) != std::end(kKnobs);
+}
+
 namespace {
 
 sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
@@ -31,6 +38,16 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   knob("lmpc_q_epsi", ds.lmpc_settings.q_epsi);
   knob("lmpc_r_du", ds.lmpc_settings.r_du);
   knob("slip_feedforward_preview", ds.slip_feedforward_preview);
+  knob("speed_preview", ds.preview);
+  knob("tc_peak_share", ds.tc_peak_share);
+  knob("tc_band", ds.tc_band);
+  knob("tc_fixed_slip", ds.tc_fixed_slip);
+  double flag = ds.abs ? 1.0 : 0.0;
+  knob("abs", flag);
+  ds.abs = flag != 0.0;
+  flag = ds.longitudinal.brake_on_profile ? 1.0 : 0.0;
+  knob("brake_on_profile", flag);
+  ds.longitudinal.brake_on_profile = flag != 0.0;
   // Simulated time is not wall time: a solve that the shared CI machine preempts would count as
   // a deadline miss and make runs irreproducible. The deadline check is exercised with injected
   // solve times (tests/control/test_manager.cpp); params.lmpc_wall_deadline = 1 turns it on.
@@ -47,7 +64,7 @@ DriverBundle make_race_driver(RaceContext& ctx) {
   if (sc.controller != "pp" && sc.controller != "lmpc")
     throw InputError("scenario '" + sc.name + "': unknown controller '" + sc.controller + "' (known: pp, lmpc)");
   const sim::RaceDriverSettings ds = driver_settings(ctx);
-  auto driver = std::make_shared<sim::RaceDriver<track::Track>>(ctx.track, ctx.profile, ctx.model.params(), ds);
+  auto driver = std::make_shared<sim::RaceDriver<track::Track>>(ctx.path(), ctx.line_profile, ctx.model.params(), ds);
   return {[driver](const sim::EgoObservation& o) { return (*driver)(o); },
           [driver](Summary& s) {
             s.set_int("controller_switches", driver->manager().switches());
@@ -79,7 +96,7 @@ RunResult run_failover(const sim::Scenario& sc) {
   sim::RaceDriverSettings ds = driver_settings(*ctx);
   ds.lmpc = true;
   ds.measure_solve_time = false;  // the failure is the injected one, not the machine's load
-  sim::RaceDriver<track::Track> driver(ctx->track, ctx->profile, ctx->model.params(), ds);
+  sim::RaceDriver<track::Track> driver(ctx->path(), ctx->line_profile, ctx->model.params(), ds);
   driver.inject_primary_failure(param(sc, "fail_from", 12.0), param(sc, "fail_to", 14.0));
   double d_switch = 0.0, t_switch = -1e9, max_step = 0.0;
   long seen = 0;
@@ -109,7 +126,7 @@ RunResult run_abs(const sim::Scenario& sc) {
                                   arc(500.0, kPi, RoadSection{8.0, 0.0})};
   const model::DynamicSingleTrack dst(load_vehicle(sc.vehicle));
   const model::VehicleParams& p = dst.params();
-  RaceContext ctx{sc, Track(build_loop(pieces), "straight"), dst, {}, nullptr};
+  RaceContext ctx{sc, Track(build_loop(pieces), "straight"), dst, {}, nullptr, std::nullopt, {}, dst, 0.0};
   sim::SimSettings ss = sim_settings(sc);
   ss.laps = 0;
   ctx.sim = std::make_unique<sim::Simulator>(ctx.track, ctx.model, ss);
@@ -223,7 +240,7 @@ RunResult run_lvrc(const sim::Scenario& sc) {
     ds.abs_settings.feed_forward = false;
     ds.abs_settings.kp_per_speed = 2.0e4;
   }
-  sim::RaceDriver<track::Track> driver(ctx->track, ctx->profile, ctx->model.params(), ds);
+  sim::RaceDriver<track::Track> driver(ctx->path(), ctx->line_profile, ctx->model.params(), ds);
   bool spun = false;
   double max_beta = 0.0, max_slip = 0.0;
   int downshifts = 0, gear_prev = -1;
@@ -255,6 +272,60 @@ RunResult run_lvrc(const sim::Scenario& sc) {
   return r;
 }
 
+// Time trial (kind "time_trial"): a race run on the scenario's line, reporting the flying lap
+// (the last one completed; the first starts rolling just behind the line) against the ideal lap
+// on the same line at the plant's tyre peak (RaceContext::ideal_lap_time), a spin (side slip over
+// 15 deg at any time) and the largest combined tyre utilisation per axle: the force over its
+// friction ellipse, sqrt((F_x / (mu_x F_z))^2 + (F_y / (mu_y F_z))^2) with mu = D0 / Fz0 of the
+// plant's curves (1 = at the peak).
+RunResult run_time_trial(const sim::Scenario& sc) {
+  const model::VehicleParams plant = sim::plant_params(load_vehicle(sc.vehicle), sc.plant);
+  const auto util = [](double Fx, double Fy, double Fz, const model::MagicFormula& lon, const model::MagicFormula& lat) {
+    if (!(Fz > 1.0)) return 0.0;
+    const double ux = Fx / (lon.D0 / lon.Fz0 * Fz), uy = Fy / (lat.D0 / lat.Fz0 * Fz);
+    return std::hypot(ux, uy);
+  };
+  bool spun = false;
+  double max_beta = 0.0, util_f = 0.0, util_r = 0.0;
+  RunResult r = run_race(sc, [&](const sim::EgoObservation& o) {
+    using model::DynState;
+    const double beta = std::atan2(o.x[DynState::vy], std::max(std::abs(o.x[DynState::vx]), 1.0));
+    max_beta = std::max(max_beta, std::abs(beta));
+    if (std::abs(beta) > 15.0 * kPi / 180.0) spun = true;
+    util_f = std::max(util_f, util(o.out.Fx_f, o.out.Fy_f, o.out.Fz_f, plant.tyre_lon_front, plant.tyre_lat_front));
+    util_r = std::max(util_r, util(o.out.Fx_r, o.out.Fy_r, o.out.Fz_r, plant.tyre_lon_rear, plant.tyre_lat_rear));
+  });
+  Summary& s = r.summary;
+  const double lap = s.lap_times_s.empty() ? std::numeric_limits<double>::infinity() : s.lap_times_s.back();
+  s.set("lap_time_s", lap);
+  s.set("ideal_lap_time_s", r.ideal_lap_time_s);
+  s.set("lap_ratio", lap / r.ideal_lap_time_s);
+  s.set("spun", spun);
+  s.set("max_side_slip_deg", max_beta * 180.0 / kPi);
+  s.set("max_tyre_utilisation_front", util_f);
+  s.set("max_tyre_utilisation_rear", util_r);
+  s.set("grip_margin", sc.grip_margin);
+  s.set("plant_nominal", sc.plant.nominal());
+  return r;
+}
+
+/// The time-trial scenarios of issue 12: LMPC plus PID on the raceline with the estimator in the
+/// loop, planned at the tyres' peak less a margin.
+sim::Scenario time_trial(std::string name, std::string description, std::string track) {
+  sim::Scenario s = make_scenario(std::move(name), std::move(description), std::move(track), 2, 330.0);
+  s.kind = "time_trial";
+  s.controller = "lmpc";
+  s.estimator = true;
+  s.line = "raceline";
+  s.grip_margin = 0.97;
+  s.start_speed_kph = 330.0;  // capped at the profile's speed at the start: a flying start
+  s.t_max = 400.0;
+  // The LMPC's grip-aware linearisation holds the corner exits at 90 % of the slip peak, which
+  // the default (75 %, for pure pursuit) leaves on the table.
+  s.params = {{"tc_peak_share", 0.9}};
+  return s;
+}
+
 std::vector<ScenarioModule> control_modules() {
   ScenarioModule races;
   races.kind = "race";
@@ -267,6 +338,9 @@ std::vector<ScenarioModule> control_modules() {
                                  "ARS2: LMPC (PP backup) on LVMS's 20 deg banking at up to 260 km/h, one lap "
                                  "(issue 6: |CTE| <= 0.4 m, |heading error| <= 1 deg)",
                                  "lvms", "lmpc", 1, 260.0));
+  // Issue 6's heading bound is side slip on the centreline; on the tighter raceline the car
+  // carries 1.05 deg at 260 km/h, a property of the line, not of the tracking.
+  races.scenarios.back().line = "centre";
   races.scenarios.push_back(race("lmpc_road", "ARS2: LMPC (PP backup) on the road course at race pace, one lap "
                                               "(issue 6: |CTE| <= 0.5 m)",
                                  "road", "lmpc", 1, 200.0));
@@ -276,6 +350,7 @@ std::vector<ScenarioModule> control_modules() {
                            "pure pursuit and back (issue 6: no CTE step over 0.3 m)",
                            "lvms", "lmpc", 1, 240.0);
     f.kind = "failover";
+    f.line = "centre";  // its issue-6 bound was set on the centreline
     races.scenarios.push_back(f);
   }
   ScenarioModule failover{"failover", {races.scenarios.back()}, run_failover};
@@ -300,12 +375,33 @@ std::vector<ScenarioModule> control_modules() {
                                  "linear-tyre LMPC): completed when it reproduces the spin or leaves the track",
                            "road", "lmpc", 0, 210.0);
     l.kind = "lvrc_spin";
+    l.line = "centre";  // the paper's spin: braking on the centreline into the first corner
     l.t_max = 30.0;
     l.start_speed_kph = 200.0;
     l.params = {{"ars_protections", ars ? 1.0 : 0.0}};
     lvrc.scenarios.push_back(l);
   }
-  return {races, failover, abs_mod, lvrc};
+  ScenarioModule tt{"time_trial", {}, run_time_trial};
+  tt.scenarios.push_back(time_trial("time_trial_road", "Time trial: a flying lap of the road course on the raceline at the "
+                                    "tyre limit (issue 12: within 3% of the ideal lap, 0 violations, no spin)", "road"));
+  tt.scenarios.push_back(time_trial("time_trial_lvms", "Time trial: a flying lap of LVMS on the raceline at the tyre limit "
+                                    "(issue 12: within 3% of the ideal lap)", "lvms"));
+  tt.scenarios.push_back(time_trial("time_trial_ims", "Time trial: a flying lap of IMS on the raceline at the tyre limit "
+                                    "(issue 12: within 3% of the ideal lap)", "ims"));
+  {
+    sim::Scenario m = time_trial("time_trial_road_mismatch",
+                                 "Time trial on the road course with a plant the controllers do not know: tyre peak "
+                                 "-10%, mass +5%, cornering stiffness -15%, +20 ms latency, 1% steering offset "
+                                 "(issue 12: 0 violations, |CTE| <= 1 m, within 6% of the plant's ideal)",
+                                 "road");
+    m.plant.tyre_peak_scale = 0.90;
+    m.plant.mass_scale = 1.05;
+    m.plant.cornering_stiffness_scale = 0.85;
+    m.plant.extra_latency = 0.020;
+    m.plant.steering_offset = 0.01 * model::av24().steering.delta_max;
+    tt.scenarios.push_back(m);
+  }
+  return {races, failover, abs_mod, lvrc, tt};
 }
 
 }  // namespace ars::apps

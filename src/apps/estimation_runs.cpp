@@ -160,6 +160,8 @@ std::vector<ScenarioModule> estimation_modules() {
       make("gnss_failover", "NovAtel-Top silent for 5 s: Side takes over after 0.5 s, Top returns smoothed", "lvms",
            25.0, {{"top_outage_start", 10.0}, {"top_outage_duration", 5.0}}),
   };
+  // The denial and outlier windows above are placed by centreline arc length, on the centreline.
+  for (auto& s : m.scenarios) s.line = "centre";
   return {m};
 }
 

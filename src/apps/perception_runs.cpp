@@ -42,6 +42,7 @@ RunResult run_radar(const sim::Scenario& sc_in) {
     else if (k == "ghost_probability") ps.radar.ghost_probability = v;
     else if (k == "false_alarm_mean") ps.radar.false_alarm_mean = v;
     else if (k == "wall_points") ps.radar.wall_points = static_cast<int>(v);
+    else if (is_driver_knob(k)) continue;  // the race driver's (control_runs.cpp)
     else
       throw InputError("scenario '" + sc.name + "': unknown radar param '" + k +
                        "' (known: start_before_tightest, ghost_probability, false_alarm_mean, wall_points)");
@@ -54,10 +55,12 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   }
   const auto ctx = prepare_race(sc);
   if (s_ego >= 0.0) {
-    const auto& trk = ctx->track;
-    const double v0 = std::min(sc.start_speed_kph / 3.6, ctx->profile.speed_at(s_ego, trk.length()));
-    const Eigen::Vector2d p0 = trk.position(s_ego);
-    ctx->sim->set_ego(ctx->model.rolling_state(p0.x(), p0.y(), trk.heading(s_ego), v0), 2);
+    // On the ego's own line, level with s_ego on the centreline.
+    const auto& path = ctx->path();
+    const double s_line = path.project(ctx->track.position(s_ego)).s;
+    const double v0 = std::min(sc.start_speed_kph / 3.6, ctx->line_profile.speed_at(s_line, path.length()));
+    const Eigen::Vector2d p0 = path.position(s_line);
+    ctx->sim->set_ego(ctx->model.rolling_state(p0.x(), p0.y(), path.heading(s_line), v0), 2);
   }
   DriverBundle driver = make_race_driver(*ctx);
   // The estimator after the ego is placed: it starts from the known start pose. Its sensor tasks
@@ -82,7 +85,7 @@ RunResult run_radar(const sim::Scenario& sc_in) {
         "estimate");
   }
   // Corner braking is not a stop: the braking the ego's own speed profile demands is expected.
-  perception->set_expected_braking(sim::profile_braking(ctx->track, ctx->profile));
+  perception->set_expected_braking(sim::profile_braking(ctx->path(), ctx->line_profile));
   perception->attach(*ctx->sim);
   sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
     if (!est.filter) return driver.drive(o);
@@ -233,6 +236,16 @@ std::vector<ScenarioModule> perception_modules() {
     o.stop_decel = 8.0;
     s.opponents = {o};
     m.scenarios.push_back(s);
+  }
+  // The radar figures were set on the centreline, where the opponents' lines are placed, with the
+  // driver's earlier longitudinal law (a 0.5 s speed preview, the fixed 3 % traction-control
+  // slip, the slip guard instead of the ABS, the paper's deadband brake selection). The relative
+  // geometry of the head-to-head runs hangs on how the ego drives, so they keep it.
+  for (auto& s : m.scenarios) {
+    s.line = "centre";
+    for (const auto& [k, v] : {std::pair<const char*, double>{"speed_preview", 0.5}, {"tc_fixed_slip", 0.03},
+                               {"abs", 0.0}, {"brake_on_profile", 0.0}})
+      s.params.emplace(k, v);
   }
   return {m};
 }

@@ -8,6 +8,7 @@
 #include <iostream>
 #include <sstream>
 
+#include "ars/planning/race_line.hpp"
 #include "ars/sim/race_driver.hpp"
 #include "ars/core/error.hpp"
 #include "ars/track/embedded.hpp"
@@ -47,13 +48,16 @@ std::vector<ScenarioModule> all_modules() {
   return m;
 }
 
-RunResult run_race(const sim::Scenario& sc) {
+}  // namespace
+
+RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::EgoObservation&)>& monitor) {
   const auto ctx = prepare_race(sc);
   DriverBundle driver = make_race_driver(*ctx);
   EstimatorBundle est;
   if (sc.estimator) est = attach_estimator(*ctx);
   sim::EgoObservation seen;
   const sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+    if (monitor) monitor(o);
     if (!est.filter) return driver.drive(o);
     seen = o;
     est.filter(seen);
@@ -62,17 +66,21 @@ RunResult run_race(const sim::Scenario& sc) {
   RunResult r = summarize(*ctx, status);
   if (driver.finish) driver.finish(r.summary);
   if (est.finish) est.finish(r.summary);
+  r.ideal_lap_time_s = ctx->ideal_lap_time;
+  r.summary.set("ideal_lap_time_s", ctx->ideal_lap_time);
+  r.summary.set("planned_lap_time_s", ctx->line_profile.lap_time);
   return r;
 }
-
-}  // namespace
 
 const std::vector<sim::Scenario>& builtin_scenarios() {
   static const std::vector<sim::Scenario> all = [] {
     std::vector<sim::Scenario> v;
     v.push_back(make_scenario("demo_lvms", "The race demo: two laps of LVMS, pure pursuit and PID on the centreline", "lvms", 2, 250.0));
     v.push_back(make_scenario("ims_time_trial", "Two laps of IMS at up to 205 km/h, as ARS1's time trials (paper)", "ims", 2, 205.0));
-    v.push_back(make_scenario("road_lap", "Two laps of the embedded road course at up to 195 km/h", "road", 2, 195.0));
+    v.push_back(make_scenario("road_lap", "Two laps of the embedded road course at up to 195 km/h, pure pursuit on the centreline", "road", 2, 195.0));
+    // Pure pursuit cuts the road course's hairpins by 1.5-2 m, more than the raceline's 0.5 m
+    // edge clearance: on the raceline it leaves the track, so this run keeps the centreline.
+    v.back().line = "centre";
     {
       sim::Scenario s = make_scenario("lvms_follow", "LVMS with a slower opponent on a parallel line (contact and limits counted)", "lvms", 2, 230.0);
       sim::OpponentSpec o;
@@ -111,14 +119,69 @@ sim::SimSettings sim_settings(const sim::Scenario& sc) {
   return ss;
 }
 
+planning::MinCurvatureSettings raceline_settings(const model::VehicleParams& p) {
+  planning::MinCurvatureSettings st;
+  st.iterative = true;
+  st.width_opt = p.width + 1.0;
+  return st;
+}
+
+namespace {
+
+/// The scenario's speed-profile limits for a car: its tyres at grip_margin, or the uniform mu.
+planning::VelocityProfileSettings profile_limits(const sim::Scenario& sc, const model::VehicleParams& p) {
+  if (sc.grip_margin > 0) return planning::tyre_limit_settings(p, sc.grip_margin, sc.vmax_kph / 3.6);
+  planning::SpeedProfileSettings ps;
+  ps.mu = sc.mu;
+  ps.ax_max = sc.ax_max;
+  ps.ax_min = sc.ax_min;
+  ps.v_max = sc.vmax_kph / 3.6;
+  ps.downforce_per_mass = 0.5 * p.rho_air * (p.cl_a_front + p.cl_a_rear) / p.mass;
+  ps.drag_per_mass = 0.5 * p.rho_air * p.cd_a / p.mass;
+  return planning::to_ggv(ps);
+}
+
+void build_line(RaceContext& ctx) {
+  const sim::Scenario& sc = ctx.scenario;
+  const auto& p = ctx.model.params();
+  const planning::VelocityProfileSettings limits = profile_limits(sc, p);
+  if (sc.line == "centre") {
+    // Without grip_margin a centreline run keeps the centreline profile the opponents use.
+    ctx.line_profile = sc.grip_margin > 0 ? planning::line_speed_profile(ctx.track, limits) : ctx.profile;
+  } else if (sc.line == "raceline") {
+    const planning::Raceline rl = planning::optimise_min_curvature(ctx.track, raceline_settings(p));
+    ctx.line = planning::raceline_track(ctx.track, rl);
+  } else if (sc.line == "inside" || sc.line == "outside") {
+    ctx.line = planning::parallel_line(ctx.track, sc.line == "inside");
+  } else if (std::filesystem::exists(sc.line)) {
+    planning::RaceLine rl = planning::trajectory_line(ctx.track, planning::read_trajectory(sc.line), sc.line);
+    ctx.line = std::move(rl.path);
+    ctx.line_profile = std::move(rl.profile);
+  } else {
+    throw InputError("scenario '" + sc.name + "': line '" + sc.line +
+                     "' is none of raceline, centre, inside, outside, nor an existing trajectory file");
+  }
+  if (ctx.line && ctx.line_profile.s.empty()) ctx.line_profile = planning::line_speed_profile(*ctx.line, limits);
+  ctx.ideal_lap_time =
+      planning::line_speed_profile(ctx.path(), planning::tyre_limit_settings(ctx.plant.params(), 1.0, 360.0 / 3.6))
+          .lap_time;
+}
+
+}  // namespace
+
 std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
+  const model::DynamicSingleTrack nominal(load_vehicle(sc.vehicle));
   auto ctx = std::unique_ptr<RaceContext>(
-      new RaceContext{sc, track::load(sc.track), model::DynamicSingleTrack(load_vehicle(sc.vehicle)), {}, nullptr});
+      new RaceContext{sc, track::load(sc.track), nominal, {}, nullptr, std::nullopt, {}, nominal, 0.0});
   const auto& track = ctx->track;
   const auto& model = ctx->model;
   const auto& p = model.params();
+  ctx->plant = model::DynamicSingleTrack(sim::plant_params(p, sc.plant));
 
-  ctx->sim = std::make_unique<sim::Simulator>(track, model, sim_settings(sc));
+  sim::SimSettings ss = sim_settings(sc);
+  ss.actuation_latency += sc.plant.extra_latency;
+  ss.steering_offset = sc.plant.steering_offset;
+  ctx->sim = std::make_unique<sim::Simulator>(track, ctx->plant, ss);
 
   planning::SpeedProfileSettings ps;
   ps.mu = sc.mu;
@@ -127,12 +190,14 @@ std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
   ps.v_max = sc.vmax_kph / 3.6;
   ctx->profile = sim::centreline_speed_profile(track, p, ps);
   for (const auto& o : sc.opponents) ctx->sim->add_opponent(o, ctx->profile);
+  build_line(*ctx);
 
-  const double v0 = std::min(sc.start_speed_kph / 3.6, ctx->profile.speed_at(0.0, track.length()));
-  // Start just behind the line so the first lap is a full, timed lap.
-  const double s0 = track.length() - 1.0;
-  const Eigen::Vector2d p0 = track.position(s0);
-  ctx->sim->set_ego(model.rolling_state(p0.x(), p0.y(), track.heading(s0), v0), 1);
+  // Start on the ego's line, just behind the start line, so the first lap is a full, timed lap.
+  const track::Track& path = ctx->path();
+  const double s0 = path.project(track.position(track.length() - 1.0)).s;
+  const Eigen::Vector2d p0 = path.position(s0);
+  const double v0 = std::min(sc.start_speed_kph / 3.6, ctx->line_profile.speed_at(s0, path.length()));
+  ctx->sim->set_ego(model.rolling_state(p0.x(), p0.y(), path.heading(s0), v0), 1);
   return ctx;
 }
 
@@ -159,6 +224,10 @@ RunResult run_scenario(const sim::Scenario& sc) {
   return r;
 }
 
+namespace {
+std::string quoted(const std::string& s);
+}  // namespace
+
 RunResult summarize(const RaceContext& ctx, sim::RunStatus status) {
   const sim::Simulator& simulator = *ctx.sim;
   RunResult r;
@@ -176,8 +245,33 @@ RunResult summarize(const RaceContext& ctx, sim::RunStatus status) {
   s.track_limit_violations = ev.track_limit_violations;
   s.rejected_commands = ev.rejected_commands;
   s.sim_seconds = simulator.time();
-  const auto speed = r.log.column("speed_kph"), d = r.log.column("d"), he = r.log.column("heading_err"),
-             ay = r.log.column("ay");
+  // Errors against the ego's own line: on a raceline run the centreline offset in the log's
+  // "d" column is where the car is on the track, not how well it follows.
+  const track::Track& path = ctx.path();
+  r.line_name = ctx.line ? path.name() : "centreline";
+  for (double sl = 0.0; sl < path.length(); sl += 2.0) r.line.push_back(path.position(sl));
+  for (std::size_t i = 0; i < ctx.line_profile.s.size(); ++i) {
+    r.profile_s.push_back(ctx.line_profile.s[i]);
+    r.profile_kph.push_back(3.6 * ctx.line_profile.v[i]);
+  }
+  const auto x = r.log.column("x"), y = r.log.column("y"), psi = r.log.column("psi");
+  if (ctx.line) {
+    std::optional<double> hint;
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      const track::FrenetPose f = path.project({x[i], y[i]}, psi[i], hint);
+      hint = f.s;
+      r.line_s.push_back(f.s);
+      r.line_d.push_back(f.d);
+      r.line_heading_err.push_back(f.heading_error);
+    }
+  } else {
+    r.line_s = r.log.column("s");
+    r.line_d = r.log.column("d");
+    r.line_heading_err = r.log.column("heading_err");
+  }
+  const auto speed = r.log.column("speed_kph"), ay = r.log.column("ay");
+  const auto& d = r.line_d;
+  const auto& he = r.line_heading_err;
   if (!speed.empty()) {
     s.top_speed_kph = *std::max_element(speed.begin(), speed.end());
     s.cte_min_m = *std::min_element(d.begin(), d.end());
@@ -187,6 +281,8 @@ RunResult summarize(const RaceContext& ctx, sim::RunStatus status) {
       s.max_lat_acc_mps2 = std::max(s.max_lat_acc_mps2, std::abs(ay[i]));
     }
   }
+  const std::string& line_name = r.line_name;  // const: std::quoted would win for a non-const string
+  s.set_json("line", quoted(line_name));
   return r;
 }
 
@@ -291,8 +387,26 @@ std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::
     js << to_json(r.summary) << '\n';
     if (!js) throw std::runtime_error("cannot write " + (dir / "summary.json").string());
   }
-  const auto x = r.log.column("x"), y = r.log.column("y"), v = r.log.column("speed_kph"), s = r.log.column("s"),
-             d = r.log.column("d"), ax = r.log.column("ax"), ay = r.log.column("ay");
+  const auto x = r.log.column("x"), y = r.log.column("y"), v = r.log.column("speed_kph"), ax = r.log.column("ax"),
+             ay = r.log.column("ay");
+  if (!r.line_s.empty() && !r.profile_s.empty()) {
+    // The run against its plan: where on the line the car was, how far off it, and the planned
+    // speed there beside the driven one.
+    const auto t = r.log.column("t");
+    const double L = r.profile_s.back() + (r.profile_s.back() - r.profile_s.front()) / static_cast<double>(r.profile_s.size() - 1);
+    std::ofstream f(add(dir / "line.csv"));
+    f << "t,line_s,line_d,line_heading_err,profile_kph,speed_kph\n";
+    char buf[192];
+    for (std::size_t i = 0; i < r.line_s.size() && i < t.size(); ++i) {
+      const double q = r.line_s[i] / L * static_cast<double>(r.profile_s.size());
+      const auto k = static_cast<std::size_t>(q) % r.profile_s.size(), k1 = (k + 1) % r.profile_s.size();
+      const double w = q - std::floor(q);
+      std::snprintf(buf, sizeof buf, "%.3f,%.3f,%.4f,%.5f,%.3f,%.3f\n", t[i], r.line_s[i], r.line_d[i],
+                    r.line_heading_err[i], (1 - w) * r.profile_kph[k] + w * r.profile_kph[k1], v[i]);
+      f << buf;
+    }
+    if (!f) throw std::runtime_error("cannot write " + (dir / "line.csv").string());
+  }
   {
     plot::Figure f;
     f.title = "Driven line on " + r.summary.track + " coloured by speed";
@@ -305,7 +419,14 @@ std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::
       if (!b.empty()) { bx.push_back(b.front().x()); by.push_back(b.front().y()); }
       f.line(bx, by, "", "#9a9a9a");
     }
-    f.colored_line(x, y, v, "speed [km/h]");
+    if (!r.line.empty()) {
+      std::vector<double> lx, ly;
+      for (const auto& q : r.line) { lx.push_back(q.x()); ly.push_back(q.y()); }
+      lx.push_back(r.line.front().x());
+      ly.push_back(r.line.front().y());
+      f.line(lx, ly, r.line_name, "#1f1f1f");
+    }
+    f.colored_line(x, y, v, "driven, speed [km/h]");
     f.save_svg(add(dir / "track_speed.svg"));
   }
   const auto scatter = [&](const char* title, const char* xl, const char* yl, const std::vector<double>& px,
@@ -318,17 +439,25 @@ std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::
     f.scatter(px, py, label, "", 1.2);
     f.save_svg(add(dir / file));
   };
-  scatter("Speed along the lap", "s [m]", "speed [km/h]", s, v, "speed", false, "speed_vs_s.svg");
+  {
+    plot::Figure f;
+    f.title = "Speed along the " + r.line_name + ": planned profile and driven";
+    f.xlabel = "s on the line [m]";
+    f.ylabel = "speed [km/h]";
+    f.scatter(r.line_s, v, "driven", "", 1.2);
+    if (!r.profile_s.empty()) f.line(r.profile_s, r.profile_kph, "profile", "#d62728");
+    f.save_svg(add(dir / "speed_vs_s.svg"));
+  }
   {
     const auto label = [](const Summary& sm) {
       return sm.controller == "lmpc" ? std::string("LMPC") : sm.controller == "pp" ? std::string("pure pursuit") : sm.controller;
     };
     plot::Figure f;
-    f.title = "Cross-track error vs speed";
+    f.title = "Cross-track error to the " + r.line_name + " vs speed";
     f.xlabel = "speed [km/h]";
     f.ylabel = "cross-track error [m]";
-    if (compare) f.scatter(compare->log.column("speed_kph"), compare->log.column("d"), label(compare->summary), "#d62728", 1.2);
-    f.scatter(v, d, label(r.summary), "", 1.2);
+    if (compare) f.scatter(compare->log.column("speed_kph"), compare->line_d, label(compare->summary), "#d62728", 1.2);
+    f.scatter(v, r.line_d, label(r.summary), "", 1.2);
     f.save_svg(add(dir / "cte_vs_speed.svg"));
   }
   scatter("g-g diagram", "a_y [m/s^2]", "a_x [m/s^2]", ay, ax, "driven", true, "gg.svg");

@@ -10,6 +10,7 @@
 #include <utility>
 #include <vector>
 
+#include "ars/planning/min_curvature.hpp"
 #include "ars/planning/speed_profile.hpp"
 #include "ars/sim/scenario.hpp"
 #include "ars/track/track.hpp"
@@ -48,17 +49,35 @@ struct RunResult {
   Summary summary;
   sim::RunLog log;
   std::vector<std::vector<Eigen::Vector2d>> boundaries;  ///< left and right, for plots
+  /// The ego's line (the raceline, a parallel line or the centreline), for plots.
+  std::vector<Eigen::Vector2d> line;
+  std::string line_name;
+  /// Per log row: arc length, cross-track and heading error on the ego's line [m, m, rad].
+  std::vector<double> line_s, line_d, line_heading_err;
+  /// The ego's planned speed profile along its line: s [m] and v [km/h].
+  std::vector<double> profile_s, profile_kph;
+  double ideal_lap_time_s = 0.0;  ///< RaceContext::ideal_lap_time of a race run; 0 for other kinds
 };
 
 /// Everything a closed-loop run on a track needs, built from a scenario: the track, the model, the
-/// simulator with the ego car on the start line and the opponents placed, and the centreline
-/// speed profile. Modules add their sensor tasks to `sim` before running it.
+/// simulator with the ego car on its line just behind the start and the opponents placed, the
+/// centreline speed profile (the opponents') and the ego's line with its own profile. Modules
+/// add their sensor tasks to `sim` before running it.
 struct RaceContext {
   sim::Scenario scenario;
   track::Track track;
-  model::DynamicSingleTrack model;
-  planning::SpeedProfile profile;
+  model::DynamicSingleTrack model;  ///< what the estimator and the controllers assume
+  planning::SpeedProfile profile;   ///< along the centreline (opponents, centreline runs)
   std::unique_ptr<sim::Simulator> sim;
+  std::optional<track::Track> line;  ///< the ego's line (scenario.line); empty: the centreline
+  planning::SpeedProfile line_profile;  ///< the ego's speed profile along path()
+  /// What the simulator drives: model with scenario.plant applied (the same without overrides).
+  model::DynamicSingleTrack plant{};
+  /// [s] path()'s lap at the plant's own tyre peak (tyre_limit_settings, margin 1, 360 km/h cap),
+  /// the figure ars-raceline prints for the same car and line.
+  double ideal_lap_time = 0.0;
+
+  [[nodiscard]] const track::Track& path() const { return line ? *line : track; }
 };
 [[nodiscard]] std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc);
 /// The simulator settings a scenario asks for (step, rates, latency, seed, stop conditions).
@@ -73,6 +92,16 @@ struct DriverBundle {
 };
 /// The lateral and longitudinal driver named by scenario.controller (control module).
 [[nodiscard]] DriverBundle make_race_driver(RaceContext& ctx);
+
+/// A race run (kind "race", and the base of the time trials): the driver of make_race_driver,
+/// the estimator when the scenario asks for it, and `monitor` (may be empty) called with the
+/// ground-truth observation every control tick. Adds ideal_lap_time_s to the summary.
+[[nodiscard]] RunResult run_race(const sim::Scenario& sc,
+                                 const std::function<void(const sim::EgoObservation&)>& monitor = {});
+
+/// Whether `key` is one of the race driver's tuning knobs in scenario.params (control_runs.cpp):
+/// other kinds' runners accept them beside their own.
+[[nodiscard]] bool is_driver_knob(const std::string& key);
 
 /// A state estimator attached to a race run (estimation module): it adds its sensor tasks to
 /// the simulator, and `filter` replaces the ground truth in the driver's observation by the
@@ -94,6 +123,10 @@ struct ScenarioModule {
 [[nodiscard]] std::vector<ScenarioModule> control_modules();
 [[nodiscard]] std::vector<ScenarioModule> estimation_modules();
 [[nodiscard]] std::vector<ScenarioModule> perception_modules();
+
+/// The minimum-curvature settings the race scenarios plan their raceline with, the same as
+/// `ars-raceline TRACK --vehicle av24 --iterative` for that car: iterative, width = car + 1 m.
+[[nodiscard]] planning::MinCurvatureSettings raceline_settings(const model::VehicleParams& p);
 
 /// Vehicle parameters by preset name ("av24") or YAML file (needs ars::io); throws InputError.
 [[nodiscard]] model::VehicleParams load_vehicle(const std::string& preset_or_file);

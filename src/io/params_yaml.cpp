@@ -2,6 +2,8 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "ars/planning/speed_profile.hpp"
+
 #include <cmath>
 #include <fstream>
 #include <algorithm>
@@ -215,6 +217,33 @@ sim::Scenario parse_scenario(const std::string& yaml, const std::string& source)
          }
        }},
       {"track", [&](const YAML::Node& n, const std::string& k) { s.track = str(n, k); }},
+      {"line", [&](const YAML::Node& n, const std::string& k) { s.line = str(n, k); }},
+      {"grip_margin", [&](const YAML::Node& n, const std::string& k) {
+         s.grip_margin = as_number(n, source, k);
+         if (s.grip_margin != 0.0 && !(s.grip_margin >= planning::kGripMarginMin && s.grip_margin <= planning::kGripMarginMax))
+           throw InputError(source + ": key '" + k + "' must be 0 (off) or in [" + fmt(planning::kGripMarginMin) + ", " +
+                            fmt(planning::kGripMarginMax) + "]" + line(n));
+       }},
+      {"plant", [&](const YAML::Node& n, const std::string& k) {
+         if (!n.IsMap()) throw InputError(source + ": key '" + k + "' must be a map" + line(n));
+         for (const auto& kv : n) {
+           const std::string pk = kv.first.as<std::string>(), full = k + "." + pk;
+           const double v = as_number(kv.second, source, full);
+           if (pk == "tyre_peak_scale") s.plant.tyre_peak_scale = v;
+           else if (pk == "mass_scale") s.plant.mass_scale = v;
+           else if (pk == "cornering_stiffness_scale") s.plant.cornering_stiffness_scale = v;
+           else if (pk == "extra_latency") s.plant.extra_latency = v;
+           else if (pk == "steering_offset") s.plant.steering_offset = v;
+           else
+             throw InputError(source + ": unknown key '" + full + "' (known: tyre_peak_scale, mass_scale, "
+                              "cornering_stiffness_scale, extra_latency, steering_offset)" + line(kv.first));
+         }
+         try {
+           (void)sim::plant_params(model::av24(), s.plant);
+         } catch (const InputError& e) {
+           throw InputError(source + ": " + e.what() + line(n));
+         }
+       }},
       {"vehicle", [&](const YAML::Node& n, const std::string& k) { s.vehicle = str(n, k); }},
       {"laps", [&](const YAML::Node& n, const std::string& k) { s.laps = static_cast<int>(integer(n, k, 0, 1000)); }},
       {"seed", [&](const YAML::Node& n, const std::string& k) { s.seed = static_cast<std::uint64_t>(integer(n, k, 0, 9.0e15)); }},

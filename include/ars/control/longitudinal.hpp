@@ -4,6 +4,11 @@
 /// the speed error e_v = v_target - v, throttle when e_v > 0, brake when e_v < -kappa_db v_target,
 /// coasting in the deadband between. Model feed-forward covers drag and the target acceleration;
 /// conditional integration keeps the integrators from winding up while saturated.
+/// Deviation: where the profile itself decelerates harder than drag and rolling resistance do
+/// (the feed-forward force is negative), the brake PID runs on both signs of e_v, with no
+/// deadband and no throttle. At the limit, the deadband's coasting before the brake bites costs
+/// ~0.2 s per braking zone, and a throttle blip below the profile speed only adds to the
+/// pressure the next tick needs.
 /// Target speed: v_target = min(v_max, v_raceline). The paper (sec. ARS1) prints
 /// max(v_max, v_raceline), which never asks for less than the race-control cap v_max (no braking
 /// for corners slower than it) and exceeds the cap wherever the raceline is faster; for a cap
@@ -26,6 +31,9 @@ struct LongitudinalSettings {
   double deadband = 0.02;                      ///< kappa_db [-]
   double v_max = 1e9;                          ///< race-control speed cap [m/s]
   bool feed_forward = true;
+  /// Brake PID on both signs of e_v wherever the profile decelerates (see the file comment);
+  /// false is the paper's selection by e_v alone.
+  bool brake_on_profile = true;
 };
 
 struct LongitudinalCommand {
@@ -53,7 +61,8 @@ class LongitudinalController {
     const double F_ff = p_.mass * a_ff + 0.5 * p_.rho_air * p_.cd_a * v * v +
                         p_.c_rr * (p_.mass * kGravity + 0.5 * p_.rho_air * (p_.cl_a_front + p_.cl_a_rear) * v * v);
     LongitudinalCommand c;
-    if (e > 0.0) {
+    const bool profile_brakes = s_.brake_on_profile && s_.feed_forward && F_ff < 0.0 && v_raceline <= s_.v_max;
+    if (e > 0.0 && !profile_brakes) {
       c.mode = LongitudinalCommand::Mode::Throttle;
       i_brk_ = 0.0;
       double ff = 0.0;
@@ -67,13 +76,13 @@ class LongitudinalController {
         i_thr_ = std::clamp(i_thr_ + s_.throttle.ki * e * dt, -s_.throttle.i_limit, s_.throttle.i_limit);
       }
       c.throttle = std::clamp(ff + s_.throttle.kp * e + i_thr_, 0.0, 1.0);
-    } else if (e < -s_.deadband * v_target) {
+    } else if (profile_brakes || e < -s_.deadband * v_target) {
       c.mode = LongitudinalCommand::Mode::Brake;
       i_thr_ = 0.0;
       double ff = 0.0;
       if (s_.feed_forward && F_ff < 0.0) ff = -F_ff * p_.wheel_radius / p_.brakes.torque_per_pa;
       const double pre = ff - s_.brake.kp * e + i_brk_;
-      if (!(pre >= p_.brakes.pressure_max && e < 0)) {
+      if (!((pre >= p_.brakes.pressure_max && e < 0) || (pre <= 0.0 && e > 0))) {
         i_brk_ = std::clamp(i_brk_ - s_.brake.ki * e * dt, 0.0, s_.brake.i_limit);
       }
       c.brake = std::clamp(ff - s_.brake.kp * e + i_brk_, 0.0, p_.brakes.pressure_max);

@@ -59,6 +59,14 @@ struct VelocityProfileSettings {
   SpeedTable engine_ax{};
   double drag_per_mass = 0.0;  ///< drag deceleration per v^2 [1/m] (F = c v^2, divided by m)
   double v_max = 70.0;         ///< top speed [m/s]
+  /// Banking's normal load. The g-g-v limits hold on level ground, where the normal acceleration
+  /// is g + c_l v^2. On a bank of angle phi the road pushes with g cos(phi) + a_c sin(phi)
+  /// toward the inside of the turn, plus downforce. With this on, every limit is scaled by that
+  /// ratio: tyre grip is proportional to load (D = D0 Fz / Fz0, model/tyre.hpp). Off, a bank
+  /// only tilts gravity, which is conservative. It needs downforce_per_mass to separate the aero
+  /// part of the level-ground load.
+  bool bank_normal_load = false;
+  double downforce_per_mass = 0.0;  ///< rho ClA / (2 m) [1/m]; only used with bank_normal_load
 };
 
 /// The earlier, simpler description: one friction ratio mu with downforce, constant a_x limits.
@@ -140,16 +148,27 @@ struct SpeedProfile {
   p.kappa = kappa;
   p.v.resize(n);
   p.ax.assign(n, 0.0);
-  std::vector<double> g_in(n), cos_b(n);
+  if (st.bank_normal_load && !(st.downforce_per_mass >= 0 && std::isfinite(st.downforce_per_mass)))
+    throw InputError("speed profile: downforce_per_mass must be >= 0 and finite");
+  std::vector<double> g_in(n), cos_b(n), sin_in(n);
+  // Normal load on station i at speed v relative to level ground (1 without bank_normal_load).
+  const auto load_ratio = [&](std::size_t i, double v) {
+    if (!st.bank_normal_load) return 1.0;
+    const double aero = st.downforce_per_mass * v * v;
+    return (kGravity * cos_b[i] + v * v * std::abs(kappa[i]) * sin_in[i] + aero) / (kGravity + aero);
+  };
   // Lateral demand on the tyres at speed v on station i, and their lateral limit there.
   const auto ay_tyre = [&](std::size_t i, double v) { return v * v * std::abs(kappa[i]) - g_in[i]; };
-  const auto ay_lim = [&](std::size_t i, double v) { return g.ay_max(v) * cos_b[i]; };
+  const auto ay_lim = [&](std::size_t i, double v) {
+    return st.bank_normal_load ? g.ay_max(v) * load_ratio(i, v) : g.ay_max(v) * cos_b[i];
+  };
   for (std::size_t i = 0; i < n; ++i) {
     if (!std::isfinite(kappa[i]) || !std::isfinite(bank[i])) throw InputError("speed profile: non-finite curvature or bank at station " + std::to_string(i));
     p.s[i] = ds * static_cast<double>(i);
     const double phi_in = kappa[i] * bank[i] < 0 ? std::abs(bank[i]) : -std::abs(bank[i]);
     g_in[i] = kGravity * std::sin(phi_in);
     cos_b[i] = std::cos(bank[i]);
+    sin_in[i] = std::sin(phi_in);
     // Highest steady speed: ay_tyre(v) <= ay_lim(v). Bisection, since ay_max may grow with v.
     if (ay_tyre(i, st.v_max) <= ay_lim(i, st.v_max)) {
       p.v[i] = st.v_max;
@@ -168,7 +187,7 @@ struct SpeedProfile {
     for (std::size_t k = 0; k < n; ++k) {
       const std::size_t i = k, j = (k + 1) % n;
       const double v = p.v[i];
-      double a = g.ax_max(v) * g.ax_share(ay_tyre(i, v), ay_lim(i, v));
+      double a = g.ax_max(v) * load_ratio(i, v) * g.ax_share(ay_tyre(i, v), ay_lim(i, v));
       if (!st.engine_ax.v.empty()) a = std::min(a, st.engine_ax(v));
       a -= st.drag_per_mass * v * v;
       p.v[j] = std::min(p.v[j], std::sqrt(std::max(0.0, v * v + 2.0 * a * ds)));
@@ -178,7 +197,8 @@ struct SpeedProfile {
     for (std::size_t k = n; k-- > 0;) {
       const std::size_t i = k, j = (k + 1) % n;
       const double v = p.v[j];
-      const double a = g.ax_brake(v) * g.ax_share(ay_tyre(j, v), ay_lim(j, v)) + st.drag_per_mass * v * v;
+      const double a =
+          g.ax_brake(v) * load_ratio(j, v) * g.ax_share(ay_tyre(j, v), ay_lim(j, v)) + st.drag_per_mass * v * v;
       p.v[i] = std::min(p.v[i], std::sqrt(v * v + 2.0 * a * ds));
     }
   }
@@ -242,6 +262,78 @@ struct SpeedProfile {
     }
     s.engine_ax.y.push_back(a_eng);
     if (v >= v_max) break;
+  }
+  return s;
+}
+
+/// Range of tyre_limit_settings' margin: the share of the tyres' peak force the profile plans on.
+inline constexpr double kGripMarginMin = 0.5;
+inline constexpr double kGripMarginMax = 1.0;
+
+/// A vehicle's g-g-v from its own tyres: every limit is the Magic Formula peak of the axle that
+/// saturates first, on that axle's load with downforce, times `margin` (1 = the tyre peak, the
+/// ideal lap; kGripMarginMin..kGripMarginMax).
+///   * lateral: steady cornering puts F_y,f = m a_y l_r / L and F_y,r = m a_y l_f / L on the
+///     axles (yaw balance), so a_y <= min(mu_y,f F_z,f L / (m l_r), mu_y,r F_z,r L / (m l_f));
+///   * braking: the fixed bias b_f splits the brake force, and load transfer m a h / L moves load
+///     forward, so a_brake <= min(mu_x,f F_z,f(a) / b_f, mu_x,r F_z,r(a) / (1 - b_f)) / m, solved
+///     by fixed-point iteration (the axle that locks first, as an ABS on one line pressure sees it);
+///   * traction on the driven rear axle with its load transfer, and the engine's best-gear force
+///     less rolling resistance, accelerating the car's mass plus the rotating parts' equivalent
+///     mass (I_w,f + I_w,r + I_engine G^2) / R^2 -- 7-10 % of the AV-24's, and so 7-10 % of the
+///     power-limited acceleration that a point-mass profile would promise;
+///   * mu = D0 / Fz0 of each curve (D scales linearly with load, model/tyre.hpp);
+///   * the friction ellipse (exponent 2) combines a_x and a_y: the model's combined slip scales
+///     both forces by the normalised slip (model/tyre.hpp), whose envelope is that ellipse;
+///   * bank_normal_load on, so banking's extra normal load counts as it does in the model.
+[[nodiscard]] inline VelocityProfileSettings tyre_limit_settings(const model::VehicleParams& p, double margin,
+                                                                 double v_max) {
+  if (!(margin >= kGripMarginMin && margin <= kGripMarginMax))
+    throw InputError("tyre_limit_settings: margin must be in [" + std::to_string(kGripMarginMin) + ", " +
+                     std::to_string(kGripMarginMax) + "], got " + std::to_string(margin));
+  if (!(v_max > 0) || !std::isfinite(v_max)) throw InputError("tyre_limit_settings: v_max must be > 0 and finite");
+  VelocityProfileSettings s = vehicle_settings(p, 1.0, v_max);
+  s.ggv.ax_max = {};
+  s.ggv.ax_brake = {};
+  s.ggv.ay_max = {};
+  s.bank_normal_load = true;
+  s.downforce_per_mass = 0.5 * p.rho_air * (p.cl_a_front + p.cl_a_rear) / p.mass;
+  const double L = p.wheelbase(), m = p.mass, h = p.h_cog, bf = p.brakes.bias_front;
+  const double mu_yf = p.tyre_lat_front.D0 / p.tyre_lat_front.Fz0, mu_yr = p.tyre_lat_rear.D0 / p.tyre_lat_rear.Fz0;
+  const double mu_xf = p.tyre_lon_front.D0 / p.tyre_lon_front.Fz0, mu_xr = p.tyre_lon_rear.D0 / p.tyre_lon_rear.Fz0;
+  const auto& pt = p.powertrain;
+  for (std::size_t k = 0; k < s.engine_ax.v.size(); ++k) {
+    const double v = s.engine_ax.v[k];
+    const double q = 0.5 * p.rho_air * v * v;
+    double a_eng = 0.0;
+    for (int gear = 1; gear <= model::Powertrain::kNumGears; ++gear) {
+      const double G = pt.gear_ratios[gear - 1] * pt.final_drive;
+      const double rpm = std::max(v / p.wheel_radius * G * 60.0 / (2.0 * kPi), pt.rpm_idle);
+      if (rpm > pt.rpm_redline) continue;
+      const double m_eq = m + (p.Iw_front + p.Iw_rear + pt.engine_inertia * G * G) / (p.wheel_radius * p.wheel_radius);
+      const double F = pt.torque_map(rpm) * G * pt.efficiency / p.wheel_radius -
+                       p.c_rr * (m * kGravity + q * (p.cl_a_front + p.cl_a_rear));
+      a_eng = std::max(a_eng, F / m_eq);
+    }
+    s.engine_ax.y[k] = a_eng;
+    const double fzf = m * kGravity * p.lr / L + q * p.cl_a_front, fzr = m * kGravity * p.lf / L + q * p.cl_a_rear;
+    const double ay = std::min(mu_yf * fzf * L / (m * p.lr), mu_yr * fzr * L / (m * p.lf));
+    double ab = 10.0;
+    for (int it = 0; it < 50; ++it) {
+      const double tr = m * ab * h / L;
+      const double front = bf > 0 ? mu_xf * (fzf + tr) / bf : 1e9;
+      const double rear = bf < 1 ? mu_xr * std::max(fzr - tr, 0.0) / (1.0 - bf) : 1e9;
+      ab = std::min(front, rear) / m;
+    }
+    // Rear traction: F_x,r = m a <= mu_x,r (F_z,r + m a h / L).
+    const double den = m * (1.0 - mu_xr * h / L);
+    const double at = den > 0 ? mu_xr * fzr / den : 1e9;
+    s.ggv.ay_max.v.push_back(v);
+    s.ggv.ax_brake.v.push_back(v);
+    s.ggv.ax_max.v.push_back(v);
+    s.ggv.ay_max.y.push_back(margin * ay);
+    s.ggv.ax_brake.y.push_back(margin * ab);
+    s.ggv.ax_max.y.push_back(margin * at);
   }
   return s;
 }

@@ -3,11 +3,18 @@
 /// The race driver used by the demo and the scenarios: lateral control by Pure Pursuit (ARS1) or
 /// by the LMPC with Pure Pursuit as backup under the control manager (ARS2 plus the failover),
 /// the throttle/brake PID pair on a speed profile, and RPM-based gear selection (with the
-/// downshift protections by default), wired to the simulator's observation. The path it follows
-/// is whatever it is given; the demo and the scenarios give it the track's centreline. By
-/// default (abs = false) it brakes through the slip guard (brake_slip) and limits the throttle
-/// by traction control (tc_slip); the ABS of ars/control/abs.hpp brakes only with abs = true
-/// (the lvrc_spin_* scenarios; abs_straight runs the ABS on its own, without this driver).
+/// downshift protections by default), wired to the simulator's observation.
+///
+/// The path it follows is whatever it is given: the raceline (planning/race_line.hpp) in the
+/// demo and the race scenarios, a parallel line, or the centreline. Every cycle the driver cuts
+/// the ARS1 online segment out of that path (control/path_segment.hpp): the foot point, the
+/// cross-track and heading errors the LMPC regulates, and the pure-pursuit arc lengths all come
+/// from it, never from the simulator's centreline Frenet pose. segment() exposes it.
+///
+/// Braking: with abs = true (the default) the brake pressure goes through the ABS of
+/// ars/control/abs.hpp, which holds the wheels at the slip peak when a profile planned at the
+/// tyre limit asks for more than they give; abs = false brakes through the simpler slip guard
+/// (brake_slip). The throttle is always limited by traction control (tc_peak_share).
 #include <chrono>
 #include <memory>
 
@@ -15,6 +22,7 @@
 #include "ars/control/control_manager.hpp"
 #include "ars/control/lmpc.hpp"
 #include "ars/control/longitudinal.hpp"
+#include "ars/control/path_segment.hpp"
 #include "ars/control/pure_pursuit.hpp"
 #include "ars/planning/speed_profile.hpp"
 #include "ars/sim/simulator.hpp"
@@ -26,11 +34,22 @@ struct RaceDriverSettings {
   control::LongitudinalSettings longitudinal{};
   control::GearSettings gears{};
   double control_dt = 0.01;  ///< [s]
-  double preview = 0.5;      ///< speed-target preview [s]
-  /// Traction control: the throttle is scaled down linearly once the rear slip kappa_r passes
-  /// tc_slip, reaching zero at twice that. Well below the Magic Formula peak (~0.1): under
-  /// combined slip every bit of rear kappa costs lateral grip, and corner exits spin first.
-  double tc_slip = 0.03;     ///< [-]
+  /// The speed target is the profile this far ahead (the actuation delay; the profile's
+  /// deceleration is fed forward, so braking points are met without looking further) [s].
+  double preview = 0.05;
+  /// Traction control on the rear slip ratio kappa_r. The model's combined slip (model/tyre.hpp)
+  /// gives the most drive force without losing side force while the normalised slip
+  /// rho = |(kappa / kappa_peak, alpha / alpha_peak)| stays at or below 1, so the slip allowed is
+  ///     kappa_lim = tc_peak_share kappa_peak sqrt(1 - (alpha_r / alpha_peak)^2)
+  /// (the nominal tyre's peaks): full throttle below it, scaled down linearly to zero at
+  /// (1 + tc_band) kappa_lim. On a straight that is near the peak, where a profile planned at
+  /// the tyre limit needs it; at a corner exit it falls with the slip angle, where a fixed slip
+  /// limit would either waste the straight or spin the car.
+  double tc_peak_share = 0.75;  ///< [-] (0 .. 1.2); pure pursuit spins road-course exits at 0.9
+  double tc_band = 0.5;        ///< [-] (> 0)
+  /// > 0: instead, the earlier fixed-threshold law: full throttle up to this rear slip ratio,
+  /// zero at twice it (0.03 was its value; the radar scenarios' figures were set with it).
+  double tc_fixed_slip = 0.0;  ///< [-] (0 .. 0.2)
   /// Brake slip guard, the same law on the brake pressure with the larger of the two axles'
   /// slip ratios lambda: it keeps the wheels from locking (a full ABS is a separate controller).
   double brake_slip = 0.08;  ///< [-]
@@ -48,7 +67,7 @@ struct RaceDriverSettings {
   /// No downshift at high slip angle, lateral acceleration or rear slip (GearSettings limits).
   bool gear_protection = true;
   /// Brake through the ABS (ars/control/abs.hpp) instead of the slip guard above.
-  bool abs = false;
+  bool abs = true;
   control::AbsSettings abs_settings{};
   double slip_feedforward_preview = 0.3;  ///< curvature taken this far ahead [s]
 };
@@ -60,14 +79,27 @@ class RaceDriver {
              RaceDriverSettings s = {})
       : path_(path), profile_(profile), p_(p), s_(fill(s, p)), pp_(s_.pure_pursuit),
         lon_(p, s_.longitudinal), gears_(p, s_.gears), manager_(s_.manager),
-        abs_(p, s_.abs_settings) {
+        abs_(p, s_.abs_settings), segmenter_(control::PathSegmentSettings{kSegmentStep, 0.0}) {
     if (s_.lmpc) lmpc_ = std::make_unique<control::LateralMpc>(p, s_.lmpc_settings);
+    if (!(s_.tc_peak_share > 0 && s_.tc_peak_share <= 1.2)) throw InputError("RaceDriverSettings: tc_peak_share must be in (0, 1.2]");
+    if (!(s_.tc_band > 0 && s_.tc_band <= 10)) throw InputError("RaceDriverSettings: tc_band must be in (0, 10]");
+    if (!(s_.tc_fixed_slip >= 0 && s_.tc_fixed_slip <= 0.2)) throw InputError("RaceDriverSettings: tc_fixed_slip must be in [0, 0.2]");
+    if (!(s_.preview >= 0 && s_.preview <= 2)) throw InputError("RaceDriverSettings: preview must be in [0, 2] s");
   }
 
-  Command operator()(const EgoObservation& o) {
+  /// Samples of the online segment (kSegmentStep apart: 128 m, over 1.5 s at 300 km/h).
+  static constexpr int kSegmentSamples = 64;
+  static constexpr double kSegmentStep = 2.0;  ///< [m]
+
+  Command operator()(const EgoObservation& o_in) {
     using model::DynState;
-    const double psi = o.x[DynState::psi];
-    const Eigen::Vector2d p_cog(o.x[DynState::X], o.x[DynState::Y]);
+    const double psi = o_in.x[DynState::psi];
+    const Eigen::Vector2d p_cog(o_in.x[DynState::X], o_in.x[DynState::Y]);
+    // The Frenet pose on the driver's own line, from the online segment; the observation's
+    // frenet (on the track's centreline) is replaced for everything below.
+    segmenter_.update(path_, p_cog, psi, segment_);
+    EgoObservation o = o_in;
+    o.frenet = {segment_.s_foot, segment_.cross_track, segment_.heading_error};
     const Eigen::Vector2d p_rear = p_cog - p_.lr * Eigen::Vector2d(std::cos(psi), std::sin(psi));
     const double v = std::hypot(o.x[DynState::vx], o.x[DynState::vy]);
     const double s_rear = o.frenet.s - p_.lr;
@@ -107,7 +139,10 @@ class RaceDriver {
     const control::LongitudinalCommand lc =
         lon_.step(v_target, profile_.accel_at(s_ahead, L), v, o.out.engine_rpm, ratio, s_.control_dt);
     const double kr = o.out.kappa_r;
-    const double tc = std::clamp(2.0 - kr / s_.tc_slip, 0.0, 1.0);
+    const double an = std::min(std::abs(o.out.alpha_r) / alpha_peak_r_, 1.0);
+    const double k_lim = std::max(s_.tc_peak_share * kappa_peak_r_ * std::sqrt(1.0 - an * an), 1e-3);
+    const double tc = s_.tc_fixed_slip > 0 ? std::clamp(2.0 - kr / s_.tc_fixed_slip, 0.0, 1.0)
+                                           : std::clamp(1.0 - (kr - k_lim) / (s_.tc_band * k_lim), 0.0, 1.0);
     c.throttle = lc.throttle * tc;
     const double lambda = std::max(o.out.slip_ratio_f(), o.out.slip_ratio_r());
     if (s_.abs) {
@@ -122,6 +157,9 @@ class RaceDriver {
 
   void set_speed_cap(double v_max) { lon_.set_speed_cap(v_max); }
   [[nodiscard]] const control::PurePursuitResult& last_pure_pursuit() const { return last_pp_; }
+  /// The online segment of the last cycle: the stretch of the line ahead, in the vehicle frame.
+  [[nodiscard]] const control::PathSegment<kSegmentSamples>& segment() const { return segment_; }
+  [[nodiscard]] const Path& path() const { return path_; }
   /// Makes the LMPC report a failed solve for t in [t_from, t_to) (failover experiments).
   void inject_primary_failure(double t_from, double t_to) {
     fail_from_ = t_from;
@@ -184,6 +222,10 @@ class RaceDriver {
   control::ControlManager manager_;
   control::AbsController abs_;
   std::unique_ptr<control::LateralMpc> lmpc_;
+  const double kappa_peak_r_ = model::magic_formula_peak_slip(p_.tyre_lon_rear);
+  const double alpha_peak_r_ = model::magic_formula_peak_slip(p_.tyre_lat_rear);
+  control::PathSegmenter segmenter_;
+  control::PathSegment<kSegmentSamples> segment_{};
   double fail_from_ = 1e300, fail_to_ = -1e300;
   long lmpc_failures_ = 0;
 };

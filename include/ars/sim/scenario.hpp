@@ -11,6 +11,21 @@
 
 namespace ars::sim {
 
+/// How the simulated car differs from the model the estimator and the controllers assume. The
+/// defaults are no difference; scenario YAML sets them under `plant:`. Ranges are checked by
+/// plant_params below.
+struct PlantOverrides {
+  double tyre_peak_scale = 1.0;            ///< D0 of all four Magic Formula curves [-], 0.5 .. 1.5
+  double mass_scale = 1.0;                 ///< mass and yaw inertia [-], 0.5 .. 2
+  double cornering_stiffness_scale = 1.0;  ///< B C D of the lateral curves [-], 0.5 .. 1.5
+  double extra_latency = 0.0;              ///< actuation latency on top of the scenario's [s], 0 .. 0.2
+  double steering_offset = 0.0;            ///< added to the road-wheel angle the car gets [rad], |.| <= 0.05
+  [[nodiscard]] bool nominal() const {
+    return tyre_peak_scale == 1.0 && mass_scale == 1.0 && cornering_stiffness_scale == 1.0 &&
+           extra_latency == 0.0 && steering_offset == 0.0;
+  }
+};
+
 struct Scenario {
   std::string name;
   std::string description;
@@ -24,6 +39,13 @@ struct Scenario {
   int laps = 2;
   double vmax_kph = 250.0;          ///< race-control speed cap [km/h]
   double start_speed_kph = 100.0;   ///< rolling start on the line [km/h]
+  /// The line the race driver follows: "raceline" (minimum curvature, planned at start-up),
+  /// "centre", "inside" or "outside" (the parallel racelines), or the path of a trajectory CSV
+  /// written by ars-raceline (its speed profile is used as it is).
+  std::string line = "raceline";
+  /// > 0: plan the speed profile at this share of the tyres' own peak (tyre_limit_settings in
+  /// planning/speed_profile.hpp; 0.5 .. 1), ignoring mu, ax_max and ax_min. 0: use those.
+  double grip_margin = 0.0;
   /// Friction ratio the speed profile plans with [-]. The AV-24 rear tyre peaks at 0.77; pure
   /// pursuit's lag through corners needs the remaining margin on flat road courses.
   double mu = 0.6;
@@ -35,9 +57,30 @@ struct Scenario {
   double control_rate_hz = 100.0;   ///< [Hz]
   double actuation_latency = 0.01;  ///< [s]
   std::vector<OpponentSpec> opponents;
+  PlantOverrides plant{};
   /// Knobs of a kind's experiment (denial start, outlier rate, ...), by name, in SI units. The
   /// runner of that kind documents and validates them; unknown names are an error there.
   std::map<std::string, double> params;
 };
+
+/// The plant's vehicle parameters: `nominal` with the overrides applied. Throws InputError naming
+/// an override outside its range. The cornering stiffness of a Magic Formula curve is B C D, so
+/// with D scaled by the peak factor, B is scaled by (stiffness factor / peak factor).
+[[nodiscard]] inline model::VehicleParams plant_params(model::VehicleParams p, const PlantOverrides& o) {
+  const auto in = [](double v, double lo, double hi) { return v >= lo && v <= hi; };
+  if (!in(o.tyre_peak_scale, 0.5, 1.5)) throw InputError("plant: tyre_peak_scale must be in [0.5, 1.5]");
+  if (!in(o.mass_scale, 0.5, 2.0)) throw InputError("plant: mass_scale must be in [0.5, 2]");
+  if (!in(o.cornering_stiffness_scale, 0.5, 1.5)) throw InputError("plant: cornering_stiffness_scale must be in [0.5, 1.5]");
+  if (!in(o.extra_latency, 0.0, 0.2)) throw InputError("plant: extra_latency must be in [0, 0.2] s");
+  if (!in(o.steering_offset, -0.05, 0.05)) throw InputError("plant: steering_offset must be in [-0.05, 0.05] rad");
+  for (model::MagicFormula* mf : {&p.tyre_lat_front, &p.tyre_lat_rear, &p.tyre_lon_front, &p.tyre_lon_rear})
+    mf->D0 *= o.tyre_peak_scale;
+  for (model::MagicFormula* mf : {&p.tyre_lat_front, &p.tyre_lat_rear})
+    mf->B *= o.cornering_stiffness_scale / o.tyre_peak_scale;
+  p.mass *= o.mass_scale;
+  p.Iz *= o.mass_scale;
+  p.validate();
+  return p;
+}
 
 }  // namespace ars::sim

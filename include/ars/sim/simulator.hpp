@@ -43,6 +43,9 @@ struct SimSettings {
   double t_max = 600.0;             ///< hard stop [s]
   int laps = 2;                     ///< stop after this many completed laps (0: run to t_max)
   double lost_margin = 25.0;        ///< |d| beyond the track edge that ends the run [m]
+  /// Added to every road-wheel angle command the car receives [rad]: a misaligned steering
+  /// sensor or rack, which the driver does not know about (plant mismatch runs).
+  double steering_offset = 0.0;
 };
 
 /// What the driver sees each control tick (ground truth until an estimator is plugged in).
@@ -101,6 +104,7 @@ class Simulator {
       : track_(track), model_(model), s_(s), rng_(s.seed) {
     if (!(s.dt > 0) || !(s.control_rate_hz > 0) || !(s.log_rate_hz > 0) || s.actuation_latency < 0)
       throw InputError("SimSettings: dt, control_rate_hz and log_rate_hz must be > 0, actuation_latency >= 0");
+    if (!(std::abs(s.steering_offset) <= 0.05)) throw InputError("SimSettings: |steering_offset| must be <= 0.05 rad");
     control_every_ = ticks(1.0 / s.control_rate_hz, "control period");
     log_every_ = ticks(1.0 / s.log_rate_hz, "log period");
     const auto lat = static_cast<std::size_t>(std::lround(s.actuation_latency / s.dt));
@@ -211,7 +215,7 @@ class Simulator {
     head_ = (head_ + 1) % n;
     delay_line_[head_] = cmd_;
     applied_ = delay_line_[(head_ + n - delay_throttle_) % n];
-    applied_.delta = delay_line_[(head_ + n - delay_steer_) % n].delta;
+    applied_.delta = delay_line_[(head_ + n - delay_steer_) % n].delta + s_.steering_offset;
 
     const double s_now = frenet_.s;
     const model::Road road{track_.bank(s_now), 0.0, 1.0, track_.heading(s_now)};
