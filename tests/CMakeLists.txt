@@ -73,7 +73,8 @@ if(TARGET ars-sim)
   # One list per module; a scenario whose expected outcome is a failure (a spin to show) sets
   # its own properties below its module's list.
   set(_race_scenarios demo_lvms ims_time_trial road_lap lvms_follow)
-  set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight lvrc_spin_ars2 lvrc_spin_ars mpc_failover)
+  set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight lvrc_spin_ars2 lvrc_spin_ars mpc_failover
+      time_trial_road time_trial_lvms time_trial_ims)
   set(_estimation_scenarios localize_lvms gnss_denial_straight gnss_denial_turn gnss_outliers gnss_outliers_plain gnss_failover
     localize_road gnss_denial_road_straight gnss_denial_road_turn gnss_outliers_road gnss_failover_road)
   set(_perception_scenarios radar_h2h_lvms radar_h2h_fast radar_h2h_road radar_fov_gap radar_opponent_stop)
@@ -99,6 +100,12 @@ if(TARGET ars-sim)
   set_tests_properties(scenario:mpc_failover PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*\"controller_switches\":[1-9][0-9]*,\"max_cte_step_m\":(0\\.[0-2][0-9]*${_e}),")
   set_tests_properties(scenario:lvrc_spin_ars2 PROPERTIES PASS_REGULAR_EXPRESSION "${_ok}.*\"spun\":true")
+  # Time trials (issue 12): the flying lap within 3 % of the ideal lap on the same line at the
+  # plant's tyre peak, no track-limit violation, no spin, estimator in the loop.
+  foreach(sc time_trial_road time_trial_lvms time_trial_ims)
+    set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"track_limit_violations\":0,.*\"line\":\"[a-z]+ raceline\".*\"lap_ratio\":(1\\.0[0-2][0-9]*|1\\.03),\"spun\":false,")
+  endforeach()
   set_tests_properties(scenario:lvrc_spin_ars PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*\"spun\":false,\"left_track\":false")
   # Perception (issue 5): every radar run is on the ego estimate ("ego_source":"estimate"); the

@@ -42,7 +42,7 @@ Outcome run(const SimEstimatorConfig& cfg, double t_max, std::uint64_t seed = 7)
   const double s0 = tr.length() - 1.0;
   const double v0 = std::min(240.0 / 3.6, profile.speed_at(0.0, tr.length()));
   simulator.set_ego(model.rolling_state(tr.position(s0).x(), tr.position(s0).y(), tr.heading(s0), v0), 1);
-  sim::RaceDriverSettings ds;
+  sim::RaceDriverSettings ds = sim::with_cautious_longitudinal({});  // the figures were set with it
   ds.longitudinal.v_max = ps.v_max;
   sim::RaceDriver<track::Track> driver(tr, profile, model.params(), ds);
   SimEstimator est(simulator, tr, model, cfg, seed);

@@ -40,7 +40,7 @@ struct Run {
     sim->set_ego(model.rolling_state(p.x(), p.y(), track.heading(s0),
                                      std::min(v0_kph / 3.6, profile.speed_at(s0, track.length()))),
                  s_ego < 0 ? 1 : 2);
-    sim::RaceDriverSettings ds;
+    sim::RaceDriverSettings ds = sim::with_cautious_longitudinal({});  // the figures were set with it
     ds.longitudinal.v_max = vmax_kph / 3.6;
     driver = std::make_unique<sim::RaceDriver<track::Track>>(track, profile, model.params(), ds);
   }

@@ -60,8 +60,10 @@ struct VelocityProfileSettings {
   double drag_per_mass = 0.0;  ///< drag deceleration per v^2 [1/m] (F = c v^2, divided by m)
   double v_max = 70.0;         ///< top speed [m/s]
   /// Banking's normal load. The g-g-v limits hold on level ground, where the normal acceleration
-  /// is g + c_l v^2. On a bank of angle phi the road pushes with g cos(phi) + a_c sin(phi)
-  /// toward the inside of the turn, plus downforce. With this on, every limit is scaled by that
+  /// is g + c_l v^2. On a bank of angle phi, turning toward its low side at a_c = v^2 kappa, the
+  /// road pushes with g cos(phi) + a_c tan(phi) plus downforce: the dynamic single-track model's
+  /// conical-surface load (model/dynamic_single_track.hpp), whose in-plane demand on the tyres is
+  /// a_c - g sin(phi), as below. With this on, every limit is scaled by that
   /// ratio: tyre grip is proportional to load (D = D0 Fz / Fz0, model/tyre.hpp). Off, a bank
   /// only tilts gravity, which is conservative. It needs downforce_per_mass to separate the aero
   /// part of the level-ground load.
@@ -150,12 +152,12 @@ struct SpeedProfile {
   p.ax.assign(n, 0.0);
   if (st.bank_normal_load && !(st.downforce_per_mass >= 0 && std::isfinite(st.downforce_per_mass)))
     throw InputError("speed profile: downforce_per_mass must be >= 0 and finite");
-  std::vector<double> g_in(n), cos_b(n), sin_in(n);
+  std::vector<double> g_in(n), cos_b(n), tan_in(n);
   // Normal load on station i at speed v relative to level ground (1 without bank_normal_load).
   const auto load_ratio = [&](std::size_t i, double v) {
     if (!st.bank_normal_load) return 1.0;
     const double aero = st.downforce_per_mass * v * v;
-    return (kGravity * cos_b[i] + v * v * std::abs(kappa[i]) * sin_in[i] + aero) / (kGravity + aero);
+    return (kGravity * cos_b[i] + v * v * std::abs(kappa[i]) * tan_in[i] + aero) / (kGravity + aero);
   };
   // Lateral demand on the tyres at speed v on station i, and their lateral limit there.
   const auto ay_tyre = [&](std::size_t i, double v) { return v * v * std::abs(kappa[i]) - g_in[i]; };
@@ -168,7 +170,7 @@ struct SpeedProfile {
     const double phi_in = kappa[i] * bank[i] < 0 ? std::abs(bank[i]) : -std::abs(bank[i]);
     g_in[i] = kGravity * std::sin(phi_in);
     cos_b[i] = std::cos(bank[i]);
-    sin_in[i] = std::sin(phi_in);
+    tan_in[i] = std::tan(phi_in);
     // Highest steady speed: ay_tyre(v) <= ay_lim(v). Bisection, since ay_max may grow with v.
     if (ay_tyre(i, st.v_max) <= ay_lim(i, st.v_max)) {
       p.v[i] = st.v_max;

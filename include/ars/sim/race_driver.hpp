@@ -72,6 +72,18 @@ struct RaceDriverSettings {
   double slip_feedforward_preview = 0.3;  ///< curvature taken this far ahead [s]
 };
 
+/// The driver's longitudinal law before it raced at the limit: a 0.5 s speed-target preview
+/// window, traction control at a fixed 3 % rear slip, the slip guard instead of the ABS and the
+/// paper's deadband brake selection. The radar and estimation closed loops were tuned with it:
+/// their figures hang on how the ego moves relative to the opponents and the sensor windows.
+[[nodiscard]] inline RaceDriverSettings with_cautious_longitudinal(RaceDriverSettings s) {
+  s.preview = 0.5;
+  s.tc_fixed_slip = 0.03;
+  s.abs = false;
+  s.longitudinal.brake_on_profile = false;
+  return s;
+}
+
 template <control::FollowablePath Path>
 class RaceDriver {
  public:
