@@ -2,7 +2,13 @@
 //   ars-sim list
 //   ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]
 //   ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]
+//   ars-sim sweep NAME|time_trial --seeds A-B [--threads N] [--shard I/N] [--json]
+//   ars-sim sweep merge FILE...
 #include <filesystem>
+#include <fstream>
+#include <thread>
+#include <tuple>
+#include <cstdio>
 #include <initializer_list>
 #include <iostream>
 #include <utility>
@@ -12,13 +18,83 @@
 #include "ars/sim/sensors.hpp"
 #include "cli.hpp"
 #include "scenario_runner.hpp"
+#include "sweep.hpp"
 
 namespace {
 int usage(std::ostream& os, int code) {
   os << "usage: ars-sim list\n"
         "       ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]\n"
-        "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n";
+        "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n"
+        "       ars-sim sweep NAME|time_trial --seeds A-B[,C...] [--threads N] [--shard I/N] [--json]\n"
+        "       ars-sim sweep merge FILE...\n";
   return code;
+}
+
+/// sweep: time trials on plants drawn per seed (apps/sweep.hpp). One JSON line per run on
+/// stdout in seed order, then the summary line (--json), or the summary as a table. merge: the
+/// JSON lines of several shards' outputs, one summary over all. Exit 0 when every run completed
+/// without a track-limit violation or a spin.
+int sweep(ars::apps::Args& args) {
+  using namespace ars::apps;
+  if (args.empty()) throw std::invalid_argument("sweep needs a time-trial scenario, 'time_trial' or 'merge'");
+  const std::string target = args.next();
+  std::vector<SweepRun> runs;
+  bool json = false;
+  if (target == "merge") {
+    if (args.empty()) throw std::invalid_argument("sweep merge needs the JSON-lines files of the shards");
+    while (!args.empty()) {
+      const std::string file = args.next();
+      std::ifstream in(file);
+      if (!in) throw ars::InputError("cannot open '" + file + "'");
+      std::string line;
+      int lineno = 0;
+      while (std::getline(in, line)) {
+        ++lineno;
+        if (!line.empty() && line.back() == '\r') line.pop_back();
+        if (line.empty() || is_summary_line(line)) continue;
+        runs.push_back(parse_json_line(line, file, lineno));
+      }
+    }
+    json = true;
+    for (const auto& r : runs) std::cout << to_json_line(r) << "\n";
+  } else {
+    SweepSettings s;
+    s.target = target;
+    s.threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    while (!args.empty()) {
+      const std::string a = args.next();
+      if (a == "--seeds") {
+        s.seeds = parse_seeds(args.value(a));
+      } else if (a == "--threads") {
+        const auto n = args.integer(a);
+        if (n < 1 || n > 256) throw std::invalid_argument("--threads must be in 1..256");
+        s.threads = static_cast<int>(n);
+      } else if (a == "--shard") {
+        std::tie(s.shard_index, s.shard_count) = parse_shard(args.value(a));
+      } else if (a == "--json") {
+        json = true;
+      } else {
+        throw std::invalid_argument("unknown option '" + a + "'");
+      }
+    }
+    if (s.seeds.empty()) throw std::invalid_argument("sweep needs --seeds (e.g. 1-50)");
+    runs = run_sweep(s);
+    if (json)
+      for (const auto& r : runs) std::cout << to_json_line(r) << "\n";
+  }
+  const std::string summary = summary_json(runs);
+  if (json) {
+    std::cout << summary << "\n";
+  } else {
+    for (const auto& r : runs)
+      std::printf("seed %-6llu %-18s %-11s ratio %-8.4f |cte| %-6.3f viol %d%s\n",
+                  static_cast<unsigned long long>(r.seed), r.scenario.c_str(), r.status.c_str(), r.lap_ratio(),
+                  r.cte_abs_max_m, r.track_limit_violations, r.spun ? " SPUN" : "");
+    std::cout << summary << "\n";
+  }
+  bool ok = true;
+  for (const auto& r : runs) ok = ok && r.status == "completed" && r.track_limit_violations == 0 && !r.spun;
+  return ok ? 0 : 1;
 }
 
 /// export-sensors: drives the scenario on ground truth (its driver, never the estimator) and
@@ -142,6 +218,7 @@ int main(int argc, char** argv) {
     }
     if (cmd == "-h" || cmd == "--help") return usage(std::cout, 0);
     if (cmd == "export-sensors") return export_sensors(args);
+    if (cmd == "sweep") return sweep(args);
     if (cmd != "run") {
       std::cerr << "ars-sim: unknown command '" << cmd << "'\n";
       return usage(std::cerr, 2);

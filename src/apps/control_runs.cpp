@@ -15,7 +15,8 @@ namespace ars::apps {
 bool is_driver_knob(const std::string& key) {
   static const char* const kKnobs[] = {"pp_lookahead_min", "pp_lookahead_gain", "lmpc_q_ey", "lmpc_q_epsi",
                                        "lmpc_r_du", "slip_feedforward_preview", "speed_preview", "tc_peak_share",
-                                       "tc_band", "tc_fixed_slip", "abs", "brake_on_profile", "lmpc_wall_deadline"};
+                                       "tc_band", "tc_fixed_slip", "abs", "brake_on_profile", "lmpc_wall_deadline",
+                                       "grip_adaptation"};
   return std::find(std::begin(kKnobs), std::end(kKnobs), key) != std::end(kKnobs);
 }
 
@@ -45,6 +46,9 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   double flag = ds.abs ? 1.0 : 0.0;
   knob("abs", flag);
   ds.abs = flag != 0.0;
+  flag = ds.grip_adaptation ? 1.0 : 0.0;
+  knob("grip_adaptation", flag);
+  ds.grip_adaptation = flag != 0.0;
   flag = ds.longitudinal.brake_on_profile ? 1.0 : 0.0;
   knob("brake_on_profile", flag);
   ds.longitudinal.brake_on_profile = flag != 0.0;
@@ -65,10 +69,16 @@ DriverBundle make_race_driver(RaceContext& ctx) {
     throw InputError("scenario '" + sc.name + "': unknown controller '" + sc.controller + "' (known: pp, lmpc)");
   const sim::RaceDriverSettings ds = driver_settings(ctx);
   auto driver = std::make_shared<sim::RaceDriver<track::Track>>(ctx.path(), ctx.line_profile, ctx.model.params(), ds);
+  if (ds.grip_adaptation) driver->set_grip_profiles(grip_profiles(ctx));
+  const bool adapt = ds.grip_adaptation;
   return {[driver](const sim::EgoObservation& o) { return (*driver)(o); },
-          [driver](Summary& s) {
+          [driver, adapt](Summary& s) {
             s.set_int("controller_switches", driver->manager().switches());
             if (driver->lmpc() != nullptr) s.set_int("lmpc_failures", driver->lmpc_failures());
+            if (adapt) {
+              s.set("grip_estimate", driver->grip_estimate());
+              s.set("profile_grip_scale", driver->profile_scale());
+            }
           }};
 }
 
@@ -322,7 +332,7 @@ sim::Scenario time_trial(std::string name, std::string description, std::string 
   s.t_max = 400.0;
   // The LMPC's grip-aware linearisation holds the corner exits at 90 % of the slip peak, which
   // the default (75 %, for pure pursuit) leaves on the table.
-  s.params = {{"tc_peak_share", 0.9}};
+  s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}};
   return s;
 }
 

@@ -141,6 +141,25 @@ planning::VelocityProfileSettings profile_limits(const sim::Scenario& sc, const 
   return planning::to_ggv(ps);
 }
 
+}  // namespace
+
+std::vector<std::pair<double, planning::SpeedProfile>> grip_profiles(const RaceContext& ctx) {
+  std::vector<std::pair<double, planning::SpeedProfile>> out;
+  for (const double scale : {0.96, 0.92, 0.88, 0.84, 0.80, 0.76}) {
+    sim::Scenario sc = ctx.scenario;
+    if (sc.grip_margin > 0) {
+      sc.grip_margin *= scale;
+      if (sc.grip_margin < planning::kGripMarginMin) break;
+    } else {
+      sc.mu *= scale;
+    }
+    out.emplace_back(scale, planning::line_speed_profile(ctx.path(), profile_limits(sc, ctx.model.params())));
+  }
+  return out;
+}
+
+namespace {
+
 void build_line(RaceContext& ctx) {
   const sim::Scenario& sc = ctx.scenario;
   const auto& p = ctx.model.params();
@@ -286,13 +305,14 @@ RunResult summarize(const RaceContext& ctx, sim::RunStatus status) {
   return r;
 }
 
-namespace {
-std::string num(double v) {
+std::string json_number(double v) {
   if (!std::isfinite(v)) return "null";
   char buf[32];
   std::snprintf(buf, sizeof buf, "%.6g", v);
   return buf;
 }
+
+namespace {
 std::string quoted(const std::string& s) {
   std::string o = "\"";
   for (char c : s) {
@@ -313,7 +333,7 @@ void put(std::vector<std::pair<std::string, std::string>>& extra, const std::str
 }
 }  // namespace
 
-void Summary::set(const std::string& key, double v) { put(extra, key, num(v)); }
+void Summary::set(const std::string& key, double v) { put(extra, key, json_number(v)); }
 void Summary::set(const std::string& key, bool v) { put(extra, key, v ? "true" : "false"); }
 void Summary::set_int(const std::string& key, long long v) { put(extra, key, std::to_string(v)); }
 void Summary::set_counts(const std::string& key, const std::map<std::string, long long>& counts) {
@@ -336,12 +356,12 @@ std::string to_json(const Summary& s) {
   std::ostringstream o;
   o << "{\"scenario\":" << quoted(s.scenario) << ",\"seed\":" << s.seed << ",\"track\":" << quoted(s.track)
     << ",\"controller\":" << quoted(s.controller) << ",\"status\":" << quoted(s.status) << ",\"lap_times_s\":[";
-  for (std::size_t i = 0; i < s.lap_times_s.size(); ++i) o << (i ? "," : "") << num(s.lap_times_s[i]);
-  o << "],\"top_speed_kph\":" << num(s.top_speed_kph) << ",\"cte_min_m\":" << num(s.cte_min_m)
-    << ",\"cte_max_m\":" << num(s.cte_max_m) << ",\"heading_err_max_deg\":" << num(s.heading_err_max_deg)
-    << ",\"max_lat_acc_mps2\":" << num(s.max_lat_acc_mps2) << ",\"collisions\":" << s.collisions
+  for (std::size_t i = 0; i < s.lap_times_s.size(); ++i) o << (i ? "," : "") << json_number(s.lap_times_s[i]);
+  o << "],\"top_speed_kph\":" << json_number(s.top_speed_kph) << ",\"cte_min_m\":" << json_number(s.cte_min_m)
+    << ",\"cte_max_m\":" << json_number(s.cte_max_m) << ",\"heading_err_max_deg\":" << json_number(s.heading_err_max_deg)
+    << ",\"max_lat_acc_mps2\":" << json_number(s.max_lat_acc_mps2) << ",\"collisions\":" << s.collisions
     << ",\"track_limit_violations\":" << s.track_limit_violations << ",\"rejected_commands\":" << s.rejected_commands
-    << ",\"sim_seconds\":" << num(s.sim_seconds) << ",\"wall_seconds\":" << num(s.wall_seconds);
+    << ",\"sim_seconds\":" << json_number(s.sim_seconds) << ",\"wall_seconds\":" << json_number(s.wall_seconds);
   for (const auto& [k, v] : s.extra) o << "," << quoted(k) << ":" << v;
   o << "}";
   return o.str();
@@ -357,17 +377,17 @@ std::string to_table(const Summary& s) {
   o << "scenario " << s.scenario << " on " << s.track << " (seed " << s.seed << "): " << s.status << "\n";
   if (!s.controller.empty()) row("controller", s.controller);
   for (std::size_t i = 0; i < s.lap_times_s.size(); ++i)
-    row(("lap " + std::to_string(i + 1) + " time [s]").c_str(), num(s.lap_times_s[i]));
-  row("top speed [km/h]", num(s.top_speed_kph));
-  row("cross-track error min [m]", num(s.cte_min_m));
-  row("cross-track error max [m]", num(s.cte_max_m));
-  row("heading error max [deg]", num(s.heading_err_max_deg));
-  row("max lateral acc [m/s^2]", num(s.max_lat_acc_mps2));
+    row(("lap " + std::to_string(i + 1) + " time [s]").c_str(), json_number(s.lap_times_s[i]));
+  row("top speed [km/h]", json_number(s.top_speed_kph));
+  row("cross-track error min [m]", json_number(s.cte_min_m));
+  row("cross-track error max [m]", json_number(s.cte_max_m));
+  row("heading error max [deg]", json_number(s.heading_err_max_deg));
+  row("max lateral acc [m/s^2]", json_number(s.max_lat_acc_mps2));
   row("collisions", std::to_string(s.collisions));
   row("track-limit violations", std::to_string(s.track_limit_violations));
   row("rejected commands", std::to_string(s.rejected_commands));
-  row("simulated [s]", num(s.sim_seconds));
-  row("wall clock [s]", num(s.wall_seconds));
+  row("simulated [s]", json_number(s.sim_seconds));
+  row("wall clock [s]", json_number(s.wall_seconds));
   for (const auto& [k, v] : s.extra) row(k.c_str(), v);
   return o.str();
 }

@@ -124,6 +124,10 @@ struct ScenarioModule {
 [[nodiscard]] std::vector<ScenarioModule> estimation_modules();
 [[nodiscard]] std::vector<ScenarioModule> perception_modules();
 
+/// The ego's speed profile along path() re-planned at lower grip: scale x the scenario's margin
+/// (or mu), for scales 0.96 down to 0.76 (RaceDriver::set_grip_profiles).
+[[nodiscard]] std::vector<std::pair<double, planning::SpeedProfile>> grip_profiles(const RaceContext& ctx);
+
 /// The minimum-curvature settings the race scenarios plan their raceline with, the same as
 /// `ars-raceline TRACK --vehicle av24 --iterative` for that car: iterative, width = car + 1 m.
 [[nodiscard]] planning::MinCurvatureSettings raceline_settings(const model::VehicleParams& p);
@@ -141,6 +145,9 @@ struct ScenarioModule {
 [[nodiscard]] sim::Scenario find_scenario(const std::string& name_or_file);
 
 [[nodiscard]] RunResult run_scenario(const sim::Scenario& sc);
+
+/// A number as the JSON outputs write it (6 significant digits), null for a non-finite one.
+[[nodiscard]] std::string json_number(double v);
 
 /// One JSON object with the keys documented in the README.
 [[nodiscard]] std::string to_json(const Summary& s);

@@ -16,7 +16,10 @@
 /// tyre limit asks for more than they give; abs = false brakes through the simpler slip guard
 /// (brake_slip). The throttle is always limited by traction control (tc_peak_share).
 #include <chrono>
+#include <algorithm>
 #include <memory>
+#include <utility>
+#include <vector>
 
 #include "ars/control/abs.hpp"
 #include "ars/control/control_manager.hpp"
@@ -24,6 +27,7 @@
 #include "ars/control/longitudinal.hpp"
 #include "ars/control/path_segment.hpp"
 #include "ars/control/pure_pursuit.hpp"
+#include "ars/estimation/grip.hpp"
 #include "ars/planning/speed_profile.hpp"
 #include "ars/sim/simulator.hpp"
 
@@ -70,6 +74,14 @@ struct RaceDriverSettings {
   bool abs = true;
   control::AbsSettings abs_settings{};
   double slip_feedforward_preview = 0.3;  ///< curvature taken this far ahead [s]
+  /// Grip adaptation: estimate the road's friction relative to the tyre model online
+  /// (estimation/grip.hpp) and drive the most cautious of the speed profiles given with
+  /// set_grip_profiles() whose scale the estimate does not reach. Switches go one way only
+  /// (to the more cautious), so the lap never oscillates between plans.
+  bool grip_adaptation = false;
+  estimation::GripEstimatorSettings grip{};
+  double grip_tolerance = 0.03;  ///< a profile stays until the estimate is this far below its scale [-]
+  double grip_urgent = 0.06;     ///< this far below, the switch does not wait for a straight [-]
 };
 
 /// The driver's longitudinal law before it raced at the limit: a 0.5 s speed-target preview
@@ -91,7 +103,7 @@ class RaceDriver {
              RaceDriverSettings s = {})
       : path_(path), profile_(profile), p_(p), s_(fill(s, p)), pp_(s_.pure_pursuit),
         lon_(p, s_.longitudinal), gears_(p, s_.gears), manager_(s_.manager),
-        abs_(p, s_.abs_settings), segmenter_(control::PathSegmentSettings{kSegmentStep, 0.0}) {
+        abs_(p, s_.abs_settings), segmenter_(control::PathSegmentSettings{kSegmentStep, 0.0}), grip_(p, s_.grip) {
     if (s_.lmpc) lmpc_ = std::make_unique<control::LateralMpc>(p, s_.lmpc_settings);
     if (!(s_.tc_peak_share > 0 && s_.tc_peak_share <= 1.2)) throw InputError("RaceDriverSettings: tc_peak_share must be in (0, 1.2]");
     if (!(s_.tc_band > 0 && s_.tc_band <= 10)) throw InputError("RaceDriverSettings: tc_band must be in (0, 10]");
@@ -103,8 +115,29 @@ class RaceDriver {
   static constexpr int kSegmentSamples = 64;
   static constexpr double kSegmentStep = 2.0;  ///< [m]
 
+  // It points into itself (the active profile): not copyable, not movable.
+  RaceDriver(const RaceDriver&) = delete;
+  RaceDriver& operator=(const RaceDriver&) = delete;
+
+  /// Speed profiles for lower grip, each with the grip scale it was planned for (relative to the
+  /// main profile's, in (0, 1), any order). Setup only: it allocates.
+  void set_grip_profiles(std::vector<std::pair<double, planning::SpeedProfile>> profiles) {
+    for (const auto& [scale, prof] : profiles)
+      if (!(scale > 0 && scale < 1) || prof.s.empty())
+        throw InputError("RaceDriver::set_grip_profiles: scales must be in (0, 1) and profiles non-empty");
+    std::sort(profiles.begin(), profiles.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+    grip_profiles_ = std::move(profiles);
+    active_ = &profile_;
+    active_scale_ = 1.0;
+  }
+  /// The grip estimate and the scale of the profile being driven.
+  [[nodiscard]] double grip_estimate() const { return grip_.grip_scale(); }
+  [[nodiscard]] double profile_scale() const { return active_scale_; }
+
   Command operator()(const EgoObservation& o_in) {
     using model::DynState;
+    if (s_.grip_adaptation) adapt_grip(o_in);
+    const planning::SpeedProfile& plan = *active_;  // the profile driven this cycle
     const double psi = o_in.x[DynState::psi];
     const Eigen::Vector2d p_cog(o_in.x[DynState::X], o_in.x[DynState::Y]);
     // The Frenet pose on the driver's own line, from the online segment; the observation's
@@ -144,12 +177,12 @@ class RaceDriver {
     // The speed target is the profile's minimum over the next `preview` seconds: the actuators
     // lag, and a braking point seen late cannot be made up.
     const double s_ahead = o.frenet.s + v * s_.preview;
-    double v_target = profile_.speed_at(s_ahead, L);
+    double v_target = plan.speed_at(s_ahead, L);
     for (int i = 0; i < 4; ++i)
-      v_target = std::min(v_target, profile_.speed_at(o.frenet.s + v * s_.preview * i / 4.0, L));
+      v_target = std::min(v_target, plan.speed_at(o.frenet.s + v * s_.preview * i / 4.0, L));
     const double ratio = p_.powertrain.gear_ratios[c.gear - 1] * p_.powertrain.final_drive;
     const control::LongitudinalCommand lc =
-        lon_.step(v_target, profile_.accel_at(s_ahead, L), v, o.out.engine_rpm, ratio, s_.control_dt);
+        lon_.step(v_target, plan.accel_at(s_ahead, L), v, o.out.engine_rpm, ratio, s_.control_dt);
     const double kr = o.out.kappa_r;
     const double an = std::min(std::abs(o.out.alpha_r) / alpha_peak_r_, 1.0);
     const double k_lim = std::max(s_.tc_peak_share * kappa_peak_r_ * std::sqrt(1.0 - an * an), 1e-3);
@@ -164,6 +197,8 @@ class RaceDriver {
       c.brake = lc.brake * std::clamp(2.0 - lambda / s_.brake_slip, 0.0, 1.0);
     }
     last_pp_ = pp;
+    last_s_ = o.frenet.s;
+    last_cmd_ = c;
     return c;
   }
 
@@ -193,6 +228,51 @@ class RaceDriver {
     return s;
   }
 
+  void adapt_grip(const EgoObservation& o) {
+    using model::DynState;
+    // Slips from the (estimated) state, accelerations as an IMU gives them.
+    const double vx = std::max(o.x[DynState::vx], 1.0), vy = o.x[DynState::vy], r = o.x[DynState::r];
+    estimation::GripSample g;
+    g.vx = o.x[DynState::vx];
+    g.ax = o.out.ax;
+    g.ay = o.out.ay;
+    g.yaw_rate = r;
+    g.alpha_f = o.x[DynState::delta] - std::atan2(vy + p_.lf * r, vx);
+    g.alpha_r = -std::atan2(vy - p_.lr * r, vx);
+    g.kappa_r = (o.x[DynState::omega_r] * p_.wheel_radius - vx) / vx;
+    g.bank = path_.bank(last_s_);
+    g.delta = o.x[DynState::delta];
+    g.throttle = last_cmd_.throttle > 0.05 && last_cmd_.brake <= 0.0;
+    grip_.update(g, s_.control_dt);
+    // Once the estimate is grip_tolerance below the plan, the profile planned for at least that
+    // much less grip than estimated (the estimate lags, and the cornering stiffness falls with
+    // the peak on a real surface); it takes over on a straight (radius over
+    // 1 km for the next second), not in the middle of a corner, where a sudden lower target would
+    // brake the car at full lateral load.
+    if (grip_.samples() < 50) return;  // half a second of excited samples at 100 Hz first
+    const double est = grip_.grip_scale();
+    if (est < active_scale_ - s_.grip_tolerance) {
+      for (std::size_t k = 0; k < grip_profiles_.size(); ++k) {  // sorted by falling scale
+        if (grip_profiles_[k].first > est - s_.grip_tolerance + 1e-9) continue;
+        if (pending_ < 0 || grip_profiles_[k].first < grip_profiles_[static_cast<std::size_t>(pending_)].first)
+          pending_ = static_cast<long>(k);
+        break;
+      }
+    }
+    if (pending_ >= 0) {
+      const double v = std::max(o.x[DynState::vx], 1.0);
+      bool straight = true;
+      for (int i = 0; i <= 4 && straight; ++i) straight = std::abs(path_.curvature(last_s_ + v * 0.25 * i)) < 1e-3;
+      // Far below the plan, waiting for a straight is the greater risk.
+      if (straight || est < active_scale_ - s_.grip_urgent) {
+        const auto& [scale, prof] = grip_profiles_[static_cast<std::size_t>(pending_)];
+        active_ = &prof;
+        active_scale_ = scale;
+        pending_ = -1;
+      }
+    }
+  }
+
   double lateral_lmpc(const EgoObservation& o, double delta_pp) {
     using model::DynState;
     control::LmpcObservation lo;
@@ -205,7 +285,8 @@ class RaceDriver {
     lo.delta = o.x[DynState::delta];
     const double L = path_.length();
     const auto t0 = std::chrono::steady_clock::now();
-    const control::LmpcResult& r = lmpc_->step(path_, lo, [&](double s) { return profile_.speed_at(s, L); });
+    const planning::SpeedProfile& prof = *active_;
+    const control::LmpcResult& r = lmpc_->step(path_, lo, [&](double s) { return prof.speed_at(s, L); });
     const double dt_solve =
         s_.measure_solve_time ? std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() : 0.0;
     control::PrimaryReport rep;
@@ -237,7 +318,14 @@ class RaceDriver {
   const double kappa_peak_r_ = model::magic_formula_peak_slip(p_.tyre_lon_rear);
   const double alpha_peak_r_ = model::magic_formula_peak_slip(p_.tyre_lat_rear);
   control::PathSegmenter segmenter_;
+  estimation::GripEstimator grip_;
   control::PathSegment<kSegmentSamples> segment_{};
+  const planning::SpeedProfile* active_ = &profile_;  // profile_ or one of grip_profiles_
+  double active_scale_ = 1.0;
+  std::vector<std::pair<double, planning::SpeedProfile>> grip_profiles_;
+  long pending_ = -1;  // index of the profile waiting for a straight
+  double last_s_ = 0.0;
+  Command last_cmd_{};
   double fail_from_ = 1e300, fail_to_ = -1e300;
   long lmpc_failures_ = 0;
 };
