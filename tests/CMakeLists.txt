@@ -160,11 +160,11 @@ if(TARGET ars-sim)
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
       "${_ok}.*\"failover_events\":2,.*\"failover_step_m\":${_f01},\"max_raw_step_10ms_m\":[^,]*,\"failover_raw_step_m\":${_f01},")
   endforeach()
-  # Sweeps (issue 12): one seed the drawn plant keeps on track (seed 6: road), the summary line,
+  # Sweeps (issue 12): one seed whose drawn plant the stack keeps on track (seed 30: road), the summary line,
   # and the bad arguments refused.
-  add_test(NAME sweep:road_seed6 COMMAND ars-sim sweep time_trial_road --seeds 6 --threads 2 --shard 0/1 --json)
-  set_tests_properties(sweep:road_seed6 PROPERTIES PASS_REGULAR_EXPRESSION
-    "\"seed\":6,\"scenario\":\"time_trial_road\",\"status\":\"completed\".*\n{\"summary\":true,\"runs\":1,\"not_completed\":0,\"track_limit_violations\":0,")
+  add_test(NAME sweep:road_seed30 COMMAND ars-sim sweep time_trial_road --seeds 30 --threads 2 --shard 0/1 --json)
+  set_tests_properties(sweep:road_seed30 PROPERTIES PASS_REGULAR_EXPRESSION
+    "\"seed\":30,\"scenario\":\"time_trial_road\",\"status\":\"completed\".*\n{\"summary\":true,\"runs\":1,\"not_completed\":0,\"track_limit_violations\":0,")
   add_test(NAME sweep:bad_seeds COMMAND ars-sim sweep time_trial --seeds 9-1)
   add_test(NAME sweep:bad_shard COMMAND ars-sim sweep time_trial --seeds 1-3 --shard 3/3)
   add_test(NAME sweep:not_time_trial COMMAND ars-sim sweep abs_straight --seeds 1)

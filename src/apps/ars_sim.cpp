@@ -4,6 +4,7 @@
 //   ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]
 //   ars-sim sweep NAME|time_trial --seeds A-B [--threads N] [--shard I/N] [--json]
 //   ars-sim sweep merge FILE...
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <thread>
@@ -25,7 +26,8 @@ int usage(std::ostream& os, int code) {
   os << "usage: ars-sim list\n"
         "       ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]\n"
         "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n"
-        "       ars-sim sweep NAME|time_trial --seeds A-B[,C...] [--threads N] [--shard I/N] [--json]\n"
+        "       ars-sim sweep NAME|time_trial --seeds A-B[,C...] [--threads N] [--shard I/N]\n"
+        "                     [--param KNOB=VALUE ...] [--json]\n"
         "       ars-sim sweep merge FILE...\n";
   return code;
 }
@@ -71,6 +73,22 @@ int sweep(ars::apps::Args& args) {
         s.threads = static_cast<int>(n);
       } else if (a == "--shard") {
         std::tie(s.shard_index, s.shard_count) = parse_shard(args.value(a));
+      } else if (a == "--param") {
+        const std::string kv = args.value(a);
+        const auto eq = kv.find('=');
+        if (eq == std::string::npos || eq == 0) throw std::invalid_argument("--param needs KEY=VALUE, got '" + kv + "'");
+        const std::string key = kv.substr(0, eq);
+        if (!is_driver_knob(key)) throw std::invalid_argument("--param: '" + key + "' is not one of the driver's knobs");
+        std::size_t pos = 0;
+        double v = 0.0;
+        try {
+          v = std::stod(kv.substr(eq + 1), &pos);
+        } catch (const std::exception&) {
+          pos = 0;
+        }
+        if (pos == 0 || pos != kv.size() - eq - 1 || !std::isfinite(v))
+          throw std::invalid_argument("--param " + key + ": '" + kv.substr(eq + 1) + "' is not a number");
+        s.params[key] = v;
       } else if (a == "--json") {
         json = true;
       } else {

@@ -16,7 +16,8 @@ bool is_driver_knob(const std::string& key) {
   static const char* const kKnobs[] = {"pp_lookahead_min", "pp_lookahead_gain", "lmpc_q_ey", "lmpc_q_epsi",
                                        "lmpc_r_du", "slip_feedforward_preview", "speed_preview", "tc_peak_share",
                                        "tc_band", "tc_fixed_slip", "abs", "brake_on_profile", "lmpc_wall_deadline",
-                                       "grip_adaptation"};
+                                       "grip_adaptation", "grip_min_samples", "grip_excitation", "grip_time_constant",
+                                       "grip_urgent", "grip_start_scale"};
   return std::find(std::begin(kKnobs), std::end(kKnobs), key) != std::end(kKnobs);
 }
 
@@ -49,6 +50,13 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   flag = ds.grip_adaptation ? 1.0 : 0.0;
   knob("grip_adaptation", flag);
   ds.grip_adaptation = flag != 0.0;
+  double min_samples = static_cast<double>(ds.grip_min_samples);
+  knob("grip_min_samples", min_samples);
+  ds.grip_min_samples = std::lround(min_samples);
+  knob("grip_excitation", ds.grip.min_excitation);
+  knob("grip_time_constant", ds.grip.time_constant);
+  knob("grip_urgent", ds.grip_urgent);
+  knob("grip_start_scale", ds.grip_start_scale);
   flag = ds.longitudinal.brake_on_profile ? 1.0 : 0.0;
   knob("brake_on_profile", flag);
   ds.longitudinal.brake_on_profile = flag != 0.0;
@@ -332,7 +340,10 @@ sim::Scenario time_trial(std::string name, std::string description, std::string 
   s.t_max = 400.0;
   // The LMPC's grip-aware linearisation holds the corner exits at 90 % of the slip peak, which
   // the default (75 %, for pure pursuit) leaves on the table.
-  s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}};
+  // Grip adaptation starts on the plan for 12 % less grip than the model and moves up as soon as
+  // the estimate shows it (a flying lap's first corners come before any evidence), and moves down
+  // at once when it falls 3 % below the plan.
+  s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}, {"grip_start_scale", 0.88}, {"grip_urgent", 0.03}};
   return s;
 }
 

@@ -113,6 +113,7 @@ std::vector<SweepRun> run_sweep(const SweepSettings& s) {
         const std::uint64_t seed = seeds[i];
         sim::Scenario sc = targets[seed % targets.size()];
         sc.seed = seed;
+        for (const auto& [k, v] : s.params) sc.params[k] = v;
         sc.plant = draw_plant(seed, s.ranges, load_vehicle(sc.vehicle).steering.delta_max);
         const RunResult r = run_scenario(sc);
         SweepRun& o = runs[i];

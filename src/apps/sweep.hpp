@@ -4,6 +4,7 @@
 /// its seed; runs go to `threads` workers; a sweep can be split into shards (I of N) for a batch
 /// engine, whose JSON lines `merge` turns into the same summary as one machine's.
 #include <cstdint>
+#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -33,6 +34,9 @@ struct SweepSettings {
   int shard_index = 0;  ///< this shard, 0 .. shard_count - 1: every shard_count-th seed of the list
   int shard_count = 1;  ///< (1 .. 100000)
   PlantRanges ranges{};
+  /// Scenario params set on every run (the driver's knobs, e.g. grip_min_samples), over the
+  /// scenario's own.
+  std::map<std::string, double> params;
 };
 
 /// One run of a sweep: what it was and what came out.

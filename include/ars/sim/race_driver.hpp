@@ -82,6 +82,10 @@ struct RaceDriverSettings {
   estimation::GripEstimatorSettings grip{};
   double grip_tolerance = 0.03;  ///< a profile stays until the estimate is this far below its scale [-]
   double grip_urgent = 0.06;     ///< this far below, the switch does not wait for a straight [-]
+  long grip_min_samples = 50;    ///< excited samples before the first switch (1 .. 1e6)
+  /// < 1: start on the profile of this grip scale (the most cautious one at or above it) and
+  /// move up once the estimate shows more grip: the first corners come before any evidence.
+  double grip_start_scale = 1.0;
 };
 
 /// The driver's longitudinal law before it raced at the limit: a 0.5 s speed-target preview
@@ -109,6 +113,10 @@ class RaceDriver {
     if (!(s_.tc_band > 0 && s_.tc_band <= 10)) throw InputError("RaceDriverSettings: tc_band must be in (0, 10]");
     if (!(s_.tc_fixed_slip >= 0 && s_.tc_fixed_slip <= 0.2)) throw InputError("RaceDriverSettings: tc_fixed_slip must be in [0, 0.2]");
     if (!(s_.preview >= 0 && s_.preview <= 2)) throw InputError("RaceDriverSettings: preview must be in [0, 2] s");
+    if (!(s_.grip_min_samples >= 1 && s_.grip_min_samples <= 1000000))
+      throw InputError("RaceDriverSettings: grip_min_samples must be in [1, 1e6]");
+    if (!(s_.grip_tolerance >= 0 && s_.grip_tolerance <= 0.5 && s_.grip_urgent >= s_.grip_tolerance && s_.grip_urgent <= 1))
+      throw InputError("RaceDriverSettings: need 0 <= grip_tolerance <= grip_urgent <= 1, grip_tolerance <= 0.5");
   }
 
   /// Samples of the online segment (kSegmentStep apart: 128 m, over 1.5 s at 300 km/h).
@@ -129,6 +137,11 @@ class RaceDriver {
     grip_profiles_ = std::move(profiles);
     active_ = &profile_;
     active_scale_ = 1.0;
+    for (const auto& [scale, prof] : grip_profiles_)
+      if (scale >= s_.grip_start_scale - 1e-9) {
+        active_ = &prof;
+        active_scale_ = scale;
+      }
   }
   /// The grip estimate and the scale of the profile being driven.
   [[nodiscard]] double grip_estimate() const { return grip_.grip_scale(); }
@@ -249,8 +262,27 @@ class RaceDriver {
     // the peak on a real surface); it takes over on a straight (radius over
     // 1 km for the next second), not in the middle of a corner, where a sudden lower target would
     // brake the car at full lateral load.
-    if (grip_.samples() < 50) return;  // half a second of excited samples at 100 Hz first
+    if (grip_.samples() < s_.grip_min_samples) return;  // evidence first (50: 0.5 s at 100 Hz)
     const double est = grip_.grip_scale();
+    // Up, at once, to the highest plan the estimate supports within grip_tolerance (only when
+    // started cautious: the main plan is scale 1).
+    if (s_.grip_start_scale < 1.0 && est > active_scale_ + s_.grip_tolerance - 1e-9) {
+      const planning::SpeedProfile* best = active_;
+      double best_scale = active_scale_;
+      if (est + s_.grip_tolerance >= 1.0) {
+        best = &profile_;
+        best_scale = 1.0;
+      } else {
+        for (const auto& [scale, prof] : grip_profiles_)
+          if (scale > best_scale && scale <= est + s_.grip_tolerance) {
+            best = &prof;
+            best_scale = scale;
+          }
+      }
+      active_ = best;
+      active_scale_ = best_scale;
+      pending_ = -1;
+    }
     if (est < active_scale_ - s_.grip_tolerance) {
       for (std::size_t k = 0; k < grip_profiles_.size(); ++k) {  // sorted by falling scale
         if (grip_profiles_[k].first > est - s_.grip_tolerance + 1e-9) continue;
