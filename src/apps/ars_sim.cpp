@@ -79,16 +79,9 @@ int sweep(ars::apps::Args& args) {
         if (eq == std::string::npos || eq == 0) throw std::invalid_argument("--param needs KEY=VALUE, got '" + kv + "'");
         const std::string key = kv.substr(0, eq);
         if (!is_driver_knob(key)) throw std::invalid_argument("--param: '" + key + "' is not one of the driver's knobs");
-        std::size_t pos = 0;
-        double v = 0.0;
-        try {
-          v = std::stod(kv.substr(eq + 1), &pos);
-        } catch (const std::exception&) {
-          pos = 0;
-        }
-        if (pos == 0 || pos != kv.size() - eq - 1 || !std::isfinite(v))
-          throw std::invalid_argument("--param " + key + ": '" + kv.substr(eq + 1) + "' is not a number");
-        s.params[key] = v;
+        const std::optional<double> v = parse_finite(kv.substr(eq + 1));
+        if (!v) throw std::invalid_argument("--param " + key + ": '" + kv.substr(eq + 1) + "' is not a number");
+        s.params[key] = *v;
       } else if (a == "--json") {
         json = true;
       } else {

@@ -2,11 +2,25 @@
 /// Minimal command-line helpers for the ars tools: every bad argument is an error naming it.
 #include <cmath>
 #include <cstdint>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 namespace ars::apps {
+
+/// s as a whole finite number, or nothing (no partial parse, no NaN or infinity).
+[[nodiscard]] inline std::optional<double> parse_finite(const std::string& s) {
+  std::size_t pos = 0;
+  double d = 0.0;
+  try {
+    d = std::stod(s, &pos);
+  } catch (const std::exception&) {
+    return std::nullopt;
+  }
+  if (pos != s.size() || !std::isfinite(d)) return std::nullopt;
+  return d;
+}
 
 class Args {
  public:
@@ -21,15 +35,9 @@ class Args {
   }
   double number(const std::string& opt) {
     const std::string s = value(opt);
-    std::size_t pos = 0;
-    double d = 0.0;
-    try {
-      d = std::stod(s, &pos);
-    } catch (const std::exception&) {
-      pos = 0;
-    }
-    if (pos != s.size() || !std::isfinite(d)) throw std::invalid_argument("option " + opt + ": '" + s + "' is not a number");
-    return d;
+    const std::optional<double> d = parse_finite(s);
+    if (!d) throw std::invalid_argument("option " + opt + ": '" + s + "' is not a number");
+    return *d;
   }
   std::int64_t integer(const std::string& opt) {
     const double d = number(opt);

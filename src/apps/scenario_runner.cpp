@@ -305,10 +305,10 @@ RunResult summarize(const RaceContext& ctx, sim::RunStatus status) {
   return r;
 }
 
-std::string json_number(double v) {
+std::string json_number(double v, int digits) {
   if (!std::isfinite(v)) return "null";
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.6g", v);
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.*g", std::clamp(digits, 1, 17), v);
   return buf;
 }
 

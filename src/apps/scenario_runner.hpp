@@ -146,8 +146,9 @@ struct ScenarioModule {
 
 [[nodiscard]] RunResult run_scenario(const sim::Scenario& sc);
 
-/// A number as the JSON outputs write it (6 significant digits), null for a non-finite one.
-[[nodiscard]] std::string json_number(double v);
+/// A number as the JSON outputs write it (6 significant digits by default), null for a
+/// non-finite one.
+[[nodiscard]] std::string json_number(double v, int digits = 6);
 
 /// One JSON object with the keys documented in the README.
 [[nodiscard]] std::string to_json(const Summary& s);

@@ -13,6 +13,7 @@
 
 #include "ars/core/error.hpp"
 #include "ars/core/rng.hpp"
+#include "cli.hpp"
 #include "scenario_runner.hpp"
 
 namespace ars::apps {
@@ -79,14 +80,6 @@ std::vector<sim::Scenario> sweep_targets(const std::string& target) {
   return out;
 }
 
-// Lap times with 10 digits: merge recomputes the ratios from them and must match one machine's.
-std::string precise(double v) {
-  if (!std::isfinite(v)) return "null";
-  char buf[40];
-  std::snprintf(buf, sizeof buf, "%.10g", v);
-  return buf;
-}
-
 bool extra_true(const Summary& s, const char* key) {
   for (const auto& [k, v] : s.extra)
     if (k == key) return v == "true";
@@ -149,8 +142,8 @@ std::string to_json_line(const SweepRun& r) {
     << ",\"cornering_stiffness_scale\":" << json_number(r.plant.cornering_stiffness_scale)
     << ",\"extra_latency_s\":" << json_number(r.plant.extra_latency) << ",\"steering_offset_rad\":" << json_number(r.plant.steering_offset)
     << ",\"track_limit_violations\":" << r.track_limit_violations << ",\"spun\":" << (r.spun ? "true" : "false")
-    << ",\"cte_abs_max_m\":" << json_number(r.cte_abs_max_m) << ",\"lap_time_s\":" << precise(r.lap_time_s)
-    << ",\"ideal_lap_time_s\":" << precise(r.ideal_lap_time_s) << ",\"lap_ratio\":" << json_number(r.lap_ratio()) << "}";
+    << ",\"cte_abs_max_m\":" << json_number(r.cte_abs_max_m) << ",\"lap_time_s\":" << json_number(r.lap_time_s, 10)  // merge recomputes ratios from these
+    << ",\"ideal_lap_time_s\":" << json_number(r.ideal_lap_time_s, 10) << ",\"lap_ratio\":" << json_number(r.lap_ratio()) << "}";
   return o.str();
 }
 
@@ -170,15 +163,9 @@ SweepRun parse_json_line(const std::string& line, const std::string& source, int
   const auto number = [&](const char* key) {
     const std::string v = raw(key);
     if (v == "null") return std::numeric_limits<double>::infinity();
-    std::size_t pos = 0;
-    double d = 0.0;
-    try {
-      d = std::stod(v, &pos);
-    } catch (const std::exception&) {
-      pos = 0;
-    }
-    if (pos != v.size() || !std::isfinite(d)) fail(std::string("key '") + key + "': '" + v + "' is not a number");
-    return d;
+    const std::optional<double> d = parse_finite(v);
+    if (!d) fail(std::string("key '") + key + "': '" + v + "' is not a number");
+    return *d;
   };
   const auto text = [&](const char* key) {
     const std::string v = raw(key);

@@ -196,18 +196,4 @@ struct RaceLine {
   return {std::move(path), std::move(p)};
 }
 
-/// A line's speed profile: its own curvature and bank sampled every `step` metres [0.5, 10].
-[[nodiscard]] inline SpeedProfile line_speed_profile(const track::Track& line, const VelocityProfileSettings& vs,
-                                                     double step = 2.0) {
-  if (!(step >= 0.5 && step <= 10.0)) throw InputError("line_speed_profile: step must be in [0.5, 10] m");
-  const auto n = static_cast<std::size_t>(std::max(8.0, std::round(line.length() / step)));
-  std::vector<double> kappa(n), bank(n);
-  const double ds = line.length() / static_cast<double>(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    kappa[i] = line.curvature(ds * static_cast<double>(i));
-    bank[i] = line.bank(ds * static_cast<double>(i));
-  }
-  return compute_speed_profile(kappa, bank, line.length(), vs);
-}
-
 }  // namespace ars::planning

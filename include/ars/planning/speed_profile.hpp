@@ -268,6 +268,21 @@ struct SpeedProfile {
   return s;
 }
 
+/// A line's speed profile: its own curvature and bank sampled every `step` metres [0.5, 10].
+/// Line: anything with length(), curvature(s) and bank(s) (track::Track, a race line).
+template <typename Line>
+[[nodiscard]] SpeedProfile line_speed_profile(const Line& line, const VelocityProfileSettings& vs, double step = 2.0) {
+  if (!(step >= 0.5 && step <= 10.0)) throw InputError("line_speed_profile: step must be in [0.5, 10] m");
+  const auto n = static_cast<std::size_t>(std::max(8.0, std::round(line.length() / step)));
+  std::vector<double> kappa(n), bank(n);
+  const double ds = line.length() / static_cast<double>(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    kappa[i] = line.curvature(ds * static_cast<double>(i));
+    bank[i] = line.bank(ds * static_cast<double>(i));
+  }
+  return compute_speed_profile(kappa, bank, line.length(), vs);
+}
+
 /// Range of tyre_limit_settings' margin: the share of the tyres' peak force the profile plans on.
 inline constexpr double kGripMarginMin = 0.5;
 inline constexpr double kGripMarginMax = 1.0;

@@ -363,20 +363,13 @@ class RaceDriver {
 };
 
 /// Speed profile along a track's centreline for a vehicle: curvature and banking sampled every
-/// `step` metres, downforce and drag from the vehicle parameters.
+/// `step` metres [0.5, 10], downforce and drag from the vehicle parameters.
 template <typename TrackT>
 [[nodiscard]] planning::SpeedProfile centreline_speed_profile(const TrackT& track, const model::VehicleParams& p,
                                                               planning::SpeedProfileSettings st, double step = 2.0) {
-  const auto n = static_cast<std::size_t>(std::max(8.0, std::round(track.length() / step)));
-  std::vector<double> kappa(n), bank(n);
-  const double ds = track.length() / static_cast<double>(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    kappa[i] = track.curvature(ds * static_cast<double>(i));
-    bank[i] = track.bank(ds * static_cast<double>(i));
-  }
   st.downforce_per_mass = 0.5 * p.rho_air * (p.cl_a_front + p.cl_a_rear) / p.mass;
   st.drag_per_mass = 0.5 * p.rho_air * p.cd_a / p.mass;
-  return planning::compute_speed_profile(kappa, bank, track.length(), st);
+  return planning::line_speed_profile(track, planning::to_ggv(st), step);
 }
 
 }  // namespace ars::sim
