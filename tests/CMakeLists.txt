@@ -160,15 +160,18 @@ if(TARGET ars-sim)
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
       "${_ok}.*\"failover_events\":2,.*\"failover_step_m\":${_f01},\"max_raw_step_10ms_m\":[^,]*,\"failover_raw_step_m\":${_f01},")
   endforeach()
-  # Sweeps (issue 12): one seed whose drawn plant the stack keeps on track (seed 30: road), the summary line,
-  # and the bad arguments refused.
-  add_test(NAME sweep:road_seed30 COMMAND ars-sim sweep time_trial_road --seeds 30 --threads 2 --shard 0/1 --json)
-  set_tests_properties(sweep:road_seed30 PROPERTIES PASS_REGULAR_EXPRESSION
-    "\"seed\":30,\"scenario\":\"time_trial_road\",\"status\":\"completed\".*\n{\"summary\":true,\"runs\":1,\"not_completed\":0,\"track_limit_violations\":0,")
+  # Sweeps (issue 12): one seed whose drawn plant the stack keeps on track (seed 4 on LVMS, the
+  # cheapest track), its summary line, and the bad arguments refused.
+  add_test(NAME sweep:lvms_seed4 COMMAND ars-sim sweep time_trial_lvms --seeds 4 --threads 2 --shard 0/1 --json)
+  set_tests_properties(sweep:lvms_seed4 PROPERTIES PASS_REGULAR_EXPRESSION
+    "\"seed\":4,\"scenario\":\"time_trial_lvms\",\"status\":\"completed\".*\n{\"summary\":true,\"runs\":1,\"not_completed\":0,\"track_limit_violations\":0,")
   add_test(NAME sweep:bad_seeds COMMAND ars-sim sweep time_trial --seeds 9-1)
   add_test(NAME sweep:bad_shard COMMAND ars-sim sweep time_trial --seeds 1-3 --shard 3/3)
   add_test(NAME sweep:not_time_trial COMMAND ars-sim sweep abs_straight --seeds 1)
-  set_tests_properties(sweep:bad_seeds sweep:bad_shard sweep:not_time_trial PROPERTIES WILL_FAIL ON)
+  # The message names what was wrong (a regex, not WILL_FAIL: a crash must not pass).
+  set_tests_properties(sweep:bad_seeds PROPERTIES PASS_REGULAR_EXPRESSION "range '9-1' runs backwards")
+  set_tests_properties(sweep:bad_shard PROPERTIES PASS_REGULAR_EXPRESSION "'3/3' is not I/N")
+  set_tests_properties(sweep:not_time_trial PROPERTIES PASS_REGULAR_EXPRESSION "'abs_straight' is of kind 'abs', not a time trial")
   add_test(NAME scenario:list COMMAND ars-sim list)
   set_tests_properties(scenario:list PROPERTIES PASS_REGULAR_EXPRESSION "demo_lvms")
   add_test(NAME scenario:bad_name COMMAND ars-sim run no_such_scenario)
