@@ -257,11 +257,6 @@ class RaceDriver {
     g.delta = o.x[DynState::delta];
     g.throttle = last_cmd_.throttle > 0.05 && last_cmd_.brake <= 0.0;
     grip_.update(g, s_.control_dt);
-    // Once the estimate is grip_tolerance below the plan, the profile planned for at least that
-    // much less grip than estimated (the estimate lags, and the cornering stiffness falls with
-    // the peak on a real surface); it takes over on a straight (radius over
-    // 1 km for the next second), not in the middle of a corner, where a sudden lower target would
-    // brake the car at full lateral load.
     if (grip_.samples() < s_.grip_min_samples) return;  // evidence first (50: 0.5 s at 100 Hz)
     const double est = grip_.grip_scale();
     // Up, at once, to the highest plan the estimate supports within grip_tolerance (only when
@@ -283,6 +278,11 @@ class RaceDriver {
       active_scale_ = best_scale;
       pending_ = -1;
     }
+    // Down, once the estimate is grip_tolerance below the plan: to the profile planned for at
+    // least that much less grip than estimated (the estimate lags, and on a real surface the
+    // cornering stiffness falls with the peak). It takes over on a straight (radius over 1 km for
+    // the next second), not in the middle of a corner, where a sudden lower target would brake
+    // the car at full lateral load -- unless the estimate is grip_urgent below.
     if (est < active_scale_ - s_.grip_tolerance) {
       for (std::size_t k = 0; k < grip_profiles_.size(); ++k) {  // sorted by falling scale
         if (grip_profiles_[k].first > est - s_.grip_tolerance + 1e-9) continue;
