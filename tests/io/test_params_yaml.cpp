@@ -83,6 +83,30 @@ opponents:
   CHECK_THROWS_WITH(io::parse_scenario("name: a\ndt: -1\n"), Catch::Contains("'dt' must be > 0"));
 }
 
+TEST_CASE("scenario YAML: the line, the grip margin and the plant overrides, each range checked", "[io][yaml][scenario]") {
+  const sim::Scenario s = io::parse_scenario(R"(
+name: mismatch
+kind: time_trial
+line: inside
+grip_margin: 0.95
+plant: {tyre_peak_scale: 0.9, mass_scale: 1.05, cornering_stiffness_scale: 0.85, extra_latency: 0.02, steering_offset: -0.003}
+)");
+  CHECK(s.line == "inside");
+  CHECK(s.grip_margin == 0.95);
+  CHECK(s.plant.tyre_peak_scale == 0.9);
+  CHECK(s.plant.mass_scale == 1.05);
+  CHECK(s.plant.cornering_stiffness_scale == 0.85);
+  CHECK(s.plant.extra_latency == 0.02);
+  CHECK(s.plant.steering_offset == -0.003);
+  CHECK_FALSE(s.plant.nominal());
+  CHECK(io::parse_scenario("name: a\n").plant.nominal());  // absent: no mismatch
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\ngrip_margin: 0.3\n"), Catch::Contains("'grip_margin' must be 0 (off) or in"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\nplant: {tyre_peak_scale: 2}\n"),
+                    Catch::Contains("tyre_peak_scale must be in [0.5, 1.5]"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\nplant: {grip: 1}\n"), Catch::Contains("unknown key 'plant.grip'"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\nplant: 3\n"), Catch::Contains("'plant' must be a map"));
+}
+
 TEST_CASE("the shipped example scenario file parses", "[io][yaml][scenario]") {
   const sim::Scenario s = io::load_scenario(std::filesystem::path(ARS_SOURCE_DIR) / "examples/scenarios/ims_follow.yaml");
   CHECK(s.name == "ims_follow");
