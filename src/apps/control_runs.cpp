@@ -12,13 +12,43 @@
 
 namespace ars::apps {
 
+namespace {
+
+/// The race driver's tuning knobs in scenario.params (SI units; flags are 0/1): one table for
+/// applying them and for telling other kinds' runners which params are the driver's.
+struct DriverKnob {
+  const char* name;
+  void (*apply)(sim::RaceDriverSettings&, double);
+};
+constexpr DriverKnob kDriverKnobs[] = {
+    {"pp_lookahead_min", [](sim::RaceDriverSettings& d, double v) { d.pure_pursuit.lookahead_min = v; }},
+    {"pp_lookahead_gain", [](sim::RaceDriverSettings& d, double v) { d.pure_pursuit.lookahead_gain = v; }},
+    {"lmpc_q_ey", [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.q_ey = v; }},
+    {"lmpc_q_epsi", [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.q_epsi = v; }},
+    {"lmpc_r_du", [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.r_du = v; }},
+    {"slip_feedforward_preview", [](sim::RaceDriverSettings& d, double v) { d.slip_feedforward_preview = v; }},
+    {"speed_preview", [](sim::RaceDriverSettings& d, double v) { d.preview = v; }},
+    {"tc_peak_share", [](sim::RaceDriverSettings& d, double v) { d.tc_peak_share = v; }},
+    {"tc_band", [](sim::RaceDriverSettings& d, double v) { d.tc_band = v; }},
+    {"tc_fixed_slip", [](sim::RaceDriverSettings& d, double v) { d.tc_fixed_slip = v; }},
+    {"abs", [](sim::RaceDriverSettings& d, double v) { d.abs = v != 0.0; }},
+    {"brake_on_profile", [](sim::RaceDriverSettings& d, double v) { d.longitudinal.brake_on_profile = v != 0.0; }},
+    {"grip_adaptation", [](sim::RaceDriverSettings& d, double v) { d.grip_adaptation = v != 0.0; }},
+    {"grip_min_samples", [](sim::RaceDriverSettings& d, double v) { d.grip_min_samples = std::lround(v); }},
+    {"grip_excitation", [](sim::RaceDriverSettings& d, double v) { d.grip.min_excitation = v; }},
+    {"grip_time_constant", [](sim::RaceDriverSettings& d, double v) { d.grip.time_constant = v; }},
+    {"grip_urgent", [](sim::RaceDriverSettings& d, double v) { d.grip_urgent = v; }},
+    {"grip_start_scale", [](sim::RaceDriverSettings& d, double v) { d.grip_start_scale = v; }},
+    // Simulated time is not wall time: a solve that the shared CI machine preempts would count
+    // as a deadline miss and make runs irreproducible. The deadline check is exercised with
+    // injected solve times (tests/control/test_manager.cpp); lmpc_wall_deadline = 1 turns it on.
+    {"lmpc_wall_deadline", [](sim::RaceDriverSettings& d, double v) { d.measure_solve_time = v != 0.0; }},
+};
+
+}  // namespace
+
 bool is_driver_knob(const std::string& key) {
-  static const char* const kKnobs[] = {"pp_lookahead_min", "pp_lookahead_gain", "lmpc_q_ey", "lmpc_q_epsi",
-                                       "lmpc_r_du", "slip_feedforward_preview", "speed_preview", "tc_peak_share",
-                                       "tc_band", "tc_fixed_slip", "abs", "brake_on_profile", "lmpc_wall_deadline",
-                                       "grip_adaptation", "grip_min_samples", "grip_excitation", "grip_time_constant",
-                                       "grip_urgent", "grip_start_scale"};
-  return std::find(std::begin(kKnobs), std::end(kKnobs), key) != std::end(kKnobs);
+  return std::any_of(std::begin(kDriverKnobs), std::end(kDriverKnobs), [&](const DriverKnob& k) { return key == k.name; });
 }
 
 namespace {
@@ -30,42 +60,10 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   ds.longitudinal.v_max = sc.vmax_kph / 3.6;
   ds.lmpc = sc.controller == "lmpc";
   ds.lmpc_settings.delay = sc.actuation_latency + ctx.model.params().steering.dead_time;
-  // Optional tuning knobs (scenario params, SI units); other modules' knobs are left alone.
-  const auto knob = [&](const char* key, double& field) {
-    if (const auto it = sc.params.find(key); it != sc.params.end()) field = it->second;
-  };
-  knob("pp_lookahead_min", ds.pure_pursuit.lookahead_min);
-  knob("pp_lookahead_gain", ds.pure_pursuit.lookahead_gain);
-  knob("lmpc_q_ey", ds.lmpc_settings.q_ey);
-  knob("lmpc_q_epsi", ds.lmpc_settings.q_epsi);
-  knob("lmpc_r_du", ds.lmpc_settings.r_du);
-  knob("slip_feedforward_preview", ds.slip_feedforward_preview);
-  knob("speed_preview", ds.preview);
-  knob("tc_peak_share", ds.tc_peak_share);
-  knob("tc_band", ds.tc_band);
-  knob("tc_fixed_slip", ds.tc_fixed_slip);
-  double flag = ds.abs ? 1.0 : 0.0;
-  knob("abs", flag);
-  ds.abs = flag != 0.0;
-  flag = ds.grip_adaptation ? 1.0 : 0.0;
-  knob("grip_adaptation", flag);
-  ds.grip_adaptation = flag != 0.0;
-  double min_samples = static_cast<double>(ds.grip_min_samples);
-  knob("grip_min_samples", min_samples);
-  ds.grip_min_samples = std::lround(min_samples);
-  knob("grip_excitation", ds.grip.min_excitation);
-  knob("grip_time_constant", ds.grip.time_constant);
-  knob("grip_urgent", ds.grip_urgent);
-  knob("grip_start_scale", ds.grip_start_scale);
-  flag = ds.longitudinal.brake_on_profile ? 1.0 : 0.0;
-  knob("brake_on_profile", flag);
-  ds.longitudinal.brake_on_profile = flag != 0.0;
-  // Simulated time is not wall time: a solve that the shared CI machine preempts would count as
-  // a deadline miss and make runs irreproducible. The deadline check is exercised with injected
-  // solve times (tests/control/test_manager.cpp); params.lmpc_wall_deadline = 1 turns it on.
-  double wall = 0.0;
-  knob("lmpc_wall_deadline", wall);
-  ds.measure_solve_time = wall != 0.0;
+  ds.measure_solve_time = false;  // deterministic runs unless lmpc_wall_deadline says otherwise
+  // Other modules' params are left alone; the settings' own constructors range-check these.
+  for (const DriverKnob& k : kDriverKnobs)
+    if (const auto it = sc.params.find(k.name); it != sc.params.end()) k.apply(ds, it->second);
   return ds;
 }
 

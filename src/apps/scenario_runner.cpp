@@ -128,9 +128,9 @@ planning::MinCurvatureSettings raceline_settings(const model::VehicleParams& p) 
 
 namespace {
 
-/// The scenario's speed-profile limits for a car: its tyres at grip_margin, or the uniform mu.
-planning::VelocityProfileSettings profile_limits(const sim::Scenario& sc, const model::VehicleParams& p) {
-  if (sc.grip_margin > 0) return planning::tyre_limit_settings(p, sc.grip_margin, sc.vmax_kph / 3.6);
+/// The scenario's uniform-mu limits with the car's downforce and drag (the opponents' profile,
+/// and the ego's without grip_margin).
+planning::VelocityProfileSettings mu_limits(const sim::Scenario& sc, const model::VehicleParams& p) {
   planning::SpeedProfileSettings ps;
   ps.mu = sc.mu;
   ps.ax_max = sc.ax_max;
@@ -139,6 +139,12 @@ planning::VelocityProfileSettings profile_limits(const sim::Scenario& sc, const 
   ps.downforce_per_mass = 0.5 * p.rho_air * (p.cl_a_front + p.cl_a_rear) / p.mass;
   ps.drag_per_mass = 0.5 * p.rho_air * p.cd_a / p.mass;
   return planning::to_ggv(ps);
+}
+
+/// The scenario's speed-profile limits for a car: its tyres at grip_margin, or the uniform mu.
+planning::VelocityProfileSettings profile_limits(const sim::Scenario& sc, const model::VehicleParams& p) {
+  if (sc.grip_margin > 0) return planning::tyre_limit_settings(p, sc.grip_margin, sc.vmax_kph / 3.6);
+  return mu_limits(sc, p);
 }
 
 }  // namespace
@@ -202,12 +208,7 @@ std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
   ss.steering_offset = sc.plant.steering_offset;
   ctx->sim = std::make_unique<sim::Simulator>(track, ctx->plant, ss);
 
-  planning::SpeedProfileSettings ps;
-  ps.mu = sc.mu;
-  ps.ax_max = sc.ax_max;
-  ps.ax_min = sc.ax_min;
-  ps.v_max = sc.vmax_kph / 3.6;
-  ctx->profile = sim::centreline_speed_profile(track, p, ps);
+  ctx->profile = planning::line_speed_profile(track, mu_limits(sc, p));
   for (const auto& o : sc.opponents) ctx->sim->add_opponent(o, ctx->profile);
   build_line(*ctx);
 
