@@ -36,6 +36,20 @@ target_precompile_headers(ars_test_pch PRIVATE ${_ars_pch_headers})
 target_precompile_headers(ars_test_pch_eigen_guard PRIVATE
   "${CMAKE_CURRENT_SOURCE_DIR}/optim/eigen_malloc_guard.hpp" ${_ars_pch_headers})
 
+# Unit tests that run no simulation spend most of their sanitizer build in the optimiser (test_eskf:
+# 83 s at -O1, 36 s at -O0) and run in well under a second either way, so the test build compiles
+# them at -O0, outside the unity file and without the -O1 precompiled header. The closed-loop
+# tests keep -O1: at -O0 their simulated laps would run several times slower.
+option(ARS_UNIT_TESTS_AT_O0 "Compile the simulation-free unit tests at -O0 (the asan preset)" OFF)
+set(ARS_UNIT_TESTS_O0_SOURCES estimation/test_eskf.cpp estimation/test_ukf.cpp estimation/test_imq_failover.cpp
+  perception/test_tracker.cpp optim/test_qp.cpp model/test_dynamic_model.cpp)
+if(ARS_UNIT_TESTS_AT_O0)
+  foreach(_f IN LISTS ARS_UNIT_TESTS_O0_SOURCES)
+    set_source_files_properties(${_f} PROPERTIES COMPILE_OPTIONS -O0 SKIP_UNITY_BUILD_INCLUSION ON
+      SKIP_PRECOMPILE_HEADERS ON)
+  endforeach()
+endif()
+
 # One program per module: every .cpp in tests/<module>/ belongs to test_<module>.
 # Longest compiles first (see the top-level CMakeLists.txt on the job order).
 foreach(module estimation perception optim sim control planning model track core plot io)
