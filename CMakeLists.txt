@@ -37,6 +37,7 @@ ars_export_component(core TARGETS ars_core)
 
 # ---- optional compiled components (src/) -----------------------------------------------------
 add_subdirectory(src)
+add_subdirectory(adapters)
 
 # Tests before examples: Ninja 1.11 starts ready jobs in the order the build file declares
 # them, and the test programs hold the build's longest compile (test_estimation).

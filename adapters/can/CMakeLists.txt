@@ -1,0 +1,18 @@
+# ars::can: the IAC car's drive-by-wire bus. No dependency beyond the C++ library and Linux's
+# socket headers; the DBC is read at run time (../shared/data/can/CAN1-INDY-V14.dbc in tests).
+add_library(ars_can STATIC src/dbc.cpp src/codec.cpp src/frame.cpp src/transport.cpp src/dbw.cpp)
+add_library(ars::can ALIAS ars_can)
+set_target_properties(ars_can PROPERTIES EXPORT_NAME can POSITION_INDEPENDENT_CODE ON)
+target_include_directories(ars_can PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_compile_features(ars_can PUBLIC cxx_std_20)
+ars_set_warnings(ars_can)
+install(DIRECTORY include/ars DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+ars_export_component(can TARGETS ars_can)
+
+add_executable(ars-dbw-node ars_dbw_node.cpp)
+target_include_directories(ars-dbw-node PRIVATE ${PROJECT_SOURCE_DIR}/src/apps)  # cli.hpp
+target_link_libraries(ars-dbw-node PRIVATE ars_can)
+ars_set_warnings(ars-dbw-node)
+install(TARGETS ars-dbw-node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

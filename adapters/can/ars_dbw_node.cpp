@@ -1,0 +1,289 @@
+// ars-dbw-node: the drive-by-wire adapter between the stack and the IAC car's CAN1 bus.
+//
+//   ars-dbw-node replay --dbc FILE --log CANDUMP [--out CSV]
+//       decodes a candump -L log with the DBC into CSV (t,iface,id,message,signal,value,unit)
+//       and prints a JSON summary with every frame it could not use, by reason.
+//   ars-dbw-node run --dbc FILE (--can IFACE | --fd N) [--commands CSV] [options]
+//       sends the command frames at --rate with rolling counters, decodes the reports, and
+//       runs the watchdogs: a lost controller, a lost DBW or a lost base station starts the
+//       safe stop. Until the DDS adapter lands, the controller's commands come from a CSV
+//       (t,delta,throttle,brake,gear in s, rad, [0,1], Pa, -), replayed on the node's clock;
+//       when it ends, the controller is lost. On SIGINT/SIGTERM or at --duration the node sends
+//       a last safe-stop frame set and exits.
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "ars/can/dbc.hpp"
+#include "ars/can/dbw.hpp"
+#include "ars/can/frame.hpp"
+#include "ars/can/transport.hpp"
+#include "cli.hpp"
+
+using namespace ars::can;
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+extern "C" void on_signal(int) { g_stop.store(true); }
+
+[[noreturn]] void usage(const std::string& why) {
+  std::cerr << "ars-dbw-node: " << why << "\n"
+            << "usage: ars-dbw-node replay --dbc FILE --log CANDUMP [--out CSV]\n"
+            << "       ars-dbw-node run --dbc FILE (--can IFACE | --fd N) [--commands CSV] [--duration S] [--rate HZ]\n"
+            << "                    [--cmd-timeout S] [--dbw-timeout S] [--base-timeout S] [--no-base-stop]\n"
+            << "                    [--stop-brake-kpa P] [--stop-brake-rate KPA_PER_S] [--steering-ratio R]\n"
+            << "                    [--ct-state N] [--veh-num N] [--record CANDUMP]\n";
+  std::exit(2);
+}
+
+double ranged(ars::apps::Args& a, const std::string& opt, double lo, double hi) {
+  const double v = a.number(opt);
+  if (v < lo || v > hi) throw std::invalid_argument("option " + opt + " = " + std::to_string(v) + " is outside [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return v;
+}
+
+// ---- replay ----------------------------------------------------------------------------------
+
+int replay(ars::apps::Args& a) {
+  std::string dbc, log, out;
+  while (!a.empty()) {
+    const std::string o = a.next();
+    if (o == "--dbc") dbc = a.value(o);
+    else if (o == "--log") log = a.value(o);
+    else if (o == "--out") out = a.value(o);
+    else throw std::invalid_argument("unknown option " + o + " for replay");
+  }
+  if (dbc.empty() || log.empty()) usage("replay needs --dbc and --log");
+  const Database db = load_dbc(dbc);
+  const auto frames = read_log_file(log);
+  std::map<std::pair<std::uint32_t, bool>, MessageCodec> codecs;
+  for (const Message& m : db.messages)
+    if (!m.pseudo) codecs.emplace(std::pair{m.id, m.extended}, MessageCodec(m));
+  ReportDecoder reports(db, DbwSettings{});
+  std::ofstream csv;
+  if (!out.empty()) {
+    csv.open(out);
+    if (!csv) throw std::runtime_error("cannot write " + out);
+    csv << "t,iface,id,message,signal,value,unit\n";
+    csv.precision(10);
+  }
+  std::map<std::string, std::uint64_t> faults;
+  std::uint64_t decoded = 0, values = 0;
+  std::vector<double> v(64);
+  for (const LoggedFrame& lf : frames) {
+    (void)reports.decode(lf.frame, lf.t);
+    const auto it = codecs.find({lf.frame.id, lf.frame.extended});
+    if (it == codecs.end()) {
+      ++faults[lf.frame.error ? "error_frame" : "unknown_id"];
+      continue;
+    }
+    std::uint64_t active = 0;
+    const DecodeStatus st = it->second.decode(lf.frame, v, &active);
+    if (st != DecodeStatus::Ok) {
+      ++faults[st == DecodeStatus::WrongLength ? "wrong_length" : "remote_or_error"];
+      continue;
+    }
+    ++decoded;
+    if (!csv.is_open()) continue;
+    const Message& m = it->second.message();
+    for (std::size_t i = 0; i < m.signals.size(); ++i) {
+      if (!(active >> i & 1u)) continue;
+      char id[16];
+      std::snprintf(id, sizeof id, "0x%X", unsigned(m.id));
+      csv << lf.t << ',' << lf.iface << ',' << id << ',' << m.name << ',' << m.signals[i].name << ',' << v[i] << ',' << m.signals[i].unit << '\n';
+      ++values;
+    }
+  }
+  std::cout << "{\"mode\":\"replay\",\"frames\":" << frames.size() << ",\"decoded\":" << decoded << ",\"values\":" << values
+            << ",\"counter_gaps\":" << reports.faults(FrameFault::CounterGap) << ",\"faults\":{";
+  bool first = true;
+  for (const auto& [k, n] : faults) {
+    std::cout << (first ? "" : ",") << '"' << k << "\":" << n;
+    first = false;
+  }
+  std::cout << "}}\n";
+  return 0;
+}
+
+// ---- run -------------------------------------------------------------------------------------
+
+struct TimedCommand {
+  double t;
+  ActuatorCommand c;
+};
+
+std::vector<TimedCommand> read_commands(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("cannot open commands " + path);
+  std::vector<TimedCommand> out;
+  std::string line;
+  std::size_t n = 0;
+  while (std::getline(in, line)) {
+    ++n;
+    if (line.size() > 1024) throw std::runtime_error(path + ":" + std::to_string(n) + ": line over 1024 characters");
+    if (line.empty() || line[0] == '#' || line.rfind("t,", 0) == 0) continue;
+    std::stringstream ss(line);
+    std::string f[5];
+    for (auto& x : f)
+      if (!std::getline(ss, x, ',')) throw std::runtime_error(path + ":" + std::to_string(n) + ": expected t,delta,throttle,brake,gear");
+    double d[5];
+    for (int i = 0; i < 5; ++i) {
+      const auto p = ars::apps::parse_finite(f[i]);
+      if (!p) throw std::runtime_error(path + ":" + std::to_string(n) + ": column " + std::to_string(i + 1) + " '" + f[i] + "' is not a finite number");
+      d[i] = *p;
+    }
+    if (!out.empty() && d[0] < out.back().t) throw std::runtime_error(path + ":" + std::to_string(n) + ": time goes backwards");
+    if (out.size() >= 10'000'000) throw std::runtime_error(path + ": over 1e7 commands");
+    out.push_back({d[0], {d[1], d[2], d[3], int(d[4])}});
+  }
+  return out;
+}
+
+int run(ars::apps::Args& a) {
+  std::string dbc, iface, commands, record;
+  int fd = -1;
+  double duration = 0.0, rate = 100.0;
+  DbwSettings ds;
+  SupervisorSettings ss;
+  CtStatus ct;
+  while (!a.empty()) {
+    const std::string o = a.next();
+    if (o == "--dbc") dbc = a.value(o);
+    else if (o == "--can") iface = a.value(o);
+    else if (o == "--fd") fd = int(ranged(a, o, 0, 1 << 20));
+    else if (o == "--commands") commands = a.value(o);
+    else if (o == "--record") record = a.value(o);
+    else if (o == "--duration") duration = ranged(a, o, 0.0, 1e6);
+    else if (o == "--rate") rate = ranged(a, o, 10.0, 500.0);
+    else if (o == "--cmd-timeout") ss.command_timeout = ranged(a, o, 0.02, 1.0);
+    else if (o == "--dbw-timeout") ss.dbw_timeout = ranged(a, o, 0.02, 1.0);
+    else if (o == "--base-timeout") ss.base_timeout = ranged(a, o, 0.1, 10.0);
+    else if (o == "--no-base-stop") ss.stop_on_base_loss = false;
+    else if (o == "--stop-brake-kpa") ss.safe_stop_brake = 1e3 * ranged(a, o, 100.0, 8000.0);
+    else if (o == "--stop-brake-rate") ss.safe_stop_brake_rate = 1e3 * ranged(a, o, 100.0, 1e5);
+    else if (o == "--steering-ratio") ds.steering_ratio = ranged(a, o, 1.0, 40.0);
+    else if (o == "--ct-state") ct.ct_state = int(ranged(a, o, 0, 65535));
+    else if (o == "--veh-num") ds.veh_num = int(ranged(a, o, 0, 255));
+    else throw std::invalid_argument("unknown option " + o + " for run");
+  }
+  if (dbc.empty()) usage("run needs --dbc");
+  if (iface.empty() == (fd < 0)) usage("run needs exactly one of --can IFACE and --fd N");
+  ds.cycle = 1.0 / rate;
+  const Database db = load_dbc(dbc);
+  DbwCommandEncoder enc(db, ds);
+  ReportDecoder dec(db, ds);
+  const std::vector<TimedCommand> cmds = commands.empty() ? std::vector<TimedCommand>{} : read_commands(commands);
+  FdTransport bus = iface.empty() ? FdTransport(fd) : FdTransport::open_socketcan(iface);
+  const std::string name = iface.empty() ? "fd" + std::to_string(fd) : iface;
+  std::ofstream rec;
+  if (!record.empty()) {
+    rec.open(record);
+    if (!rec) throw std::runtime_error("cannot write " + record);
+  }
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+
+  using clock = std::chrono::steady_clock;
+  const auto t0 = clock::now();
+  auto now = [&] { return std::chrono::duration<double>(clock::now() - t0).count(); };
+  const auto wall0 = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  DbwSupervisor sup(ss, 0.0);
+  std::size_t next_cmd = 0;
+  std::uint64_t cycles = 0, tx = 0, rx = 0, tx_fail = 0, io_malformed = 0;
+  double next_cycle = 0.0, next_log = 1.0;
+  std::uint32_t last_reasons = 0;
+  CommandFrames out;
+  bool bus_closed = false;
+  auto send_all = [&](const ActuatorCommand& c, double t) {
+    if (!enc.encode(c, ct, out)) return;
+    for (const CanFrame& f : out.frames) {
+      if (bus.send(f) == IoStatus::Ok) ++tx;
+      else ++tx_fail;
+      if (rec.is_open()) rec << format_log_line({wall0 + t, name, f}) << '\n';
+    }
+  };
+  while (!g_stop.load() && !(duration > 0.0 && now() >= duration)) {
+    // Receive until the next cycle is due.
+    CanFrame f;
+    while (true) {
+      const double wait = next_cycle - now();
+      if (wait <= 0.0) break;
+      const IoStatus st = bus.receive(f, wait);
+      if (st == IoStatus::Timeout) break;
+      if (st == IoStatus::Closed) {
+        bus_closed = true;
+        break;
+      }
+      if (st != IoStatus::Ok) {
+        ++io_malformed;
+        continue;
+      }
+      ++rx;
+      const double t = now();
+      if (rec.is_open()) rec << format_log_line({wall0 + t, name, f}) << '\n';
+      if (dec.decode(f, t) != ReportKind::None) sup.on_reports(dec.reports(), t);
+    }
+    if (bus_closed) break;
+    const double t = now();
+    while (next_cmd < cmds.size() && cmds[next_cmd].t <= t) sup.on_command(cmds[next_cmd++].c, t);
+    const auto& base = dec.reports().base_summary;
+    if (base.seen()) {
+      ct.track_flag_ack = base.value.track_flag;
+      ct.veh_flag_ack = base.value.veh_flag;
+    }
+    send_all(sup.step(t), t);
+    ++cycles;
+    if (sup.reasons() != last_reasons) {
+      std::cerr << "ars-dbw-node: t=" << t << " s mode " << (sup.mode() == DbwMode::SafeStop ? "safe_stop" : "nominal") << " ("
+                << stop_reasons_string(sup.reasons()) << ")\n";
+      last_reasons = sup.reasons();
+    }
+    if (t >= next_log) {
+      std::cerr << "ars-dbw-node: t=" << int(t) << " s cycles " << cycles << " tx " << tx << " rx " << rx << " decoded " << dec.decoded()
+                << " unknown " << dec.faults(FrameFault::UnknownId) << " wrong_dlc " << dec.faults(FrameFault::WrongLength)
+                << " counter_gaps " << dec.faults(FrameFault::CounterGap) << " rejected_cmds " << sup.rejected_commands() << "\n";
+      next_log += 1.0;
+    }
+    next_cycle += ds.cycle;
+    if (next_cycle < t) next_cycle = t;  // a stall is not caught up with a burst
+  }
+  // The last act: a safe-stop frame set, whatever ended the run.
+  const double t_end = now();
+  sup.shutdown(t_end);
+  if (!bus_closed) send_all(sup.final_command(), t_end);
+  std::cout << "{\"mode\":\"run\",\"t_end_s\":" << t_end << ",\"cycles\":" << cycles << ",\"tx\":" << tx << ",\"tx_failed\":" << tx_fail
+            << ",\"rx\":" << rx << ",\"decoded\":" << dec.decoded() << ",\"faults\":{\"unknown_id\":" << dec.faults(FrameFault::UnknownId)
+            << ",\"unused\":" << dec.faults(FrameFault::Unused) << ",\"wrong_length\":" << dec.faults(FrameFault::WrongLength)
+            << ",\"remote_or_error\":" << dec.faults(FrameFault::RemoteOrError) << ",\"counter_gap\":" << dec.faults(FrameFault::CounterGap)
+            << ",\"malformed\":" << io_malformed << "},\"rejected_commands\":" << sup.rejected_commands()
+            << ",\"clamped\":" << enc.counts().clamped << ",\"safe_stop_s\":" << sup.safe_stop_since() << ",\"reasons\":\""
+            << stop_reasons_string(sup.reasons()) << "\",\"bus_closed\":" << (bus_closed ? "true" : "false") << "}\n";
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    ars::apps::Args a(argc, argv);
+    if (a.empty()) usage("no command");
+    const std::string cmd = a.next();
+    if (cmd == "replay") return replay(a);
+    if (cmd == "run") return run(a);
+    if (cmd == "--help" || cmd == "-h") usage("help");
+    usage("unknown command '" + cmd + "'");
+  } catch (const std::exception& e) {
+    std::cerr << "ars-dbw-node: " << e.what() << "\n";
+    return 1;
+  }
+}
