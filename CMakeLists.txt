@@ -10,6 +10,7 @@ include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(ArsHelpers)
+include(ArsFuzz)
 
 # Tests, benchmarks and examples are for ars's own developers; a parent project that pulls ars in
 # with add_subdirectory or FetchContent gets only the libraries unless it asks.
@@ -36,6 +37,9 @@ target_compile_features(ars_core INTERFACE cxx_std_20)
 ars_export_component(core TARGETS ars_core)
 
 # ---- optional compiled components (src/) -----------------------------------------------------
+if(ARS_BUILD_TESTS)
+  enable_testing()  # before adapters/, whose fuzz passes are tests
+endif()
 add_subdirectory(src)
 add_subdirectory(adapters)
 

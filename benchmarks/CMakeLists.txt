@@ -9,7 +9,15 @@ endfunction()
 
 # One program per primitive (bench_<name>.cpp) plus the end-to-end runs.
 file(GLOB _benches CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
+if(NOT TARGET ars_can)
+  list(FILTER _benches EXCLUDE REGEX "bench_can\\.cpp$")
+endif()
 foreach(src IN LISTS _benches)
   get_filename_component(name ${src} NAME_WE)
   ars_add_benchmark(${name} ${src})
 endforeach()
+
+if(TARGET bench_can)
+  target_link_libraries(bench_can PRIVATE ars::can)
+  target_compile_definitions(bench_can PRIVATE ARS_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
+endif()

@@ -44,7 +44,9 @@ prefix=$(mktemp -d)
 consumer_build=$(mktemp -d)
 trap 'rm -rf "$prefix" "$consumer_build"' EXIT
 cmake --install build/asan --prefix "$prefix" >/dev/null
-cmake -S tests/consumer -B "$consumer_build" -G Ninja -DCMAKE_PREFIX_PATH="$prefix" -DCMAKE_BUILD_TYPE=Release >/dev/null
+# The installed libraries carry the test build's sanitizers, so the consumer links their runtimes.
+cmake -S tests/consumer -B "$consumer_build" -G Ninja -DCMAKE_PREFIX_PATH="$prefix" -DCMAKE_BUILD_TYPE=Release \
+  "-DARS_CONSUMER_LINK_FLAGS=-fsanitize=address,undefined" >/dev/null
 cmake --build "$consumer_build" -j "$jobs"
 "$consumer_build/ars_consumer"
 phase_done consumer

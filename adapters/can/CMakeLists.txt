@@ -16,3 +16,19 @@ target_include_directories(ars-dbw-node PRIVATE ${PROJECT_SOURCE_DIR}/src/apps) 
 target_link_libraries(ars-dbw-node PRIVATE ars_can)
 ars_set_warnings(ars-dbw-node)
 install(TARGETS ars-dbw-node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# Fuzzing (clang, ARS_BUILD_FUZZERS): the DBC reader and the frame decoders, from seed corpora.
+ars_fuzz_objects(ars_can_fuzz_objects src/dbc.cpp src/codec.cpp src/frame.cpp src/dbw.cpp)
+if(TARGET ars_can_fuzz_objects)
+  target_include_directories(ars_can_fuzz_objects PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+  set(_can_shared "${PROJECT_SOURCE_DIR}/../shared/data/can")
+  set(_dbc_corpus ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_dbc)
+  if(EXISTS ${_can_shared}/CAN1-INDY-V14.dbc)
+    list(APPEND _dbc_corpus ${_can_shared})
+  endif()
+  ars_add_fuzzer(fuzz_dbc SOURCES fuzz/fuzz_dbc.cpp
+    LIBS ars_can_fuzz_objects CORPUS ${_dbc_corpus})
+  ars_add_fuzzer(fuzz_can_frame SOURCES fuzz/fuzz_frame.cpp
+    LIBS ars_can_fuzz_objects CORPUS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_log
+    DEFINITIONS ARS_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
+endif()

@@ -6,6 +6,9 @@
 
 #include <cmath>
 #include <cstdio>
+#ifdef ARS_CONSUMER_HAS_CAN
+#include <ars/can/codec.hpp>
+#endif
 
 int main() {
   const ars::track::Track track = ars::track::embedded("lvms");
@@ -22,6 +25,18 @@ int main() {
   std::printf("lvms length %.1f m, after 1 s: s = %.2f m, v = %.2f m/s\n", track.length(), f.s, x[S::vx]);
   const bool ok = std::abs(track.length() - 2414.0) < 0.005 * 2414.0 && x[S::vx] < 49.5 && x[S::vx] > 47.0 &&
                   f.s > 45.0 && f.s < 52.0;
-  std::puts(ok ? "consumer: OK" : "consumer: FAILED");
-  return ok ? 0 : 1;
+  bool can_ok = true;
+#ifdef ARS_CONSUMER_HAS_CAN
+  // ars::can links: a Motorola field with its MSB at bit 7 is big endian, 0x1234 -> 12 34.
+  ars::can::Signal sig;
+  sig.length = 16;
+  sig.order = ars::can::ByteOrder::Motorola;
+  sig.start_bit = 7;
+  std::uint8_t d[8] = {};
+  (void)ars::can::SignalCodec(sig).encode(4660.0, d);
+  can_ok = d[0] == 0x12 && d[1] == 0x34;
+  std::printf("ars::can: Motorola 0x1234 -> %02X %02X\n", d[0], d[1]);
+#endif
+  std::puts(ok && can_ok ? "consumer: OK" : "consumer: FAILED");
+  return ok && can_ok ? 0 : 1;
 }
