@@ -43,14 +43,15 @@ namespace {
 
 std::vector<ScenarioModule> all_modules() {
   std::vector<ScenarioModule> m;
-  for (auto&& part : {control_modules(), estimation_modules(), perception_modules()})
+  for (auto&& part : {control_modules(), estimation_modules(), perception_modules(), can_modules()})
     for (auto& x : part) m.push_back(x);
   return m;
 }
 
 }  // namespace
 
-RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::EgoObservation&)>& monitor) {
+RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::EgoObservation&)>& monitor,
+                   const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate) {
   const auto ctx = prepare_race(sc);
   DriverBundle driver = make_race_driver(*ctx);
   EstimatorBundle est;
@@ -58,10 +59,11 @@ RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::
   sim::EgoObservation seen;
   const sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
     if (monitor) monitor(o);
-    if (!est.filter) return driver.drive(o);
+    if (!est.filter) return actuate ? actuate(driver.drive(o), o) : driver.drive(o);
     seen = o;
     est.filter(seen);
-    return driver.drive(seen);
+    const sim::Command c = driver.drive(seen);
+    return actuate ? actuate(c, o) : c;  // the actuator path sees the truth, as a DBW would
   });
   RunResult r = summarize(*ctx, status);
   if (driver.finish) driver.finish(r.summary);
@@ -76,6 +78,9 @@ const std::vector<sim::Scenario>& builtin_scenarios() {
   static const std::vector<sim::Scenario> all = [] {
     std::vector<sim::Scenario> v;
     v.push_back(make_scenario("demo_lvms", "The race demo: two laps of LVMS, pure pursuit and PID on the centreline", "lvms", 2, 250.0));
+    // Pure pursuit on the raceline runs 2.8 m wide of it out of LVMS's turns and over the edge
+    // three times in two laps; this run is the centreline one its description names.
+    v.back().line = "centre";
     v.push_back(make_scenario("ims_time_trial", "Two laps of IMS at up to 205 km/h, as ARS1's time trials (paper)", "ims", 2, 205.0));
     v.push_back(make_scenario("road_lap", "Two laps of the embedded road course at up to 195 km/h, pure pursuit on the centreline", "road", 2, 195.0));
     // Pure pursuit cuts the road course's hairpins by 1.5-2 m, more than the raceline's 0.5 m
