@@ -28,7 +28,7 @@ ars_set_warnings(ars_plot)
 # Scenario runner shared by ars-sim and the race demo.
 if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
   add_library(ars_apps STATIC apps/scenario_runner.cpp apps/control_runs.cpp apps/estimation_runs.cpp apps/sweep.cpp
-    apps/perception_runs.cpp)
+    apps/perception_runs.cpp apps/can_runs.cpp)
   target_include_directories(ars_apps PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/apps)
   # The four runners all instantiate the simulator, the race driver and the controllers.
   set_target_properties(ars_apps PROPERTIES UNITY_BUILD ${ARS_UNITY_BUILD})
@@ -38,11 +38,19 @@ if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
     target_compile_definitions(ars_apps PRIVATE ARS_HAVE_IO=1)
   endif()
   ars_set_warnings(ars_apps)
+  # ars_can is defined after src/ (adapters/); CMake resolves the link at generation time.
+  if(ARS_WITH_CAN AND CMAKE_SYSTEM_NAME STREQUAL "Linux")
+    target_link_libraries(ars_apps PUBLIC ars_can)
+    target_compile_definitions(ars_apps PRIVATE ARS_HAVE_CAN=1 ARS_APPS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  endif()
   add_executable(ars-sim apps/ars_sim.cpp)
   target_link_libraries(ars-sim PRIVATE ars_apps)
   ars_set_warnings(ars-sim)
   add_executable(ars-raceline apps/ars_raceline.cpp)
   target_link_libraries(ars-raceline PRIVATE ars_apps)
   ars_set_warnings(ars-raceline)
+  if(ARS_UNIT_TESTS_AT_O0)
+    target_compile_options(ars-raceline PRIVATE -O0)  # the test build runs it once, on an oval
+  endif()
   install(TARGETS ars-sim ars-raceline RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()

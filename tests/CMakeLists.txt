@@ -40,7 +40,6 @@ target_precompile_headers(ars_test_pch_eigen_guard PRIVATE
 # 83 s at -O1, 36 s at -O0) and run in well under a second either way, so the test build compiles
 # them at -O0, outside the unity file and without the -O1 precompiled header. The closed-loop
 # tests keep -O1: at -O0 their simulated laps would run several times slower.
-option(ARS_UNIT_TESTS_AT_O0 "Compile the simulation-free unit tests at -O0 (the asan preset)" OFF)
 set(ARS_UNIT_TESTS_O0_SOURCES estimation/test_eskf.cpp estimation/test_ukf.cpp estimation/test_imq_failover.cpp
   perception/test_tracker.cpp optim/test_qp.cpp model/test_dynamic_model.cpp)
 if(ARS_UNIT_TESTS_AT_O0)
@@ -137,6 +136,18 @@ if(TARGET ars-sim)
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
       "${_ok}.*\"track_limit_violations\":0,.*\"line\":\"[a-z]+ raceline\".*\"lap_ratio\":(1\\.0[0-2][0-9]*|1\\.03),\"spun\":false,")
   endforeach()
+  # The race demo's scenario stays inside the track (pure pursuit on the raceline did not).
+  set_tests_properties(scenario:demo_lvms PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"collisions\":0,\"track_limit_violations\":0,")
+  # The race through the CAN bus (issue 16): every command through the CAN1-INDY DBC, a
+  # socketpair and the emulated DBW reproduces demo_lvms's laps within 50 ms, with no fault,
+  # stale counter, lost heartbeat or counter gap, and the commands and wheel speeds within half
+  # a count of their signals (0.5 deg of motor / 15 = 2.9e-4 rad; 0.1 km/h = 0.0139 m/s).
+  if(TARGET ars_can AND EXISTS "${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc")
+    add_test(NAME scenario:dbw_can_lvms COMMAND ars-sim run dbw_can_lvms --json)
+    set_tests_properties(scenario:dbw_can_lvms PROPERTIES ENVIRONMENT "ARS_CAN_DBC=${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc"
+      PASS_REGULAR_EXPRESSION "${_ok}.*\"track_limit_violations\":0,.*\"max_lap_time_diff_s\":(0\\.0[0-4][0-9]*${_e}|0),\"can_frames\":[1-9][0-9]*,\"can_io_faults\":0,\"can_refused_commands\":0,\"can_clamped_signals\":0,\"dbw_stale_commands\":0,\"dbw_heartbeat_lost\":0,\"report_counter_gaps\":0,\"max_steer_err_rad\":(0\\.000[0-2][0-9]*${_e}|0),\"max_throttle_err\":(0\\.0000[0-9]*${_e}|0),\"max_brake_err_pa\":([0-4]?[0-9]?[0-9](\\.[0-9]*)?${_e}),\"max_wheel_speed_err_mps\":(0\\.01[0-3][0-9]*${_e}|0)}")
+  endif()
   set_tests_properties(scenario:lvrc_spin_ars PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*\"spun\":false,\"left_track\":false")
   # Perception (issue 5): every radar run is on the ego estimate ("ego_source":"estimate"); the

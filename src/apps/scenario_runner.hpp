@@ -97,7 +97,8 @@ struct DriverBundle {
 /// the estimator when the scenario asks for it, and `monitor` (may be empty) called with the
 /// ground-truth observation every control tick. Adds ideal_lap_time_s to the summary.
 [[nodiscard]] RunResult run_race(const sim::Scenario& sc,
-                                 const std::function<void(const sim::EgoObservation&)>& monitor = {});
+                                 const std::function<void(const sim::EgoObservation&)>& monitor = {},
+                                 const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate = {});
 
 /// Whether `key` is one of the race driver's tuning knobs in scenario.params (control_runs.cpp):
 /// other kinds' runners accept them beside their own.
@@ -123,6 +124,7 @@ struct ScenarioModule {
 [[nodiscard]] std::vector<ScenarioModule> control_modules();
 [[nodiscard]] std::vector<ScenarioModule> estimation_modules();
 [[nodiscard]] std::vector<ScenarioModule> perception_modules();
+[[nodiscard]] std::vector<ScenarioModule> can_modules();  ///< empty without ars::can
 
 /// The ego's speed profile along path() re-planned at lower grip: scale x the scenario's margin
 /// (or mu), for scales 0.96 down to 0.76 (RaceDriver::set_grip_profiles).
