@@ -10,6 +10,12 @@ foreach(ex IN LISTS ARS_EXAMPLES)
   add_executable(example_${ex} ${ex}/main.cpp)
   target_link_libraries(example_${ex} PRIVATE ars::core)
   ars_set_warnings(example_${ex})
+  # The test build only smoke-tests the examples. Those that run a second or less at -O1 compile
+  # in about half the time at -O0 and still run in a second; the raceline and LMPC examples run
+  # 10x longer at -O0 (22 and 33 s), more than their compile saves, and keep -O1.
+  if(ARS_UNIT_TESTS_AT_O0 AND NOT ex MATCHES "^(raceline|lmpc_step)$")
+    target_compile_options(example_${ex} PRIVATE -O0)
+  endif()
 endforeach()
 
 if(ARS_BUILD_TESTS)
