@@ -1,0 +1,108 @@
+#pragma once
+/// @file acc.hpp
+/// Adaptive cruise control of ARS2's Follow mode (paper, sec. ARS2 "Behavioral planning"):
+///
+///   v'_des = v_l + K_d (d - (d_0 + max(0, tau_des (v_e - v_l))))
+///
+/// with d the curvilinear (Frenet s) gap to the leader on the same line, v_l the leader's and
+/// v_e the ego's speed, d_0 the target separation, tau_des the time gap and K_d the gap gain.
+/// The preliminary v'_des is then limited to [0, v_line] (the line's own speed profile, and the
+/// race-control cap) and its rate to the car's acceleration and braking limits, as the issue
+/// asks; the paper gives the equation only.
+///
+/// At steady state (v_e = v_l, rate limits inactive) the gap settles to d_0: the max(0, .) term
+/// adds a closing-speed margin only while the ego is faster than the leader.
+/// acc_speed() is the pure equation; Acc adds the rate limiter's one state. No allocation.
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace ars::control {
+
+struct AccSettings {
+  double k_d = 0.25;      ///< gap gain K_d [1/s], 0.01..5 (assumed: the paper gives no value)
+  double d0 = 30.0;       ///< target separation d_0 [m], 1..500 (assumed)
+  double tau_des = 0.6;   ///< time gap tau_des [s], 0..5 (assumed)
+  double accel_max = 6.0; ///< rate limit of v_des upward [m/s^2], 0.1..30
+  double decel_max = 12.0;///< rate limit of v_des downward [m/s^2], 0.1..30 (AV-24 brakes ~1.3 g)
+
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    std::string e;
+    auto check = [&](const char* n, double v, double lo, double hi) {
+      if (!(v >= lo && v <= hi)) e += std::string(e.empty() ? "" : "; ") + n + " = " + std::to_string(v) + " outside [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
+    };
+    check("k_d", k_d, 0.01, 5.0);
+    check("d0", d0, 1.0, 500.0);
+    check("tau_des", tau_des, 0.0, 5.0);
+    check("accel_max", accel_max, 0.1, 30.0);
+    check("decel_max", decel_max, 0.1, 30.0);
+    if (!e.empty()) throw std::invalid_argument("AccSettings: " + e);
+  }
+};
+
+/// The paper's preliminary desired speed v'_des [m/s] (no limits applied).
+/// `gap` [m] is the Frenet s distance from the ego to the leader, `v_lead` and `v_ego` [m/s].
+template <class T>
+[[nodiscard]] T acc_speed(const AccSettings& s, T gap, T v_lead, T v_ego) {
+  using std::max;
+  const T closing_margin = max(T(0), T(s.tau_des) * (v_ego - v_lead));
+  return v_lead + T(s.k_d) * (gap - (T(s.d0) + closing_margin));
+}
+
+enum class AccStatus : unsigned char {
+  Ok,
+  NoLeader,     ///< no leader given: v_des follows the line (still rate limited)
+  BadInput,     ///< a non-finite or negative input: v_des holds its last value
+};
+
+struct AccResult {
+  double v_des = 0.0;        ///< limited desired speed [m/s]
+  double v_prelim = 0.0;     ///< the paper's v'_des before limits [m/s] (NaN without a leader)
+  bool rate_limited = false; ///< the acceleration or braking limit was active
+  AccStatus status = AccStatus::Ok;
+};
+
+/// The ACC with its rate limiter. Call step() once per control cycle.
+class Acc {
+ public:
+  explicit Acc(const AccSettings& s = {}) : s_((s.validate(), s)) {}
+
+  /// Starts the rate limiter at `v` [m/s] (the ego's speed when the mode is entered).
+  void reset(double v) { v_ = std::max(0.0, v); }
+
+  /// One cycle of `dt` [s]: `v_line` [m/s] is the speed the line allows here (profile and cap);
+  /// `has_leader` false when no car is ahead on the line.
+  AccResult step(double gap, double v_lead, double v_ego, double v_line, bool has_leader, double dt) {
+    AccResult r;
+    if (!std::isfinite(v_ego) || !std::isfinite(v_line) || !(dt > 0.0) || v_line < 0.0 ||
+        (has_leader && (!std::isfinite(gap) || !std::isfinite(v_lead)))) {
+      r.v_des = v_;
+      r.status = AccStatus::BadInput;
+      return r;
+    }
+    double target = v_line;
+    if (has_leader) {
+      r.v_prelim = acc_speed(s_, gap, v_lead, v_ego);
+      target = std::clamp(r.v_prelim, 0.0, v_line);
+    } else {
+      r.v_prelim = std::nan("");
+      r.status = AccStatus::NoLeader;
+    }
+    const double up = v_ + s_.accel_max * dt, down = v_ - s_.decel_max * dt;
+    r.rate_limited = target > up || target < down;
+    v_ = std::clamp(target, std::max(0.0, down), up);
+    r.v_des = v_;
+    return r;
+  }
+
+  [[nodiscard]] double v_des() const { return v_; }
+  [[nodiscard]] const AccSettings& settings() const { return s_; }
+
+ private:
+  AccSettings s_;
+  double v_ = 0.0;
+};
+
+}  // namespace ars::control

@@ -1,0 +1,82 @@
+#include "optim/eigen_malloc_guard.hpp"  // first in every file of test_control (see test_lmpc.cpp)
+
+// ACC (paper, ARS2): the equation against hand-computed values, the closed-loop gap against the
+// steady state the equation implies (gap -> d_0 at equal speeds), and the limits.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "ars/control/acc.hpp"
+
+using namespace ars::control;
+
+TEMPLATE_TEST_CASE("acc: the paper's equation by hand", "[acc]", double, float) {
+  AccSettings s;  // K_d 0.25 1/s, d_0 30 m, tau 0.6 s
+  using T = TestType;
+  // Closing at 5 m/s: margin 0.6 * 5 = 3 m, v' = 40 + 0.25 (50 - 33) = 44.25 m/s.
+  CHECK(acc_speed<T>(s, T(50), T(40), T(45)) == Approx(44.25).epsilon(1e-6));
+  // Opening (ego slower): no margin, v' = 40 + 0.25 (20 - 30) = 37.5 m/s.
+  CHECK(acc_speed<T>(s, T(20), T(40), T(35)) == Approx(37.5).epsilon(1e-6));
+  // At d_0 and equal speeds the ego is asked for the leader's speed exactly.
+  CHECK(acc_speed<T>(s, T(30), T(40), T(40)) == Approx(40.0).epsilon(1e-6));
+}
+
+TEST_CASE("acc: in closed loop the gap settles at d_0 behind a constant-speed leader", "[acc]") {
+  // Point masses: the leader at 40 m/s; the ego's speed follows v_des through a 0.3 s lag (the
+  // longitudinal PID's closed loop, roughly). With e = gap - d_0 the loop is
+  // e'' + (1 + K_d tau_des [closing only]) e'/tau_v + K_d/tau_v e = 0: damping ratio 1.8-2.1, no
+  // overshoot, slowest pole about -0.27 1/s (3.7 s), so after 60 s e is ~1e-7 of its start;
+  // 0.01 m and 0.01 m/s leave room for the 10 ms Euler steps and the rate limiter.
+  AccSettings s;
+  Acc acc(s);
+  const double dt = 0.01, tau_v = 0.3, v_l = 40.0;
+  double gap = 120.0, v_e = 55.0, min_gap = gap;
+  acc.reset(v_e);
+  for (int k = 0; k < 6000; ++k) {
+    const AccResult r = acc.step(gap, v_l, v_e, 80.0, true, dt);
+    REQUIRE(r.status == AccStatus::Ok);
+    v_e += dt * (r.v_des - v_e) / tau_v;
+    gap += dt * (v_l - v_e);
+    min_gap = std::min(min_gap, gap);
+  }
+  CHECK(gap == Approx(s.d0).margin(0.01));
+  CHECK(v_e == Approx(v_l).margin(0.01));
+  CHECK(min_gap >= s.d0 - 1.0);  // the closing margin keeps the approach from undershooting
+}
+
+TEST_CASE("acc: limits to [0, v_line], rate limits, no leader, bad input", "[acc]") {
+  AccSettings s;
+  Acc acc(s);
+  acc.reset(30.0);
+  // A leader 200 m ahead asks for far more than the line allows: capped at v_line, reached at
+  // accel_max.
+  AccResult r = acc.step(200.0, 40.0, 30.0, 35.0, true, 0.1);
+  CHECK(r.v_prelim > 35.0);
+  CHECK(r.rate_limited);
+  CHECK(r.v_des == Approx(30.0 + s.accel_max * 0.1));
+  for (int k = 0; k < 100; ++k) r = acc.step(200.0, 40.0, 30.0, 35.0, true, 0.1);
+  CHECK(r.v_des == 35.0);
+  // A stopped leader 5 m ahead: v' < 0, v_des falls at decel_max to 0, never below.
+  double prev = r.v_des;
+  for (int k = 0; k < 50; ++k) {
+    r = acc.step(5.0, 0.0, 20.0, 35.0, true, 0.1);
+    CHECK(r.v_des >= 0.0);
+    CHECK(prev - r.v_des <= s.decel_max * 0.1 + 1e-12);
+    prev = r.v_des;
+  }
+  CHECK(r.v_des == 0.0);
+  // No leader: the line's speed, rate limited.
+  r = acc.step(0.0, 0.0, 0.0, 10.0, false, 0.1);
+  CHECK(r.status == AccStatus::NoLeader);
+  CHECK(r.v_des == Approx(s.accel_max * 0.1));
+  // Non-finite input holds the last output.
+  const double held = r.v_des;
+  r = acc.step(std::nan(""), 10.0, 10.0, 10.0, true, 0.1);
+  CHECK(r.status == AccStatus::BadInput);
+  CHECK(r.v_des == held);
+  CHECK(acc.step(10.0, 10.0, 10.0, 10.0, true, 0.0).status == AccStatus::BadInput);
+  AccSettings bad;
+  bad.k_d = 0.0;
+  bad.d0 = -1.0;
+  CHECK_THROWS_WITH(Acc(bad), Catch::Contains("k_d") && Catch::Contains("d0"));
+}
