@@ -22,6 +22,8 @@ option(ARS_WARNINGS_AS_ERRORS "Treat compiler warnings as errors" OFF)
 option(ARS_WITH_YAML "Build ars::io (YAML parameter and scenario files, needs yaml-cpp)" ON)
 option(ARS_UNITY_BUILD "Build each test program and the scenario runner as one translation unit" ON)
 option(ARS_UNIT_TESTS_AT_O0 "Compile the simulation-free unit tests, the examples and ars-raceline at -O0 (the asan preset)" OFF)
+# Declared here, not in adapters/: src/ (configured first) links the scenario runner to it.
+option(ARS_WITH_CAN "Build ars::can (DBC codec, SocketCAN transport, DBW watchdogs) and ars-dbw-node (Linux)" ON)
 option(ARS_WITH_CERES "Enable ceres::Jet checks in the tests (needs Ceres)" ON)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
