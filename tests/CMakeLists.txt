@@ -107,7 +107,8 @@ if(TARGET ars-sim)
       time_trial_road time_trial_lvms time_trial_ims)
   set(_estimation_scenarios localize_lvms gnss_denial_straight gnss_denial_turn gnss_outliers gnss_outliers_plain gnss_failover
     localize_road gnss_denial_road_straight gnss_denial_road_turn gnss_outliers_road gnss_failover_road)
-  set(_perception_scenarios radar_h2h_lvms radar_h2h_fast radar_h2h_road radar_fov_gap radar_opponent_stop)
+  set(_perception_scenarios radar_h2h_lvms radar_h2h_fast radar_h2h_road radar_fov_gap radar_opponent_stop
+    acc_follow_road h2h_follow_lvms)
   foreach(sc ${_race_scenarios} ${_control_scenarios} ${_estimation_scenarios} ${_perception_scenarios})
     add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
   endforeach()
@@ -136,6 +137,15 @@ if(TARGET ars-sim)
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
       "${_ok}.*\"track_limit_violations\":0,.*\"line\":\"[a-z]+ raceline\".*\"lap_ratio\":(1\\.0[0-2][0-9]*|1\\.03),\"spun\":false,")
   endforeach()
+  # ACC (issue 13), the leader from the radar tracker, scored on the truth: no collision or
+  # track-limit violation, the gap never below d_0 - 1 m (29 m; centre to centre along the
+  # track), and after settling an RMS gap error under 2 m behind the steady 42 km/h road leader
+  # and under 6 m behind the LVMS leader, whose speed swings with its profile (2 laps).
+  set(_gap29 "\"min_gap_m\":(29\\.[0-9]*|[3-9][0-9](\\.[0-9]*)?|[1-9][0-9][0-9]+(\\.[0-9]*)?),")
+  set_tests_properties(scenario:acc_follow_road PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"collisions\":0,\"track_limit_violations\":0,.*\"acc_d0_m\":30,${_gap29}\"gap_rms_err_m\":([01](\\.[0-9]*)?${_e}),")
+  set_tests_properties(scenario:h2h_follow_lvms PROPERTIES PASS_REGULAR_EXPRESSION
+    "${_ok}.*\"lap_times_s\":\\[[0-9.]+,[0-9.]+\\].*\"collisions\":0,\"track_limit_violations\":0,.*\"acc_d0_m\":30,${_gap29}\"gap_rms_err_m\":([0-5](\\.[0-9]*)?${_e}),")
   # The race demo's scenario stays inside the track (pure pursuit on the raceline did not).
   set_tests_properties(scenario:demo_lvms PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*\"collisions\":0,\"track_limit_violations\":0,")

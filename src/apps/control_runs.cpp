@@ -85,7 +85,8 @@ DriverBundle make_race_driver(RaceContext& ctx) {
               s.set("grip_estimate", driver->grip_estimate());
               s.set("profile_grip_scale", driver->profile_scale());
             }
-          }};
+          },
+          [driver](double v) { driver->set_speed_cap(v); }};
 }
 
 namespace {

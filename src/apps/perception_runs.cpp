@@ -6,9 +6,11 @@
 // true states (the ground truth is used for nothing else).
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <string>
 
+#include "ars/control/acc.hpp"
 #include "ars/core/error.hpp"
 #include "ars/sim/radar.hpp"
 #include "ars/track/embedded.hpp"
@@ -31,10 +33,15 @@ double tightest_corner_s(const track::Track& trk) {
 /// Scenario params of kind "radar" (all optional):
 ///   start_before_tightest [m]: place the ego car this far before the tightest corner and read
 ///     the opponents' s0 relative to the ego car;
-///   ghost_probability [-], false_alarm_mean [-], wall_points [-]: radar model overrides.
+///   ghost_probability [-], false_alarm_mean [-], wall_points [-]: radar model overrides;
+///   acc [0/1]: follow the car ahead on the ego's line with the ACC (control/acc.hpp), its leader
+///     taken from the radar tracker; acc_d0 [m], acc_k_d [1/s], acc_tau [s]: its settings;
+///     settle_s [s]: the gap error is scored from this time on.
 RunResult run_radar(const sim::Scenario& sc_in) {
   sim::Scenario sc = sc_in;
-  double start_before = -1.0;
+  double start_before = -1.0, settle_s = 20.0;
+  bool use_acc = false;
+  control::AccSettings acc_s;
   sim::RadarPerceptionSettings ps;
   ps.radar.seed = sc.seed * 7919 + 17;
   for (const auto& [k, v] : sc.params) {
@@ -42,10 +49,21 @@ RunResult run_radar(const sim::Scenario& sc_in) {
     else if (k == "ghost_probability") ps.radar.ghost_probability = v;
     else if (k == "false_alarm_mean") ps.radar.false_alarm_mean = v;
     else if (k == "wall_points") ps.radar.wall_points = static_cast<int>(v);
+    else if (k == "acc") use_acc = v != 0.0;
+    else if (k == "acc_d0") acc_s.d0 = v;
+    else if (k == "acc_k_d") acc_s.k_d = v;
+    else if (k == "acc_tau") acc_s.tau_des = v;
+    else if (k == "settle_s") settle_s = v;
     else if (is_driver_knob(k)) continue;  // the race driver's (control_runs.cpp)
     else
       throw InputError("scenario '" + sc.name + "': unknown radar param '" + k +
-                       "' (known: start_before_tightest, ghost_probability, false_alarm_mean, wall_points)");
+                       "' (known: start_before_tightest, ghost_probability, false_alarm_mean, wall_points, acc, acc_d0, "
+                       "acc_k_d, acc_tau, settle_s)");
+  }
+  try {
+    acc_s.validate();
+  } catch (const std::invalid_argument& e) {
+    throw InputError("scenario '" + sc.name + "': " + e.what());
   }
   double s_ego = -1.0;
   if (start_before >= 0.0) {
@@ -87,13 +105,63 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   // Corner braking is not a stop: the braking the ego's own speed profile demands is expected.
   perception->set_expected_braking(sim::profile_braking(ctx->path(), ctx->line_profile));
   perception->attach(*ctx->sim);
+  // ACC (Follow mode): the leader is the nearest confirmed track ahead on the ego's line, in the
+  // track's Frenet frame; its speed is the track velocity along the track. The gap the ACC sees
+  // is the tracker's; the one scored below is the truth's (centre to centre along the track).
+  control::Acc acc(acc_s);
+  acc.reset(sc.start_speed_kph / 3.6);
+  const double v_cap = sc.vmax_kph / 3.6, L = ctx->track.length();
+  auto wrap_ds = [L](double ds) { return ds - L * std::floor(ds / L + 0.5); };
+  double min_gap = std::numeric_limits<double>::infinity(), err_sq = 0.0, acc_time = 0.0;
+  long long err_n = 0, acc_cycles = 0, cycles = 0;
+  auto follow = [&](const sim::EgoObservation& ego, const sim::EgoObservation& truth) {
+    using S = model::DynState;
+    const track::FrenetPose fe = ctx->track.project({ego.x[S::X], ego.x[S::Y]}, ego.x[S::psi]);
+    const double v_ego = std::hypot(ego.x[S::vx], ego.x[S::vy]);
+    bool has = false;
+    double gap = 0.0, v_lead = 0.0;
+    for (const auto& tr : perception->tracker().tracks()) {
+      if (!tr.confirmed()) continue;
+      const track::FrenetPose ft = ctx->track.project(tr.position(), 0.0);
+      const double ds = wrap_ds(ft.s - fe.s);
+      if (ds <= 0.0 || ds > 250.0 || std::abs(ft.d - fe.d) > 2.0 || (has && ds >= gap)) continue;
+      has = true;
+      gap = ds;
+      const double h = ctx->track.heading(ft.s);
+      v_lead = tr.velocity().dot(Eigen::Vector2d(std::cos(h), std::sin(h)));
+    }
+    const double s_line = ctx->path().project({ego.x[S::X], ego.x[S::Y]}).s;
+    const double v_line = std::min(v_cap, ctx->line_profile.speed_at(s_line, ctx->path().length()));
+    const control::AccResult r = acc.step(gap, v_lead, v_ego, v_line, has, 1.0 / sc.control_rate_hz);
+    driver.set_speed_cap(std::min(v_cap, r.v_des));
+    ++cycles;
+    if (has) ++acc_cycles;
+    // Scoring on the truth: the nearest opponent ahead, centre to centre along the track.
+    double true_gap = std::numeric_limits<double>::infinity();
+    for (const auto& op : ctx->sim->opponents()) {
+      const double ds = wrap_ds(op.s - truth.frenet.s);
+      if (ds > -5.0) true_gap = std::min(true_gap, std::abs(ds));
+    }
+    if (std::isfinite(true_gap)) {
+      min_gap = std::min(min_gap, true_gap);
+      if (truth.t >= settle_s) {
+        err_sq += (true_gap - acc_s.d0) * (true_gap - acc_s.d0);
+        ++err_n;
+      }
+    }
+    acc_time = truth.t;
+  };
   sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
-    if (!est.filter) return driver.drive(o);
+    if (!est.filter) {
+      if (use_acc) follow(o, o);
+      return driver.drive(o);
+    }
     seen = o;
     est.filter(seen);
     // Before its first GNSS fix the estimator leaves the truth in the observation: not an estimate.
     using S = model::DynState;
     have_estimate = seen.x[S::X] != o.x[S::X] || seen.x[S::Y] != o.x[S::Y] || seen.x[S::psi] != o.x[S::psi];
+    if (use_acc) follow(seen, o);
     return driver.drive(seen);
   });
   // These runs are time-boxed experiments: reaching t_max is their normal end.
@@ -102,6 +170,13 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   if (driver.finish) driver.finish(r.summary);
   const sim::RadarRunMetrics& m = perception->metrics();
   Summary& s = r.summary;
+  if (use_acc) {
+    s.set("acc_d0_m", acc_s.d0);
+    s.set("min_gap_m", min_gap);
+    s.set("gap_rms_err_m", err_n > 0 ? std::sqrt(err_sq / double(err_n)) : -1.0);
+    s.set("acc_leader_fraction", cycles > 0 ? double(acc_cycles) / double(cycles) : 0.0);
+    (void)acc_time;
+  }
   using M = sim::RadarRunMetrics;
   // Summary has no string setter (scenario_runner is shared): the value is JSON-encoded here.
   s.extra.emplace_back("ego_source", "\"" + perception->ego_source_name() + "\"");
@@ -235,6 +310,28 @@ std::vector<ScenarioModule> perception_modules() {
     o.stop_time = 8.0;
     o.stop_decel = 8.0;
     s.opponents = {o};
+    m.scenarios.push_back(s);
+  }
+  {
+    // Paper, Experiments (ACC at LVRC): the ego commanded 60 km/h behind a slower car; here the
+    // road course, a leader at 0.7 of the same 60 km/h-capped profile 80 m ahead on the same line.
+    auto s = radar_scenario("acc_follow_road", "ACC: the ego at up to 60 km/h behind a slower leader on the road course (60 s)",
+                            "road", 60.0, 60.0);
+    s.start_speed_kph = 60.0;
+    s.opponents = {opponent("leader", 80.0, 0.0, 0.7)};
+    s.params["acc"] = 1.0;
+    s.params["settle_s"] = 30.0;
+    m.scenarios.push_back(s);
+  }
+  {
+    // Follow mode without attack permission: a leader on the same line at 0.9 x the ego's
+    // profile, two laps of LVMS (~85 s at the leader's pace) behind it.
+    auto s = radar_scenario("h2h_follow_lvms", "ACC behind a leader on the same line at 0.9 x the ego's speed, LVMS, no attack (100 s)",
+                            "lvms", 100.0, 230.0);
+    s.start_speed_kph = 180.0;
+    s.opponents = {opponent("leader", 120.0, 0.0, 0.9)};
+    s.params["acc"] = 1.0;
+    s.params["settle_s"] = 25.0;
     m.scenarios.push_back(s);
   }
   // The radar figures were set on the centreline, where the opponents' lines are placed, with the

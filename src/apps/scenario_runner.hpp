@@ -89,6 +89,7 @@ struct RaceContext {
 struct DriverBundle {
   std::function<sim::Command(const sim::EgoObservation&)> drive;
   std::function<void(Summary&)> finish;
+  std::function<void(double)> set_speed_cap;  ///< [m/s], the longitudinal controller's cap (ACC, race control)
 };
 /// The lateral and longitudinal driver named by scenario.controller (control module).
 [[nodiscard]] DriverBundle make_race_driver(RaceContext& ctx);

@@ -1,0 +1,92 @@
+// The behavioural planner against a scripted table of situations and the transitions the rules
+// give, by hand; plus hysteresis (no chattering on a gap that hovers at a threshold).
+#include <catch2/catch.hpp>
+
+#include <vector>
+
+#include "ars/planning/behaviour.hpp"
+
+using namespace ars::planning;
+
+namespace {
+
+struct Row {
+  double t;
+  std::vector<OpponentFrenet> cars;
+  RaceControl rc;
+  BehaviourMode mode;
+  bool passing;
+  const char* why;  // what the row checks
+};
+
+RaceControl green(bool attack = false) { return {TrackFlag::Green, attack, 1e9}; }
+
+}  // namespace
+
+TEST_CASE("behaviour: scripted race against the transition table", "[behaviour]") {
+  BehaviourSettings s;  // attack within 80 m, exit 110 m, dwell 1 s; lines at d = 0 and d = 4
+  BehaviourPlanner bp(s);
+  const double d_line = 0.0, d_pass = 4.0, v_line = 60.0;
+  const OpponentFrenet slow_ahead_100{7, 100.0, 0.0, 50.0}, slow_ahead_70{7, 70.0, 0.0, 50.0};
+  const std::vector<Row> rows = {
+      {0.0, {}, green(), BehaviourMode::Follow, false, "empty track: follow (free running)"},
+      {1.0, {slow_ahead_100}, green(true), BehaviourMode::Follow, false, "leader beyond the attack gap"},
+      {2.0, {slow_ahead_70}, green(false), BehaviourMode::Follow, false, "within the gap but no permission"},
+      {3.0, {slow_ahead_70, {9, 10.0, 4.0, 55.0}}, green(true), BehaviourMode::Follow, false, "passing line blocked"},
+      {4.0, {slow_ahead_70}, green(true), BehaviourMode::Attack, true, "permission, gap, faster line, clear: attack"},
+      {4.5, {{7, -20.0, 0.0, 50.0}}, green(true), BehaviourMode::Attack, true, "passed, but inside the 1 s dwell"},
+      {5.2, {{7, -20.0, 0.0, 50.0}}, green(true), BehaviourMode::Follow, false, "passed and racing line clear: back"},
+      {6.5, {{7, -30.0, 0.0, 58.0}}, green(), BehaviourMode::Defend, false, "car 30 m behind on our line: defend"},
+      {7.6, {{7, -30.0, 0.0, 58.0}, {3, 120.0, 0.0, 55.0}}, green(), BehaviourMode::Follow, false, "a leader ahead: follow"},
+      {7.7, {}, {TrackFlag::Red, false, 1e9}, BehaviourMode::Stop, false, "red flag: stop at once, inside the dwell"},
+      {8.0, {}, green(), BehaviourMode::Stop, false, "green inside the dwell: still stopped"},
+      {8.8, {}, green(), BehaviourMode::Follow, false, "green after the dwell: go"},
+      {10.0, {slow_ahead_70}, {TrackFlag::Yellow, true, 20.0}, BehaviourMode::Follow, false, "yellow: no attack"},
+      {11.0, {slow_ahead_70}, green(true), BehaviourMode::Attack, true, "green again: attack"},
+      {12.5, {slow_ahead_70}, green(false), BehaviourMode::Follow, true, "permission withdrawn: follow, still on the passing line"},
+      {14.0, {{7, 30.0, 0.0, 50.0}}, green(false), BehaviourMode::Follow, true, "racing line occupied 30 m ahead: stay out"},
+      {15.0, {}, green(false), BehaviourMode::Follow, false, "racing line free: back on it"},
+  };
+  for (const Row& r : rows) {
+    INFO("t = " << r.t << ": " << r.why);
+    const BehaviourDecision d = bp.step(r.t, d_line, d_pass, v_line, r.cars, r.rc);
+    CHECK(d.mode == r.mode);
+    CHECK(d.passing_line == r.passing);
+    if (r.rc.flag == TrackFlag::Yellow) CHECK(d.speed_cap == 20.0);
+    if (r.mode == BehaviourMode::Stop) CHECK(d.speed_cap == 0.0);
+  }
+  // Every change was logged with its reason, in order.
+  REQUIRE(bp.logged() == 8);
+  CHECK(bp.transition(0).to == BehaviourMode::Attack);
+  CHECK(std::string(bp.transition(0).reason).find("attack allowed") != std::string::npos);
+  CHECK(bp.transition(3).to == BehaviourMode::Follow);  // defend -> follow, "leader ahead"
+  CHECK(std::string(bp.transition(3).reason) == "leader ahead");
+  CHECK(bp.transition(4).to == BehaviourMode::Stop);
+  CHECK(bp.transition(4).t == 7.7);
+}
+
+TEST_CASE("behaviour: no chattering on a gap hovering at the attack threshold", "[behaviour]") {
+  BehaviourSettings s;
+  BehaviourPlanner bp(s);
+  // The leader's gap wobbles +-3 m around 80 m every cycle for 20 s; attack is allowed.
+  for (int k = 0; k < 2000; ++k) {
+    const double gap = 80.0 + ((k % 2) ? 3.0 : -3.0);
+    const OpponentFrenet car{1, gap, 0.0, 50.0};
+    (void)bp.step(0.01 * k, 0.0, 4.0, 60.0, std::span<const OpponentFrenet>(&car, 1), green(true));
+  }
+  // One entry into Attack; leaving needs 110 m (hysteresis), so it stays.
+  CHECK(bp.transitions() == 1);
+  CHECK(bp.mode() == BehaviourMode::Attack);
+  // And a car that crosses the defend range (40 m behind) every cycle changes the mode at most
+  // once a dwell (1 s): 20 s allow at most 20 changes, where the raw condition flips 2000 times.
+  BehaviourPlanner bp2(s);
+  for (int k = 0; k < 2000; ++k) {
+    const OpponentFrenet car{2, (k % 2) ? -39.0 : -41.0, 0.0, 58.0};
+    (void)bp2.step(0.01 * k, 0.0, 4.0, 60.0, std::span<const OpponentFrenet>(&car, 1), green());
+  }
+  CHECK(bp2.transitions() <= 20);
+  CHECK(bp2.transitions() >= 2);
+  BehaviourSettings bad;
+  bad.attack_exit_gap = 10.0;  // below attack_gap: no hysteresis
+  CHECK_THROWS_WITH(BehaviourPlanner(bad), Catch::Contains("attack_exit_gap"));
+}
