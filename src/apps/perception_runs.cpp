@@ -11,6 +11,7 @@
 #include <string>
 
 #include "ars/control/acc.hpp"
+#include "ars/perception/prediction.hpp"
 #include "ars/core/error.hpp"
 #include "ars/sim/radar.hpp"
 #include "ars/track/embedded.hpp"
@@ -151,7 +152,57 @@ RunResult run_radar(const sim::Scenario& sc_in) {
     }
     acc_time = truth.t;
   };
+  // Prediction (issue 13): every 0.5 s, each confirmed track matched to a true opponent (within
+  // 5 m) is predicted with both models from the tracker's state; 1, 2 and 3 s later the
+  // predicted arc length is scored against that opponent's true one.
+  struct Pending {
+    double t0;
+    std::size_t opp;
+    double s_cv[3], s_ca[3];
+    int done = 0;
+  };
+  std::vector<Pending> pending;
+  pending.reserve(512);
+  double pred_err_cv[3] = {}, pred_err_ca[3] = {};
+  long long pred_n[3] = {};
+  double next_pred = 1.0;
+  perception::PredictionSettings pred_s;
+  perception::Prediction pred_cv, pred_ca;
+  auto score_predictions = [&](double t) {
+    const auto& opps = ctx->sim->opponents();
+    if (t >= next_pred) {
+      next_pred += 0.5;
+      for (const auto& tr : perception->tracker().tracks()) {
+        if (!tr.confirmed()) continue;
+        std::size_t best = opps.size();
+        double bd = 5.0;
+        for (std::size_t i = 0; i < opps.size(); ++i)
+          if ((opps[i].p - tr.position()).norm() < bd) bd = (opps[i].p - tr.position()).norm(), best = i;
+        if (best == opps.size() || pending.size() >= 4096) continue;
+        const track::FrenetPose f = ctx->track.project(tr.position(), 0.0);
+        const auto m = perception::frenet_motion(f.s, f.d, ctx->track.heading(f.s), tr.velocity(), tr.acceleration(), tr.ukf.P());
+        perception::predict(m, perception::PredictionModel::ConstantSpeed, pred_s, pred_cv);
+        perception::predict(m, perception::PredictionModel::ConstantAcceleration, pred_s, pred_ca);
+        Pending pd{t, best, {}, {}, 0};
+        for (int k = 0; k < 3; ++k) {
+          pd.s_cv[k] = pred_cv.at(k + 1.0).s;
+          pd.s_ca[k] = pred_ca.at(k + 1.0).s;
+        }
+        pending.push_back(pd);
+      }
+    }
+    for (auto& pd : pending) {
+      while (pd.done < 3 && t >= pd.t0 + pd.done + 1.0) {
+        const double s_true = opps[pd.opp].s;
+        pred_err_cv[pd.done] += std::abs(wrap_ds(pd.s_cv[pd.done] - s_true));
+        pred_err_ca[pd.done] += std::abs(wrap_ds(pd.s_ca[pd.done] - s_true));
+        ++pred_n[pd.done];
+        ++pd.done;
+      }
+    }
+  };
   sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+    score_predictions(o.t);
     if (!est.filter) {
       if (use_acc) follow(o, o);
       return driver.drive(o);
@@ -170,6 +221,12 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   if (driver.finish) driver.finish(r.summary);
   const sim::RadarRunMetrics& m = perception->metrics();
   Summary& s = r.summary;
+  for (int k = 0; k < 3; ++k) {
+    const std::string h = std::to_string(k + 1);
+    s.set("pred_err_cv_" + h + "s_m", pred_n[k] > 0 ? pred_err_cv[k] / double(pred_n[k]) : -1.0);
+    s.set("pred_err_ca_" + h + "s_m", pred_n[k] > 0 ? pred_err_ca[k] / double(pred_n[k]) : -1.0);
+  }
+  s.set_int("pred_samples_3s", pred_n[2]);
   if (use_acc) {
     s.set("acc_d0_m", acc_s.d0);
     s.set("min_gap_m", min_gap);
