@@ -144,12 +144,18 @@ TEST_CASE("ars-dbw-node: command stream out at 100 Hz, safe stop 100 ms after it
     if (t_safe < 0 && s.c.throttle == 0.0 && s.c.brake > 0.0) t_safe = s.t;
   }
   CHECK(nominal >= 40);
-  // The stream's last command is at 0.5 s of the node's clock; the node's clock starts one
-  // cycle or less before its first frame arrives here. Safe stop is due by 0.5 + 0.1 + 0.01 s;
-  // 30 ms more is allowed for the two processes' scheduling on a loaded 2-core sanitizer run.
+  // The stream's last command is at 0.5 s of the node's clock: the safe stop is due by
+  // 0.5 + 0.1 + one 10 ms cycle. The node's own clock (its JSON summary) is held to that, with
+  // 10 ms for the lateness of its cycles under load; the frames' arrival here, which adds two processes' scheduling
+  // on a loaded 2-core sanitizer run (other tests and a compile share it), within 100 ms more.
+  const auto k = summary.find("\"safe_stop_s\":");
+  REQUIRE(k != std::string::npos);
+  const double node_t_stop = std::stod(summary.substr(k + 14));
+  CHECK(node_t_stop > 0.5 + 0.1);
+  CHECK(node_t_stop <= 0.5 + 0.1 + 0.01 + 0.01);
   REQUIRE(t_safe > 0.0);
-  CHECK(t_safe >= 0.5 + 0.1 - 0.02);
-  CHECK(t_safe <= 0.5 + 0.1 + 0.01 + 0.03);
+  CHECK(t_safe >= 0.5 + 0.1 - 0.05);
+  CHECK(t_safe <= 0.5 + 0.1 + 0.01 + 0.1);
   // The last frame set: throttle 0, the full 2 MPa safe-stop brake, the steering held.
   CHECK(seen.back().c.throttle == 0.0);
   CHECK(seen.back().c.brake == 2e6);
