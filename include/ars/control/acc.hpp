@@ -15,8 +15,8 @@
 /// acc_speed() is the pure equation; Acc adds the rate limiter's one state. No allocation.
 #include <algorithm>
 #include <cmath>
-#include <stdexcept>
-#include <string>
+
+#include "ars/core/range_check.hpp"
 
 namespace ars::control {
 
@@ -29,16 +29,9 @@ struct AccSettings {
 
   /// Throws std::invalid_argument naming every field outside its range.
   void validate() const {
-    std::string e;
-    auto check = [&](const char* n, double v, double lo, double hi) {
-      if (!(v >= lo && v <= hi)) e += std::string(e.empty() ? "" : "; ") + n + " = " + std::to_string(v) + " outside [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
-    };
-    check("k_d", k_d, 0.01, 5.0);
-    check("d0", d0, 1.0, 500.0);
-    check("tau_des", tau_des, 0.0, 5.0);
-    check("accel_max", accel_max, 0.1, 30.0);
-    check("decel_max", decel_max, 0.1, 30.0);
-    if (!e.empty()) throw std::invalid_argument("AccSettings: " + e);
+    RangeCheck()("k_d", k_d, 0.01, 5.0, "[1/s]")("d0", d0, 1.0, 500.0, "[m]")("tau_des", tau_des, 0.0, 5.0, "[s]")(
+        "accel_max", accel_max, 0.1, 30.0, "[m/s^2]")("decel_max", decel_max, 0.1, 30.0, "[m/s^2]")
+        .throw_if_any("AccSettings");
   }
 };
 

@@ -12,8 +12,9 @@
 #include <Eigen/Core>
 #include <array>
 #include <cmath>
-#include <stdexcept>
 #include <string>
+
+#include "ars/core/range_check.hpp"
 
 namespace ars::perception {
 
@@ -28,18 +29,12 @@ struct PredictionSettings {
   static constexpr int kMaxSamples = 201;
 
   void validate() const {
-    std::string e;
-    auto check = [&](const char* n, double v, double lo, double hi) {
-      if (!(v >= lo && v <= hi)) e += std::string(e.empty() ? "" : "; ") + n + " = " + std::to_string(v) + " outside [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
-    };
-    check("horizon", horizon, 0.1, 10.0);
-    check("dt", dt, 0.01, 1.0);
-    check("accel_psd", accel_psd, 0.0, 100.0);
-    check("jerk_psd", jerk_psd, 0.0, 1000.0);
-    check("lateral_psd", lateral_psd, 0.0, 10.0);
-    if (e.empty() && horizon / dt + 1.5 > kMaxSamples)
-      e = "horizon / dt = " + std::to_string(horizon / dt) + " samples; the limit is " + std::to_string(kMaxSamples - 1);
-    if (!e.empty()) throw std::invalid_argument("PredictionSettings: " + e);
+    RangeCheck c;
+    c("horizon", horizon, 0.1, 10.0, "[s]")("dt", dt, 0.01, 1.0, "[s]")("accel_psd", accel_psd, 0.0, 100.0, "[m^2/s^3]")(
+        "jerk_psd", jerk_psd, 0.0, 1000.0, "[m^2/s^5]")("lateral_psd", lateral_psd, 0.0, 10.0, "[m^2/s]");
+    if (c.ok() && horizon / dt + 1.5 > kMaxSamples)
+      c.fail("horizon / dt = " + std::to_string(horizon / dt) + " samples; the limit is " + std::to_string(kMaxSamples - 1));
+    c.throw_if_any("PredictionSettings");
   }
 };
 

@@ -18,8 +18,9 @@
 #include <cstdint>
 #include <limits>
 #include <span>
-#include <stdexcept>
 #include <string>
+
+#include "ars/core/range_check.hpp"
 
 namespace ars::planning {
 
@@ -65,21 +66,12 @@ struct BehaviourSettings {
   double min_dwell = 1.0;            ///< least time in a mode before the next change [s], 0..30
 
   void validate() const {
-    std::string e;
-    auto check = [&](const char* n, double v, double lo, double hi) {
-      if (!(v >= lo && v <= hi)) e += std::string(e.empty() ? "" : "; ") + n + " = " + std::to_string(v) + " outside [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
-    };
-    check("follow_range", follow_range, 10, 1000);
-    check("line_halfwidth", line_halfwidth, 0.5, 5);
-    check("attack_gap", attack_gap, 5, 500);
-    check("attack_exit_gap", attack_exit_gap, attack_gap, 1000);
-    check("attack_speed_margin", attack_speed_margin, 0, 30);
-    check("pass_clear_behind", pass_clear_behind, 0, 200);
-    check("pass_clear_ahead", pass_clear_ahead, 0, 500);
-    check("pass_done_gap", pass_done_gap, 0, 200);
-    check("defend_range", defend_range, 0, 500);
-    check("min_dwell", min_dwell, 0, 30);
-    if (!e.empty()) throw std::invalid_argument("BehaviourSettings: " + e);
+    RangeCheck()("follow_range", follow_range, 10, 1000, "[m]")("line_halfwidth", line_halfwidth, 0.5, 5, "[m]")(
+        "attack_gap", attack_gap, 5, 500, "[m]")("attack_exit_gap", attack_exit_gap, attack_gap, 1000, "[m]")(
+        "attack_speed_margin", attack_speed_margin, 0, 30, "[m/s]")("pass_clear_behind", pass_clear_behind, 0, 200, "[m]")(
+        "pass_clear_ahead", pass_clear_ahead, 0, 500, "[m]")("pass_done_gap", pass_done_gap, 0, 200, "[m]")(
+        "defend_range", defend_range, 0, 500, "[m]")("min_dwell", min_dwell, 0, 30, "[s]")
+        .throw_if_any("BehaviourSettings");
   }
 };
 
