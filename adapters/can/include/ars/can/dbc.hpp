@@ -22,16 +22,14 @@
 #include <utility>
 #include <vector>
 
+#include "ars/can/frame.hpp"
+
 namespace ars::can {
 
-class DbcError : public std::runtime_error {
+/// A fault in a DBC file (a SourceError: "file:line: fault").
+class DbcError : public SourceError {
  public:
-  DbcError(const std::string& file, std::size_t line, const std::string& what)
-      : std::runtime_error(file + ":" + std::to_string(line) + ": " + what), line_(line) {}
-  [[nodiscard]] std::size_t line() const { return line_; }
-
- private:
-  std::size_t line_;
+  using SourceError::SourceError;
 };
 
 enum class ByteOrder : std::uint8_t {

@@ -48,15 +48,21 @@ struct LoggedFrame {
   CanFrame frame;
 };
 
-/// A malformed log line; what() names the source, the line and the fault.
-class LogError : public std::runtime_error {
+/// A fault in a file the adapter reads: what() is "source:line: fault" (line 0: the file itself).
+class SourceError : public std::runtime_error {
  public:
-  LogError(const std::string& source, std::size_t line, const std::string& what)
+  SourceError(const std::string& source, std::size_t line, const std::string& what)
       : std::runtime_error(source + ":" + std::to_string(line) + ": " + what), line_(line) {}
   [[nodiscard]] std::size_t line() const { return line_; }
 
  private:
   std::size_t line_;
+};
+
+/// A malformed candump log line.
+class LogError : public SourceError {
+ public:
+  using SourceError::SourceError;
 };
 
 /// Parses one `candump -L` line. Throws LogError (with `source` and `line_no`) on any fault:
