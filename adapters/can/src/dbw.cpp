@@ -273,7 +273,9 @@ ReportKind ReportDecoder::decode(const CanFrame& f, double t) {
 std::string stop_reasons_string(std::uint32_t reasons) {
   std::string s;
   auto add = [&](std::uint32_t bit, const char* name) {
-    if (reasons & bit) s += (s.empty() ? "" : "+") + std::string(name);
+    if (!(reasons & bit)) return;
+    if (!s.empty()) s += '+';
+    s += name;
   };
   add(kLostController, "lost_controller");
   add(kLostDbw, "lost_dbw");
