@@ -91,11 +91,12 @@ DbwCommandEncoder::DbwCommandEncoder(const Database& db, const DbwSettings& s)
       i_track_ack_(codec_[4].index("track_cond_ack")),
       i_veh_ack_(codec_[4].index("veh_sig_ack")),
       i_veh_num_(codec_[4].index("veh_num")) {
-  const std::size_t cnt[CommandFrames::kCount] = {i_steer_cnt_, i_acc_cnt_, i_brk_cnt_, std::size_t(-1), i_ct_cnt_};
+  counter_index_ = {i_steer_cnt_, i_acc_cnt_, i_brk_cnt_, kNoCounter, i_ct_cnt_};
+  const auto& cnt = counter_index_;
   for (std::size_t k = 0; k < CommandFrames::kCount; ++k) {
     if (codec_[k].size() > values_[k].size())
       throw std::invalid_argument("message '" + codec_[k].message().name + "' has more signals than the encoder holds (8)");
-    counter_max_[k] = cnt[k] == std::size_t(-1) ? 0 : counter_max(codec_[k].signal(cnt[k]));
+    counter_max_[k] = cnt[k] == kNoCounter ? 0 : counter_max(codec_[k].signal(cnt[k]));
   }
 }
 
@@ -120,12 +121,12 @@ bool DbwCommandEncoder::encode(const ActuatorCommand& c, const CtStatus& ct, Com
   values_[4][i_track_ack_] = double(ct.track_flag_ack);
   values_[4][i_veh_ack_] = double(ct.veh_flag_ack);
   values_[4][i_veh_num_] = double(s_.veh_num);
-  const std::size_t cnt[CommandFrames::kCount] = {i_steer_cnt_, i_acc_cnt_, i_brk_cnt_, std::size_t(-1), i_ct_cnt_};
+  const auto& cnt = counter_index_;
   for (std::size_t k = 0; k < CommandFrames::kCount; ++k) {
-    if (cnt[k] != std::size_t(-1)) values_[k][cnt[k]] = double(counter_[k]);
+    if (cnt[k] != kNoCounter) values_[k][cnt[k]] = double(counter_[k]);
     const EncodeReport r = codec_[k].encode(std::span<const double>(values_[k].data(), codec_[k].size()), out.frames[k]);
     counts_.clamped += r.clamped;
-    if (cnt[k] != std::size_t(-1)) counter_[k] = counter_[k] >= counter_max_[k] ? 0 : counter_[k] + 1;
+    if (cnt[k] != kNoCounter) counter_[k] = counter_[k] >= counter_max_[k] ? 0 : counter_[k] + 1;
   }
   return true;
 }
@@ -148,19 +149,25 @@ ReportDecoder::ReportDecoder(const Database& db, const DbwSettings& s) : db_(&db
     ReportKind kind;
     const char* message;
     const char* counter;
+    std::array<const char*, 8> fields;  // in the order decode() reads them
   };
-  static constexpr Spec kSpecs[] = {
-      {ReportKind::WheelSpeed, "wheel_speed_report", nullptr},
-      {ReportKind::Steering, "steering_report", "steering_motor_fdbk_counter"},
-      {ReportKind::Accelerator, "accelerator_report", "acc_pedal_fdbk_counter"},
-      {ReportKind::Brake, "brake_pressure_report", "brk_pressure_fdbk_counter"},
-      {ReportKind::Powertrain1, "pt_report_1", nullptr},
-      {ReportKind::Powertrain2, "pt_report_2", nullptr},
-      {ReportKind::Powertrain3, "pt_report_3", nullptr},
-      {ReportKind::Misc, "misc_report", "raptor_rolling_counter"},
-      {ReportKind::Diagnostic, "diagnostic_report", nullptr},
-      {ReportKind::BaseSummary, "base_to_car_summary", nullptr},
-      {ReportKind::BaseTiming, "base_to_car_timing", nullptr},
+  static const Spec kSpecs[] = {
+      {ReportKind::WheelSpeed, "wheel_speed_report", nullptr, {"wheel_speed_FL", "wheel_speed_FR", "wheel_speed_RL", "wheel_speed_RR"}},
+      {ReportKind::Steering, "steering_report", "steering_motor_fdbk_counter", {"steering_motor_ang_avg_fdbk", "steering_motor_fdbk_counter"}},
+      {ReportKind::Accelerator, "accelerator_report", "acc_pedal_fdbk_counter", {"acc_pedal_fdbk", "acc_pedal_fdbk_counter"}},
+      {ReportKind::Brake, "brake_pressure_report", "brk_pressure_fdbk_counter",
+       {"brake_pressure_fdbk_front", "brake_pressure_fdbk_rear", "brk_pressure_fdbk_counter"}},
+      {ReportKind::Powertrain1, "pt_report_1", nullptr,
+       {"throttle_position", "current_gear", "engine_speed_rpm", "vehicle_speed_kmph", "engine_state", "gear_shift_status"}},
+      {ReportKind::Powertrain2, "pt_report_2", nullptr,
+       {"fuel_pressure_kPa", "engine_oil_pressure_kPa", "transmission_pressure_kPa", "coolant_temperature", "transmission_temperature"}},
+      {ReportKind::Powertrain3, "pt_report_3", nullptr, {"engine_oil_temperature", "torque_wheels"}},
+      {ReportKind::Misc, "misc_report", "raptor_rolling_counter",
+       {"battery_voltage", "sys_state", "safety_switch_state", "mode_switch_state", "raptor_rolling_counter"}},
+      {ReportKind::Diagnostic, "diagnostic_report", nullptr, {"motec_warning"}},
+      {ReportKind::BaseSummary, "base_to_car_summary", nullptr,
+       {"base_to_car_heartbeat", "track_flag", "veh_flag", "veh_rank", "lap_count", "lap_distance", "round_target_speed"}},
+      {ReportKind::BaseTiming, "base_to_car_timing", nullptr, {"laps", "lap_time", "time_stamp"}},
   };
   entries_.reserve(std::size(kSpecs));
   for (const Spec& sp : kSpecs) {
@@ -169,6 +176,7 @@ ReportDecoder::ReportDecoder(const Database& db, const DbwSettings& s) : db_(&db
       e.counter_index = int(e.codec.index(sp.counter));
       e.counter_max = counter_max(e.codec.signal(std::size_t(e.counter_index)));
     }
+    for (std::size_t k = 0; k < sp.fields.size() && sp.fields[k]; ++k) e.field[k] = e.codec.index(sp.fields[k]);
     if (e.codec.size() > v_.size()) throw std::invalid_argument(std::string("message '") + sp.message + "' has over 64 signals");
     entries_.push_back(std::move(e));
   }
@@ -212,37 +220,20 @@ ReportKind ReportDecoder::decode(const CanFrame& f, double t) {
   check_counter(*e, v_.data());
   ++decoded_;
   const MessageCodec& mc = e->codec;
-  auto val = [&](const char* name) { return v_[mc.index(name)]; };
-  auto ival = [&](const char* name) { return int(std::lround(v_[mc.index(name)])); };
+  // Field k of the report, by the index resolved at construction (no name lookup per frame).
+  auto val = [&](std::size_t k) { return v_[e->field[k]]; };
+  auto ival = [&](std::size_t k) { return int(std::lround(v_[e->field[k]])); };
   switch (e->kind) {
-    case ReportKind::WheelSpeed:
-      r_.wheel_speed = {{val("wheel_speed_FL") * kKph, val("wheel_speed_FR") * kKph, val("wheel_speed_RL") * kKph, val("wheel_speed_RR") * kKph}, t};
-      break;
-    case ReportKind::Steering:
-      r_.steering = {{val("steering_motor_ang_avg_fdbk") * kDeg / s_.steering_ratio, ival("steering_motor_fdbk_counter")}, t};
-      break;
-    case ReportKind::Accelerator:
-      r_.accelerator = {{val("acc_pedal_fdbk") / 100.0, ival("acc_pedal_fdbk_counter")}, t};
-      break;
-    case ReportKind::Brake:
-      r_.brake = {{val("brake_pressure_fdbk_front") * kKpa, val("brake_pressure_fdbk_rear") * kKpa, ival("brk_pressure_fdbk_counter")}, t};
-      break;
+    case ReportKind::WheelSpeed: r_.wheel_speed = {{val(0) * kKph, val(1) * kKph, val(2) * kKph, val(3) * kKph}, t}; break;
+    case ReportKind::Steering: r_.steering = {{val(0) * kDeg / s_.steering_ratio, ival(1)}, t}; break;
+    case ReportKind::Accelerator: r_.accelerator = {{val(0) / 100.0, ival(1)}, t}; break;
+    case ReportKind::Brake: r_.brake = {{val(0) * kKpa, val(1) * kKpa, ival(2)}, t}; break;
     case ReportKind::Powertrain1:
-      r_.powertrain = {{val("throttle_position") / 100.0, ival("current_gear"), val("engine_speed_rpm"), val("vehicle_speed_kmph") * kKph,
-                        ival("engine_state") != 0, ival("gear_shift_status")},
-                       t};
+      r_.powertrain = {{val(0) / 100.0, ival(1), val(2), val(3) * kKph, ival(4) != 0, ival(5)}, t};
       break;
-    case ReportKind::Powertrain2:
-      r_.powertrain2 = {{val("fuel_pressure_kPa") * kKpa, val("engine_oil_pressure_kPa") * kKpa, val("transmission_pressure_kPa") * kKpa,
-                         val("coolant_temperature"), val("transmission_temperature")},
-                        t};
-      break;
-    case ReportKind::Powertrain3:
-      r_.powertrain3 = {{val("engine_oil_temperature"), val("torque_wheels")}, t};
-      break;
-    case ReportKind::Misc:
-      r_.misc = {{val("battery_voltage"), ival("sys_state"), ival("safety_switch_state"), ival("mode_switch_state"), ival("raptor_rolling_counter")}, t};
-      break;
+    case ReportKind::Powertrain2: r_.powertrain2 = {{val(0) * kKpa, val(1) * kKpa, val(2) * kKpa, val(3), val(4)}, t}; break;
+    case ReportKind::Powertrain3: r_.powertrain3 = {{val(0), val(1)}, t}; break;
+    case ReportKind::Misc: r_.misc = {{val(0), ival(1), ival(2), ival(3), ival(4)}, t}; break;
     case ReportKind::Diagnostic: {
       DiagnosticReport d;
       std::uint32_t bit = 0;
@@ -252,18 +243,16 @@ ReportKind ReportDecoder::decode(const CanFrame& f, double t) {
           ++bit;
         }
       }
-      d.motec_warning = ival("motec_warning");
+      d.motec_warning = ival(0);
       r_.diagnostic = {d, t};
       break;
     }
     case ReportKind::BaseSummary:
-      r_.base_summary = {{ival("base_to_car_heartbeat"), ival("track_flag"), ival("veh_flag"), ival("veh_rank"), ival("lap_count"),
-                          val("lap_distance"), val("round_target_speed") * kMph},
-                         t};
+      r_.base_summary = {{ival(0), ival(1), ival(2), ival(3), ival(4), val(5), val(6) * kMph}, t};
       break;
     case ReportKind::BaseTiming:
       // The DBC gives both times in ms (factor 0.1).
-      r_.base_timing = {{ival("laps"), val("lap_time") * 1e-3, val("time_stamp") * 1e-3}, t};
+      r_.base_timing = {{ival(0), val(1) * 1e-3, val(2) * 1e-3}, t};
       break;
     case ReportKind::None: break;
   }

@@ -86,6 +86,8 @@ class DbwCommandEncoder {
   std::array<std::array<double, 8>, CommandFrames::kCount> values_{};
   std::size_t i_steer_, i_steer_cnt_, i_acc_, i_acc_cnt_, i_brk_, i_brk_cnt_, i_gear_;
   std::size_t i_ct_state_, i_ct_cnt_, i_track_ack_, i_veh_ack_, i_veh_num_;
+  static constexpr std::size_t kNoCounter = std::size_t(-1);
+  std::array<std::size_t, CommandFrames::kCount> counter_index_{};  ///< each message's counter signal
   std::array<std::int64_t, CommandFrames::kCount> counter_{};
   std::array<std::int64_t, CommandFrames::kCount> counter_max_{};
   EncoderCounts counts_;
@@ -174,6 +176,7 @@ class ReportDecoder {
     int counter_index;         ///< signal index of the rolling counter, -1 if none
     std::int64_t counter_max;
     std::int64_t last_counter = -1;
+    std::array<std::size_t, 8> field{};  ///< signal indices of the report's fields, resolved once
   };
   void check_counter(Entry& e, const double* v);
 
