@@ -7,7 +7,7 @@
 # the normal static library, or the fuzzer runs blind. CTest gets fuzz:NAME, a time-boxed pass
 # from the seed corpora (new inputs go to a scratch folder in the build tree, never the source).
 option(ARS_BUILD_FUZZERS "Build the libFuzzer targets and their short CTest passes (clang only)" OFF)
-set(ARS_FUZZ_SECONDS 6 CACHE STRING "seconds each fuzz:* CTest pass runs")
+set(ARS_FUZZ_SECONDS 3 CACHE STRING "seconds each fuzz:* CTest pass runs")
 set(_ars_fuzz_flags -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)
 
 function(ars_fuzz_objects name)

@@ -49,7 +49,22 @@ if(ARS_UNIT_TESTS_AT_O0)
   endforeach()
 endif()
 
-# One program per module: every .cpp in tests/<module>/ belongs to test_<module>.
+# The closed-loop tests (every file that runs the simulator, the race driver or the estimator in
+# the loop) form one program of their own, test_closed_loop: its unity file instantiates the
+# simulator, the sensor models, the ESKF and the race driver once at -O1 instead of once per
+# module (49 s of compile for the one against 85 s for the three module files they came from).
+set(ARS_CLOSED_LOOP_SOURCES estimation/test_closed_loop.cpp perception/test_radar_closed_loop.cpp
+  perception/test_prediction.cpp perception/test_dbscan_alloc.cpp perception/test_radar_geometry.cpp
+  sim/test_race_driver_line.cpp sim/test_simulator.cpp sim/test_sensors.cpp)
+list(TRANSFORM ARS_CLOSED_LOOP_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
+# Declared first: it holds the build's longest compile (see the top-level CMakeLists.txt).
+ars_add_test(test_closed_loop ${ARS_CLOSED_LOOP_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)
+if(Ceres_FOUND)
+  target_include_directories(test_closed_loop SYSTEM PRIVATE $<TARGET_PROPERTY:Ceres::ceres,INTERFACE_INCLUDE_DIRECTORIES>)
+endif()
+
+
+# One program per module: every other .cpp in tests/<module>/ belongs to test_<module>.
 # Longest compiles first (see the top-level CMakeLists.txt on the job order).
 foreach(module estimation perception optim sim control planning model track core plot io can dds)
   if(module STREQUAL "io" AND NOT TARGET ars_io)
@@ -63,6 +78,7 @@ foreach(module estimation perception optim sim control planning model track core
     continue()
   endif()
   file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/*.cpp)
+  list(REMOVE_ITEM _srcs ${ARS_CLOSED_LOOP_SOURCES})
   if(module MATCHES "^(control|estimation|perception)$")
     list(APPEND _srcs ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)  # its allocation tests count
   endif()
@@ -279,32 +295,89 @@ add_subdirectory(fp_contract)
 # Header hygiene: every public header compiles alone (a translation unit that includes only it,
 # twice). Parsing is all it takes, so -fsyntax-only, here in the clang test build where it costs
 # half of GCC's time; tests/consumer compiles all the installed headers together with GCC.
+set(_ars_include_roots ${PROJECT_SOURCE_DIR}/include)
 file(GLOB_RECURSE _ars_headers RELATIVE ${PROJECT_SOURCE_DIR}/include CONFIGURE_DEPENDS
   ${PROJECT_SOURCE_DIR}/include/ars/*.hpp)
 if(TARGET ars_io)
   file(GLOB_RECURSE _io_headers RELATIVE ${PROJECT_SOURCE_DIR}/src/io/include CONFIGURE_DEPENDS
     ${PROJECT_SOURCE_DIR}/src/io/include/ars/*.hpp)
   list(APPEND _ars_headers ${_io_headers})
+  list(APPEND _ars_include_roots ${PROJECT_SOURCE_DIR}/src/io/include)
 endif()
 if(TARGET ars_can)
   file(GLOB_RECURSE _can_headers RELATIVE ${PROJECT_SOURCE_DIR}/adapters/can/include CONFIGURE_DEPENDS
     ${PROJECT_SOURCE_DIR}/adapters/can/include/ars/*.hpp)
   list(APPEND _ars_headers ${_can_headers})
+  list(APPEND _ars_include_roots ${PROJECT_SOURCE_DIR}/adapters/can/include)
 endif()
-set(_alone_srcs "")
+# Parsing <Eigen/Core> is 0.5 s of the 0.7 s a header costs, so it is precompiled, but only for
+# the headers that reach Eigen anyway (directly or through the ars headers they include): for
+# those a prefix of <Eigen/Core> hides nothing that a user's translation unit would miss. The
+# others (no Eigen on any include path) are checked with nothing in front. The include graph is
+# read off the #include lines here, at configure time.
+foreach(_h IN LISTS _ars_headers)
+  string(MAKE_C_IDENTIFIER "${_h}" _id)
+  foreach(_root IN LISTS _ars_include_roots)
+    if(EXISTS "${_root}/${_h}")
+      file(STRINGS "${_root}/${_h}" _incs REGEX "^#include [<\"](ars|Eigen)/")
+    endif()
+  endforeach()
+  set(_reach_${_id} OFF)
+  set(_deps_${_id} "")
+  foreach(_line IN LISTS _incs)
+    string(REGEX REPLACE "^#include [<\"]([^>\"]+)[>\"].*" "\\1" _inc "${_line}")
+    if(_inc MATCHES "^Eigen/")
+      set(_reach_${_id} ON)
+    else()
+      string(MAKE_C_IDENTIFIER "${_inc}" _dep)
+      list(APPEND _deps_${_id} ${_dep})
+    endif()
+  endforeach()
+endforeach()
+set(_changed ON)
+while(_changed)
+  set(_changed OFF)
+  foreach(_h IN LISTS _ars_headers)
+    string(MAKE_C_IDENTIFIER "${_h}" _id)
+    if(NOT _reach_${_id})
+      foreach(_dep IN LISTS _deps_${_id})
+        if(_reach_${_dep})
+          set(_reach_${_id} ON)
+          set(_changed ON)
+          break()
+        endif()
+      endforeach()
+    endif()
+  endforeach()
+endwhile()
+set(_alone_eigen "")
+set(_alone_plain "")
 foreach(_h IN LISTS _ars_headers)
   string(MAKE_C_IDENTIFIER "${_h}" _id)
   set(_src "${CMAKE_CURRENT_BINARY_DIR}/header_alone/${_id}.cpp")
   file(CONFIGURE OUTPUT "${_src}" CONTENT "#include <${_h}>\n#include <${_h}>  // and twice: include guards\n")
-  list(APPEND _alone_srcs "${_src}")
+  if(_reach_${_id})
+    list(APPEND _alone_eigen "${_src}")
+  else()
+    list(APPEND _alone_plain "${_src}")
+  endif()
 endforeach()
-add_library(ars_headers_alone OBJECT ${_alone_srcs})
-target_link_libraries(ars_headers_alone PRIVATE ars::core)
-if(TARGET ars_io)
-  target_link_libraries(ars_headers_alone PRIVATE ars::io)
-endif()
-if(TARGET ars_can)
-  target_link_libraries(ars_headers_alone PRIVATE ars::can)
-endif()
-ars_set_warnings(ars_headers_alone)
-target_compile_options(ars_headers_alone PRIVATE -fsyntax-only)
+add_library(ars_headers_eigen_pch OBJECT pch_host.cpp)
+target_link_libraries(ars_headers_eigen_pch PRIVATE ars::core)
+target_precompile_headers(ars_headers_eigen_pch PRIVATE <Eigen/Core>)
+foreach(_kind eigen plain)
+  add_library(ars_headers_alone_${_kind} OBJECT ${_alone_${_kind}})
+  target_link_libraries(ars_headers_alone_${_kind} PRIVATE ars::core)
+  if(TARGET ars_io)
+    target_link_libraries(ars_headers_alone_${_kind} PRIVATE ars::io)
+  endif()
+  if(TARGET ars_can)
+    target_link_libraries(ars_headers_alone_${_kind} PRIVATE ars::can)
+  endif()
+  ars_set_warnings(ars_headers_alone_${_kind})
+  target_compile_options(ars_headers_alone_${_kind} PRIVATE -fsyntax-only)
+endforeach()
+target_precompile_headers(ars_headers_alone_eigen REUSE_FROM ars_headers_eigen_pch)
+list(LENGTH _alone_eigen _n_eigen)
+list(LENGTH _alone_plain _n_plain)
+message(STATUS "ars: header check: ${_n_eigen} headers after a precompiled <Eigen/Core>, ${_n_plain} with nothing in front")

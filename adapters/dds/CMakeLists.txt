@@ -42,7 +42,9 @@ endforeach()
 if(ARS_UNIT_TESTS_AT_O0)
   # The test build: the ESKF and the radar chain instantiated at -O1 under the sanitizers cost
   # 109 s and 62 s of compile; at -O0 the SIL's nodes still keep up with the bridge, which
-  # stays at -O1 (it runs the simulator's 1 ms physics).
+  # stays at -O1 (it runs the simulator's 1 ms physics). The localization node runs the filter
+  # from ars_apps's -O1 copy (src/apps/extern_templates.hpp): at -O0 it was 21 of the SIL's 35
+  # CPU seconds, now 4.
   target_compile_options(ars-localization-node PRIVATE -O0)
   target_compile_options(ars-perception-node PRIVATE -O0)
   target_compile_options(ars-control-node PRIVATE -O0)
