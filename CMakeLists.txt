@@ -21,7 +21,7 @@ option(ARS_BUILD_EXAMPLES "Build the examples and the ars-sim tool" ${ARS_TOP_LE
 option(ARS_WARNINGS_AS_ERRORS "Treat compiler warnings as errors" OFF)
 option(ARS_WITH_YAML "Build ars::io (YAML parameter and scenario files, needs yaml-cpp)" ON)
 option(ARS_UNITY_BUILD "Build each test program and the scenario runner as one translation unit" ON)
-option(ARS_UNIT_TESTS_AT_O0 "Compile the simulation-free unit tests, the examples and ars-raceline at -O0 (the asan preset)" OFF)
+option(ARS_UNIT_TESTS_AT_O0 "The asan preset: tests, tools and the fast examples at -O0, with the scenario runner's -O1 code linked first" OFF)
 # Declared here, not in adapters/: src/ (configured first) links the scenario runner to it.
 option(ARS_WITH_CAN "Build ars::can (DBC codec, SocketCAN transport, DBW watchdogs) and ars-dbw-node (Linux)" ON)
 option(ARS_WITH_CERES "Enable ceres::Jet checks in the tests (needs Ceres)" ON)

@@ -13,6 +13,25 @@ function(ars_set_warnings target)
   endif()
 endfunction()
 
+# The test build (ARS_UNIT_TESTS_AT_O0) compiles a program at -O0 and still runs the library's hot
+# code at -O1: the scenario runner's objects (ars_apps, -O1) go first on the link line, where
+# the linker keeps the first copy of each inline function and template instantiation that
+# several objects define (COMDAT groups). The program's own -O0 code calls the simulator, the
+# filters, the planners and the controllers out of line, so those calls reach the -O1 copies;
+# only what ars_apps does not instantiate runs at -O0. The copies come from the same headers
+# under the same flags but for -O1, so this is what a normal link of the two would pick if the
+# order were reversed: nothing but the speed depends on it. A program whose Eigen is
+# configured differently (tests/optim/eigen_malloc_guard.hpp) must not use it.
+# test_closed_loop: 55 s of compile at -O1, 20 s at -O0 this way, the same 18 s of run time
+# (270 s with its own -O0 copies).
+function(ars_use_apps_code_at_o1 target)
+  if(ARS_UNIT_TESTS_AT_O0 AND TARGET ars_apps)
+    target_compile_options(${target} PRIVATE -O0)
+    target_link_options(${target} PRIVATE $<TARGET_OBJECTS:ars_apps>)
+    target_link_libraries(${target} PRIVATE ars_apps)
+  endif()
+endfunction()
+
 # Registers a component: its targets go into their own export set, so that
 # find_package(ars COMPONENTS name) loads exactly what was built and installed.
 function(ars_export_component name)

@@ -1,6 +1,7 @@
 add_executable(ars-race-demo race_demo/main.cpp)
 target_link_libraries(ars-race-demo PRIVATE ars_apps)
 ars_set_warnings(ars-race-demo)
+ars_use_apps_code_at_o1(ars-race-demo)
 
 # One small program per capability, each a single file that uses only the public headers (what a
 # user copies); each exits non-zero when its result is physically wrong, so CTest runs them as
@@ -10,12 +11,10 @@ foreach(ex IN LISTS ARS_EXAMPLES)
   add_executable(example_${ex} ${ex}/main.cpp)
   target_link_libraries(example_${ex} PRIVATE ars::core)
   ars_set_warnings(example_${ex})
-  # The test build only smoke-tests the examples. Those that run a second or less at -O1 compile
-  # in about half the time at -O0 and still run in a second; the raceline and LMPC examples run
-  # 10x longer at -O0 (22 and 33 s), more than their compile saves, and keep -O1.
-  if(ARS_UNIT_TESTS_AT_O0 AND NOT ex MATCHES "^(raceline|lmpc_step)$")
-    target_compile_options(example_${ex} PRIVATE -O0)
-  endif()
+  # The test build only smoke-tests the examples, at -O0, with the scenario runner's -O1 code
+  # linked first (cmake/ArsHelpers.cmake; the sources still use only the public headers): the
+  # raceline and LMPC examples ran 10x longer at -O0 on their own (22 and 33 s).
+  ars_use_apps_code_at_o1(example_${ex})
 endforeach()
 
 if(ARS_BUILD_TESTS)

@@ -49,8 +49,8 @@ if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
   add_executable(ars-raceline apps/ars_raceline.cpp)
   target_link_libraries(ars-raceline PRIVATE ars_apps)
   ars_set_warnings(ars-raceline)
-  if(ARS_UNIT_TESTS_AT_O0)
-    target_compile_options(ars-raceline PRIVATE -O0)  # the test build runs it once, on an oval
-  endif()
+  # The test build: the command lines at -O0, what they run from ars_apps's -O1 objects.
+  ars_use_apps_code_at_o1(ars-sim)
+  ars_use_apps_code_at_o1(ars-raceline)
   install(TARGETS ars-sim ars-raceline RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()

@@ -33,20 +33,25 @@ foreach(_host ars_test_pch ars_test_pch_eigen_guard)
   ars_set_warnings(${_host})
 endforeach()
 target_precompile_headers(ars_test_pch PRIVATE ${_ars_pch_headers})
+if(ARS_UNIT_TESTS_AT_O0)
+  target_compile_options(ars_test_pch PRIVATE -O0)  # its programs are -O0 (ars_use_apps_code_at_o1)
+endif()
 target_precompile_headers(ars_test_pch_eigen_guard PRIVATE
   "${CMAKE_CURRENT_SOURCE_DIR}/optim/eigen_malloc_guard.hpp" ${_ars_pch_headers})
 
-# Unit tests that run no simulation spend most of their sanitizer build in the optimiser (test_eskf:
-# 83 s at -O1, 36 s at -O0) and run in well under a second either way, so the test build compiles
-# them at -O0, outside the unity file and without the -O1 precompiled header. The closed-loop
-# tests keep -O1: at -O0 their simulated laps would run several times slower.
+# The test build compiles the test programs at -O0 and links the scenario runner's -O1 code
+# first (ars_use_apps_code_at_o1, cmake/ArsHelpers.cmake): the simulator, filters, planners and
+# controllers the tests drive run at -O1 while the tests themselves cost only -O0 to compile.
+# The optim and control programs configure Eigen their own way (eigen_malloc_guard.hpp), so
+# they cannot share ars_apps's copies: they keep -O1, with their simulation-free heaviest file,
+# test_qp (83 s at -O1, 36 s at -O0), at -O0 outside the unity file and the -O1 precompiled
+# header. The other files listed stay outside their unity files (their helpers share names).
 set(ARS_UNIT_TESTS_O0_SOURCES estimation/test_eskf.cpp estimation/test_ukf.cpp estimation/test_imq_failover.cpp
-  perception/test_tracker.cpp optim/test_qp.cpp model/test_dynamic_model.cpp)
+  perception/test_tracker.cpp model/test_dynamic_model.cpp)
 if(ARS_UNIT_TESTS_AT_O0)
-  foreach(_f IN LISTS ARS_UNIT_TESTS_O0_SOURCES)
-    set_source_files_properties(${_f} PROPERTIES COMPILE_OPTIONS -O0 SKIP_UNITY_BUILD_INCLUSION ON
-      SKIP_PRECOMPILE_HEADERS ON)
-  endforeach()
+  set_source_files_properties(${ARS_UNIT_TESTS_O0_SOURCES} PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
+  set_source_files_properties(optim/test_qp.cpp PROPERTIES COMPILE_OPTIONS -O0 SKIP_UNITY_BUILD_INCLUSION ON
+    SKIP_PRECOMPILE_HEADERS ON)
 endif()
 
 # The closed-loop tests (every file that runs the simulator, the race driver or the estimator in
@@ -59,6 +64,7 @@ set(ARS_CLOSED_LOOP_SOURCES estimation/test_closed_loop.cpp perception/test_rada
 list(TRANSFORM ARS_CLOSED_LOOP_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 # Declared first: it holds the build's longest compile (see the top-level CMakeLists.txt).
 ars_add_test(test_closed_loop ${ARS_CLOSED_LOOP_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)
+ars_use_apps_code_at_o1(test_closed_loop)
 if(Ceres_FOUND)
   target_include_directories(test_closed_loop SYSTEM PRIVATE $<TARGET_PROPERTY:Ceres::ceres,INTERFACE_INCLUDE_DIRECTORIES>)
 endif()
@@ -88,6 +94,9 @@ foreach(module estimation perception optim sim control planning model track core
       set(_pch ars_test_pch_eigen_guard)
     endif()
     ars_add_test(test_${module} PCH ${_pch} ${_srcs})
+    if(_pch STREQUAL "ars_test_pch")
+      ars_use_apps_code_at_o1(test_${module})
+    endif()
     if(Ceres_FOUND)
       # Only the Jet header is used; Ceres's include directories come with its target.
       target_include_directories(test_${module} SYSTEM PRIVATE

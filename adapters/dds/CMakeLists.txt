@@ -39,16 +39,13 @@ foreach(_node ars-localization-node ars-perception-node ars-control-node ars-sim
   target_include_directories(${_node} PRIVATE ${PROJECT_SOURCE_DIR}/src/apps)
   ars_set_warnings(${_node})
 endforeach()
-if(ARS_UNIT_TESTS_AT_O0)
-  # The test build: the ESKF and the radar chain instantiated at -O1 under the sanitizers cost
-  # 109 s and 62 s of compile; at -O0 the SIL's nodes still keep up with the bridge, which
-  # stays at -O1 (it runs the simulator's 1 ms physics). The localization node runs the filter
-  # from ars_apps's -O1 copy (src/apps/extern_templates.hpp): at -O0 it was 21 of the SIL's 35
-  # CPU seconds, now 4.
-  target_compile_options(ars-localization-node PRIVATE -O0)
-  target_compile_options(ars-perception-node PRIVATE -O0)
-  target_compile_options(ars-control-node PRIVATE -O0)
-endif()
+# The test build: each node at -O0, its filter, radar chain, race driver and simulator from the
+# scenario runner's -O1 objects (cmake/ArsHelpers.cmake). At -O0 on their own the localization
+# node's ESKF was 21 of the SIL's 35 CPU seconds; at -O1 on their own the nodes cost 109 s (the
+# ESKF) and 62 s (the radar chain) of compile.
+foreach(_node ars-localization-node ars-perception-node ars-control-node ars-sim-bridge)
+  ars_use_apps_code_at_o1(${_node})
+endforeach()
 install(TARGETS ars-localization-node ars-perception-node ars-control-node ars-sim-bridge
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY idl/ DESTINATION ${CMAKE_INSTALL_DATADIR}/ars/idl FILES_MATCHING PATTERN "*.idl")

@@ -16,7 +16,6 @@
 
 #include "ars/sim/sim_estimator.hpp"
 #include "convert.hpp"
-#include "extern_templates.hpp"
 #include "node_common.hpp"
 #include "scenario_runner.hpp"
 

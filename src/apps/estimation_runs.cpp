@@ -168,7 +168,3 @@ std::vector<ScenarioModule> estimation_modules() {
 }
 
 }  // namespace ars::apps
-
-// The definitions behind src/apps/extern_templates.hpp.
-template class ars::estimation::Eskf<double>;
-template class ars::estimation::Localizer<ars::sim::SimEstimator::kImus>;
