@@ -78,7 +78,7 @@ function(ars_add_test name)
   add_executable(${name} ${ARG_UNPARSED_ARGUMENTS})
   # One translation unit per test program: the files of a module instantiate the same Eigen
   # kernels and ars templates, and a unity build compiles and optimises them once.
-  set_target_properties(${name} PROPERTIES UNITY_BUILD ${ARS_UNITY_BUILD})
+  set_target_properties(${name} PROPERTIES UNITY_BUILD ${ARS_UNITY_BUILD} UNITY_BUILD_BATCH_SIZE 0)
   target_link_libraries(${name} PRIVATE ars::core ars_test_main)
   ars_set_warnings(${name})
   target_compile_definitions(${name} PRIVATE ${ARS_TEST_DEFINITIONS})

@@ -60,7 +60,7 @@ endif()
 # module (49 s of compile for the one against 85 s for the three module files they came from).
 set(ARS_CLOSED_LOOP_SOURCES estimation/test_closed_loop.cpp perception/test_radar_closed_loop.cpp
   perception/test_prediction.cpp perception/test_dbscan_alloc.cpp perception/test_radar_geometry.cpp
-  sim/test_race_driver_line.cpp sim/test_simulator.cpp sim/test_sensors.cpp)
+  sim/test_race_driver_line.cpp sim/test_simulator.cpp sim/test_sensors.cpp control/test_lmpc_closed_loop.cpp)
 list(TRANSFORM ARS_CLOSED_LOOP_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 # Declared first: it holds the build's longest compile (see the top-level CMakeLists.txt).
 ars_add_test(test_closed_loop ${ARS_CLOSED_LOOP_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)
@@ -93,9 +93,16 @@ foreach(module estimation perception optim sim control planning model track core
     if(module STREQUAL "optim" OR module STREQUAL "control")
       set(_pch ars_test_pch_eigen_guard)
     endif()
+    if(module STREQUAL "control" AND ARS_UNIT_TESTS_AT_O0)
+      # Its closed loops are in test_closed_loop; what is left runs in a second at -O0, with its
+      # own Eigen configuration (no ars_apps copies) and one unity file (no header to share).
+      set(_pch NONE)
+    endif()
     ars_add_test(test_${module} PCH ${_pch} ${_srcs})
     if(_pch STREQUAL "ars_test_pch")
       ars_use_apps_code_at_o1(test_${module})
+    elseif(module STREQUAL "control" AND ARS_UNIT_TESTS_AT_O0)
+      target_compile_options(test_control PRIVATE -O0)
     endif()
     if(Ceres_FOUND)
       # Only the Jet header is used; Ceres's include directories come with its target.
