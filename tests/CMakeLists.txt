@@ -21,12 +21,16 @@ if(Ceres_FOUND)
 endif()
 
 # Precompiled headers: Catch2, Eigen and the standard library are parsed once, not once per test
-# file (about 3 s of clang front-end time each). Two hosts, because the optim and control tests
+# file (about 3 s of clang front-end time each). Two hosts, because the control tests
 # configure Eigen before including it (eigen_malloc_guard.hpp: EIGEN_RUNTIME_NO_MALLOC and a
 # counting eigen_assert), and that configuration must be in the header before Eigen is.
 set(_ars_pch_headers <catch2/catch.hpp> <Eigen/Dense> <algorithm> <array> <cmath> <cstdint> <filesystem>
   <fstream> <functional> <iostream> <limits> <map> <memory> <optional> <sstream> <string> <utility> <vector>)
-foreach(_host ars_test_pch ars_test_pch_eigen_guard)
+set(_ars_pch_hosts ars_test_pch)
+if(NOT ARS_UNIT_TESTS_AT_O0)
+  list(APPEND _ars_pch_hosts ars_test_pch_eigen_guard)  # the test build has no use for it (below)
+endif()
+foreach(_host IN LISTS _ars_pch_hosts)
   add_library(${_host} OBJECT pch_host.cpp)
   target_link_libraries(${_host} PRIVATE Catch2::Catch2 ars::core)
   target_compile_definitions(${_host} PRIVATE ${ARS_TEST_DEFINITIONS})
@@ -36,22 +40,23 @@ target_precompile_headers(ars_test_pch PRIVATE ${_ars_pch_headers})
 if(ARS_UNIT_TESTS_AT_O0)
   target_compile_options(ars_test_pch PRIVATE -O0)  # its programs are -O0 (ars_use_apps_code_at_o1)
 endif()
-target_precompile_headers(ars_test_pch_eigen_guard PRIVATE
-  "${CMAKE_CURRENT_SOURCE_DIR}/optim/eigen_malloc_guard.hpp" ${_ars_pch_headers})
+if(TARGET ars_test_pch_eigen_guard)
+  target_precompile_headers(ars_test_pch_eigen_guard PRIVATE
+    "${CMAKE_CURRENT_SOURCE_DIR}/optim/eigen_malloc_guard.hpp" ${_ars_pch_headers})
+endif()
 
 # The test build compiles the test programs at -O0 and links the scenario runner's -O1 code
 # first (ars_use_apps_code_at_o1, cmake/ArsHelpers.cmake): the simulator, filters, planners and
 # controllers the tests drive run at -O1 while the tests themselves cost only -O0 to compile.
-# The optim and control programs configure Eigen their own way (eigen_malloc_guard.hpp), so
-# they cannot share ars_apps's copies: they keep -O1, with their simulation-free heaviest file,
-# test_qp (83 s at -O1, 36 s at -O0), at -O0 outside the unity file and the -O1 precompiled
-# header. The other files listed stay outside their unity files (their helpers share names).
+# The control program configures Eigen its own way (eigen_malloc_guard.hpp, for the allocation
+# tests of the QP, the LMPC and MPPI), so it cannot share ars_apps's copies: it is
+# simulation-free and runs in a second at -O0 on its own, in one unity file (no precompiled
+# header: one translation unit has nothing to share it with). The files listed stay outside their unity files (their helpers
+# share names).
 set(ARS_UNIT_TESTS_O0_SOURCES estimation/test_eskf.cpp estimation/test_ukf.cpp estimation/test_imq_failover.cpp
   perception/test_tracker.cpp model/test_dynamic_model.cpp)
 if(ARS_UNIT_TESTS_AT_O0)
   set_source_files_properties(${ARS_UNIT_TESTS_O0_SOURCES} PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
-  set_source_files_properties(optim/test_qp.cpp PROPERTIES COMPILE_OPTIONS -O0 SKIP_UNITY_BUILD_INCLUSION ON
-    SKIP_PRECOMPILE_HEADERS ON)
 endif()
 
 # The closed-loop tests (every file that runs the simulator, the race driver or the estimator in
@@ -90,19 +95,19 @@ foreach(module estimation perception optim sim control planning model track core
   endif()
   if(_srcs)
     set(_pch ars_test_pch)
-    if(module STREQUAL "optim" OR module STREQUAL "control")
+    if(module STREQUAL "control")
       set(_pch ars_test_pch_eigen_guard)
     endif()
-    if(module STREQUAL "control" AND ARS_UNIT_TESTS_AT_O0)
-      # Its closed loops are in test_closed_loop; what is left runs in a second at -O0, with its
-      # own Eigen configuration (no ars_apps copies) and one unity file (no header to share).
+    set(_own_eigen OFF)
+    if(_pch STREQUAL "ars_test_pch_eigen_guard" AND ARS_UNIT_TESTS_AT_O0)
+      set(_own_eigen ON)
       set(_pch NONE)
     endif()
     ars_add_test(test_${module} PCH ${_pch} ${_srcs})
     if(_pch STREQUAL "ars_test_pch")
       ars_use_apps_code_at_o1(test_${module})
-    elseif(module STREQUAL "control" AND ARS_UNIT_TESTS_AT_O0)
-      target_compile_options(test_control PRIVATE -O0)
+    elseif(_own_eigen)
+      target_compile_options(test_${module} PRIVATE -O0)
     endif()
     if(Ceres_FOUND)
       # Only the Jet header is used; Ceres's include directories come with its target.

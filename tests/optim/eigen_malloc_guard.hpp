@@ -1,8 +1,8 @@
 #pragma once
-/// Included first by every test file of the optim module. It turns on Eigen's run-time heap
+/// Included first by every test file of test_control. It turns on Eigen's run-time heap
 /// allocation hook (EIGEN_RUNTIME_NO_MALLOC) and routes Eigen's assertions here, so that
-/// test_qp_alloc.cpp can count Eigen heap allocations inside QpSolver::solve(). The configuration
-/// must be identical in all files of the program: the solver is header-only, and with differing
+/// test_qp_alloc.cpp and the LMPC and MPPI allocation tests can count Eigen heap allocations
+/// inside the solvers' steps. The configuration must be identical in all files of the program: the solver is header-only, and with differing
 /// definitions the one-definition rule would let the linker keep an unhooked copy of it (the
 /// allocation test has a positive control that would then fail).
 #ifndef EIGEN_RUNTIME_NO_MALLOC

@@ -8,10 +8,8 @@
 // worse. The solver's own feasibility_tol (1e-10, a distance) allows inactive constraints to be
 // violated by at most 1e-10 * ||row||, ||row|| <= sqrt(60) here, i.e. < 1e-9.
 //
-// Allocation-freedom of QpSolver::solve() is tested in test_qp_alloc.cpp; the guard below must
-// come first in every optim test file (see its comment).
-#include "eigen_malloc_guard.hpp"
-
+// Allocation-freedom of QpSolver::solve() is tested in tests/control/test_qp_alloc.cpp, in the
+// program whose Eigen counts its heap allocations (tests/optim/eigen_malloc_guard.hpp).
 #include <catch2/catch.hpp>
 
 #include <Eigen/Dense>

@@ -41,7 +41,7 @@
 /// Real-time use: QpSolver::resize() allocates the work space; solve() then never allocates, and
 /// neither does a repeated set_hessian(SymmetricBandedMatrix) of the same size (the first one
 /// sizes its factor). The dense set_hessian may (Eigen's blocked LLT and triangular solve take
-/// work space). tests/optim/test_qp_alloc.cpp counts both operator new and Eigen's mallocs.
+/// work space). tests/control/test_qp_alloc.cpp counts both operator new and Eigen's mallocs.
 /// Vectors passed as Eigen expressions that are not plain contiguous vectors make Eigen::Ref
 /// create a temporary: pass Eigen::VectorXd (or a contiguous segment).
 #include <algorithm>

@@ -1,9 +1,9 @@
 // QpSolver::solve() must not touch the heap once the solver is sized and G factorised (the MPC's
-// real-time path). Two counters: a replacement global operator new (std::vector and anything
-// else using new) and Eigen's EIGEN_RUNTIME_NO_MALLOC hook (Eigen allocates with malloc, which
+// real-time path). Two counters: the program's replacement global operator new (alloc_counter.cpp:
+// std::vector and anything else using new) and Eigen's EIGEN_RUNTIME_NO_MALLOC hook (Eigen allocates with malloc, which
 // operator new would not see; see eigen_malloc_guard.hpp). Each has a positive control, so a
 // counter that silently stopped counting fails the test instead of passing it.
-#include "eigen_malloc_guard.hpp"
+#include "optim/eigen_malloc_guard.hpp"  // first in every file of test_control (see that file)
 
 #include <catch2/catch.hpp>
 
@@ -12,61 +12,37 @@
 #include <new>
 #include <vector>
 
+#include "alloc_counter.hpp"
 #include "ars/optim/qp.hpp"
 
 namespace {
-long g_new_calls = 0;
-bool g_counting = false;
-
-void* counted_alloc(std::size_t n) {
-  if (g_counting) ++g_new_calls;
-  if (void* p = std::malloc(n != 0 ? n : 1)) return p;
-  throw std::bad_alloc();
-}
-
-// Counts both kinds of heap use between construction and stop().
+// Counts both kinds of heap use between construction and stop(): operator new through the
+// program's replacement operators (alloc_counter.cpp), Eigen's mallocs through its hook.
 class HeapCounter {
  public:
   HeapCounter() {
-    g_new_calls = 0;
+    news0_ = ars::test::allocation_count();
     eigen0_ = ars_test::eigen_forbidden_allocations();
     Eigen::internal::set_is_malloc_allowed(false);
-    g_counting = true;
+    counting_ = true;
   }
   ~HeapCounter() { stop(); }
   void stop() {
-    if (!g_counting) return;
-    g_counting = false;
+    if (!counting_) return;
+    counting_ = false;
     Eigen::internal::set_is_malloc_allowed(true);
-    news_ = g_new_calls;
+    news_ = ars::test::allocation_count() - news0_;
     eigen_ = ars_test::eigen_forbidden_allocations() - eigen0_;
   }
-  [[nodiscard]] long news() const { return news_; }
+  [[nodiscard]] long long news() const { return news_; }
   [[nodiscard]] int eigen() const { return eigen_; }
 
  private:
-  int eigen0_ = 0;
-  long news_ = 0;
-  int eigen_ = 0;
+  bool counting_ = false;
+  long long news0_ = 0, news_ = 0;
+  int eigen0_ = 0, eigen_ = 0;
 };
 }  // namespace
-
-void* operator new(std::size_t n) { return counted_alloc(n); }
-void* operator new[](std::size_t n) { return counted_alloc(n); }
-void* operator new(std::size_t n, const std::nothrow_t&) noexcept {
-  if (g_counting) ++g_new_calls;
-  return std::malloc(n != 0 ? n : 1);
-}
-void* operator new[](std::size_t n, const std::nothrow_t&) noexcept {
-  if (g_counting) ++g_new_calls;
-  return std::malloc(n != 0 ? n : 1);
-}
-void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 using namespace ars::optim;
 using Eigen::MatrixXd;
