@@ -61,8 +61,8 @@ endif()
 
 # The closed-loop tests (every file that runs the simulator, the race driver or the estimator in
 # the loop) form one program of their own, test_closed_loop: its unity file instantiates the
-# simulator, the sensor models, the ESKF and the race driver once at -O1 instead of once per
-# module (49 s of compile for the one against 85 s for the three module files they came from).
+# simulator, the sensor models, the ESKF and the race driver once instead of once per module
+# (at -O1: 49 s of compile for the one against 85 s for the three module files they came from).
 set(ARS_CLOSED_LOOP_SOURCES estimation/test_closed_loop.cpp perception/test_radar_closed_loop.cpp
   perception/test_prediction.cpp perception/test_dbscan_alloc.cpp perception/test_radar_geometry.cpp
   sim/test_race_driver_line.cpp sim/test_simulator.cpp sim/test_sensors.cpp control/test_lmpc_closed_loop.cpp)
