@@ -43,7 +43,7 @@ if(ARS_BUILD_TESTS)
   add_test(NAME example:eskf_from_csv:missing_file COMMAND example_eskf_from_csv
     "${_bad}/no_such_file.csv" "${_bad}/gnss_short_row.csv" "${_bad}/out.csv")
   set_tests_properties(example:eskf_from_csv:missing_file PROPERTIES
-    PASS_REGULAR_EXPRESSION "cannot open '[^']*no_such_file\\.csv'")
+    PASS_REGULAR_EXPRESSION "cannot open CSV file '[^']*no_such_file\\.csv': no such file")
   add_test(NAME example:eskf_from_csv:bad_number COMMAND example_eskf_from_csv
     "${_bad}/imu_bad_number.csv" "${_bad}/gnss_short_row.csv" "${_bad}/out.csv")
   set_tests_properties(example:eskf_from_csv:bad_number PROPERTIES

@@ -14,6 +14,7 @@
 #include <iostream>
 #include <utility>
 
+#include "ars/core/bounded_io.hpp"
 #include "ars/sim/radar.hpp"
 #include "ars/sim/run_log.hpp"
 #include "ars/sim/sensors.hpp"
@@ -46,13 +47,13 @@ int sweep(ars::apps::Args& args) {
     if (args.empty()) throw std::invalid_argument("sweep merge needs the JSON-lines files of the shards");
     while (!args.empty()) {
       const std::string file = args.next();
-      std::ifstream in(file);
-      if (!in) throw ars::InputError("cannot open '" + file + "'");
+      std::ifstream in = ars::open_bounded(file, "sweep shard file", ars::FileLimits{256ull << 20, 1 << 16});
+      ars::BoundedLines lines(in, 1 << 16);
       std::string line;
       int lineno = 0;
-      while (std::getline(in, line)) {
+      while (lines.next(line)) {
         ++lineno;
-        if (!line.empty() && line.back() == '\r') line.pop_back();
+        if (lines.too_long()) throw ars::ParseError(file, lineno, "line longer than 65536 characters");
         if (line.empty() || is_summary_line(line)) continue;
         runs.push_back(parse_json_line(line, file, lineno));
       }

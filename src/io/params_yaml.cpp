@@ -2,6 +2,7 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include "ars/core/bounded_io.hpp"
 #include "ars/planning/speed_profile.hpp"
 
 #include <cmath>
@@ -58,15 +59,38 @@ std::vector<Field> fields(model::VehicleParams& p) {
   return f;
 }
 
+/// Budget of the flattening walk. yaml-cpp shares an aliased node rather than copying it, so
+/// a document of nested aliases (the "billion laughs") loads small but would expand without
+/// end here; the deepest vehicle key is three levels down and a file has a few hundred keys.
+constexpr int kMaxDepth = 16;
+constexpr std::size_t kMaxNodes = 100'000;
+
 /// Flattens a YAML document into dotted keys (sequence items get their index as the key part).
-void flatten(const YAML::Node& n, const std::string& prefix, std::vector<std::pair<std::string, YAML::Node>>& out) {
+void flatten(const YAML::Node& n, const std::string& prefix, std::vector<std::pair<std::string, YAML::Node>>& out,
+             const std::string& source, int depth, std::size_t& nodes) {
+  if (++nodes > kMaxNodes)
+    throw InputError(source + ": the document expands to more than " + std::to_string(kMaxNodes) +
+                     " nodes (nested aliases?); refused");
+  if (depth > kMaxDepth)
+    throw InputError(source + ": key '" + prefix + "' is nested deeper than " + std::to_string(kMaxDepth) + " levels");
   if (n.IsMap()) {
-    for (const auto& kv : n) flatten(kv.second, prefix.empty() ? kv.first.as<std::string>() : prefix + "." + kv.first.as<std::string>(), out);
+    for (const auto& kv : n) {
+      if (!kv.first.IsScalar())
+        throw InputError(source + ": a key " + (prefix.empty() ? std::string("at the top level") : "under '" + prefix + "'") +
+                         " is not a plain name (line " + std::to_string(kv.first.Mark().line + 1) + ")");
+      const std::string key = prefix.empty() ? kv.first.as<std::string>() : prefix + "." + kv.first.as<std::string>();
+      flatten(kv.second, key, out, source, depth + 1, nodes);
+    }
   } else if (n.IsSequence()) {
-    for (std::size_t i = 0; i < n.size(); ++i) flatten(n[i], prefix + "." + std::to_string(i), out);
+    for (std::size_t i = 0; i < n.size(); ++i) flatten(n[i], prefix + "." + std::to_string(i), out, source, depth + 1, nodes);
   } else {
     out.emplace_back(prefix, n);
   }
+}
+
+void flatten(const YAML::Node& n, std::vector<std::pair<std::string, YAML::Node>>& out, const std::string& source) {
+  std::size_t nodes = 0;
+  flatten(n, "", out, source, 0, nodes);
 }
 
 YAML::Node parse(const std::string& text, const std::string& source) {
@@ -87,12 +111,9 @@ double as_number(const YAML::Node& n, const std::string& source, const std::stri
   }
 }
 
+/// A parameter or scenario file: a regular file of at most 1 MiB (they are a few kB).
 std::string read_file(const std::filesystem::path& file) {
-  std::ifstream in(file);
-  if (!in) throw InputError("cannot open " + file.string());
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  return read_bounded(file, "YAML file", FileLimits{1u << 20, 1 << 16});
 }
 
 std::string fmt(double v) {
@@ -107,7 +128,7 @@ model::VehicleParams parse_vehicle_params(const std::string& yaml, const std::st
   const YAML::Node root = parse(yaml, source);
   if (!root.IsMap()) throw InputError(source + ": a vehicle file must be a YAML map");
   std::vector<std::pair<std::string, YAML::Node>> flat;
-  flatten(root, "", flat);
+  flatten(root, flat, source);
   model::VehicleParams p = model::av24();
   auto table = fields(p);
   std::set<std::string> seen;

@@ -78,5 +78,5 @@ TEST_CASE("numeric csv: sizes are bounded before they are allocated", "[core][cs
   CHECK_THROWS_AS(read("t,x,y\n", b), ars::InputError);
   std::istringstream in("x\n");
   CHECK_THROWS_AS(read_numeric_csv(in, "log.csv", ""), ars::InputError);
-  CHECK_THROWS_WITH(read_numeric_csv("/no/such/dir/log.csv", "t"), "cannot open '/no/such/dir/log.csv'");
+  CHECK_THROWS_WITH(read_numeric_csv("/no/such/dir/log.csv", "t"), "cannot open CSV file '/no/such/dir/log.csv': no such file");
 }

@@ -113,3 +113,32 @@ TEST_CASE("the shipped example scenario file parses", "[io][yaml][scenario]") {
   CHECK(s.track == "ims");
   CHECK(s.opponents.size() == 1);
 }
+
+TEST_CASE("vehicle YAML: nested aliases and deep nesting are refused within a fixed budget", "[io][yaml][bad_input][bounded]") {
+  // The "billion laughs": 9 levels of 10 aliases each would expand to 10^9 leaves. yaml-cpp
+  // loads it small (aliases share their node); the key walk stops at its node budget.
+  std::string laughs = "a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n";
+  for (int i = 1; i <= 9; ++i) {
+    laughs += "a" + std::to_string(i) + ": &a" + std::to_string(i) + " [";
+    for (int j = 0; j < 10; ++j) laughs += (j ? ", *a" : "*a") + std::to_string(i - 1);
+    laughs += "]\n";
+  }
+  CHECK_THROWS_AS(io::parse_vehicle_params(laughs, "laughs.yaml"), InputError);
+  CHECK_THROWS_WITH(io::parse_vehicle_params(laughs, "laughs.yaml"),
+                    Catch::Contains("laughs.yaml: the document expands to more than 100000 nodes"));
+  // 40 levels of maps: the deepest real key is 3 levels down.
+  std::string deep, indent;
+  for (int i = 0; i < 40; ++i) {
+    deep += indent + "k" + std::to_string(i) + ":\n";
+    indent += "  ";
+  }
+  deep += indent + "v: 1\n";
+  CHECK_THROWS_WITH(io::parse_vehicle_params(deep, "deep.yaml"),
+                    Catch::Contains("deep.yaml: key 'k0.k1.k2.k3.k4.k5.k6.k7.k8.k9.k10.k11.k12.k13.k14.k15.k16' is nested deeper than 16 levels"));
+  // A map as a key names the file and the line.
+  CHECK_THROWS_WITH(io::parse_vehicle_params("mass: 700\n? {a: 1}\n: 2\n", "key.yaml"),
+                    Catch::Contains("key.yaml: a key at the top level is not a plain name (line 2)"));
+  // The file readers: a device is refused by name.
+  CHECK_THROWS_WITH(io::load_vehicle_params("/dev/zero"), Catch::Contains("'/dev/zero' is not a regular file"));
+  CHECK_THROWS_WITH(io::load_scenario("/dev/zero"), Catch::Contains("'/dev/zero' is not a regular file"));
+}

@@ -14,6 +14,7 @@
 #include <system_error>
 #include <vector>
 
+#include "ars/core/bounded_io.hpp"
 #include "ars/core/error.hpp"
 
 namespace ars {
@@ -49,10 +50,10 @@ struct NumericCsv {
   for (const char c : header) out.columns += c == ',' ? 1 : 0;
 
   std::string line;
+  BoundedLines lines(in, s.max_line_length);
   const auto next_line = [&](int line_no) {
-    if (!std::getline(in, line)) return false;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.size() > s.max_line_length)
+    if (!lines.next(line)) return false;
+    if (lines.too_long())
       throw ParseError(source, line_no, "line longer than " + std::to_string(s.max_line_length) + " characters");
     return true;
   };
@@ -84,11 +85,10 @@ struct NumericCsv {
   return out;
 }
 
-/// Opens and reads `path` (see the stream overload).
+/// Opens and reads `path` (see the stream overload): only a regular file, of at most 2 GiB.
 [[nodiscard]] inline NumericCsv read_numeric_csv(const std::string& path, const std::string& header,
                                                  const NumericCsvSettings& s = {}) {
-  std::ifstream in(path);
-  if (!in) throw InputError("cannot open '" + path + "'");
+  std::ifstream in = open_bounded(path, "CSV file", FileLimits{1ull << 31, 1 << 16});
   return read_numeric_csv(in, path, header, s);
 }
 

@@ -21,6 +21,7 @@
 
 #include <Eigen/Core>
 
+#include "ars/core/bounded_io.hpp"
 #include "ars/core/error.hpp"
 #include "ars/planning/min_curvature.hpp"
 #include "ars/planning/speed_profile.hpp"
@@ -125,17 +126,18 @@ struct TrajectoryReadSettings {
 /// Reads a trajectory file; throws ParseError naming the file and the line for anything that is
 /// not seven finite numbers, a speed < 0, a non-increasing or unevenly spaced s, or too many rows.
 [[nodiscard]] inline Trajectory read_trajectory(const std::string& path, const TrajectoryReadSettings& rs = {}) {
-  std::ifstream in(path);
-  if (!in) throw InputError("cannot open trajectory file '" + path + "'");
+  // A regular file of at most 256 MiB (max_rows lines of seven numbers), lines of at most 4096.
+  std::ifstream in = open_bounded(path, "trajectory file", FileLimits{256ull << 20, 4096});
+  BoundedLines lines(in, 4096);
   Trajectory t;
   std::string line;
   std::size_t lineno = 0;
   const auto fail = [&](const std::string& what) {
     throw ParseError(path, static_cast<int>(lineno), what);
   };
-  while (std::getline(in, line)) {
+  while (lines.next(line)) {
     ++lineno;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (lines.too_long()) fail("line longer than 4096 characters");
     const auto first = line.find_first_not_of(" \t");
     if (first == std::string::npos || line[first] == '#') continue;
     if (t.s.size() >= rs.max_rows) fail("more than " + std::to_string(rs.max_rows) + " samples");

@@ -19,6 +19,7 @@
 #include <utility>
 #include <vector>
 
+#include "ars/core/bounded_io.hpp"
 #include "ars/core/error.hpp"
 #include "ars/track/track.hpp"
 
@@ -46,12 +47,16 @@ inline std::vector<std::string_view> split(std::string_view line, char sep) {
 /// Reads one file's lines and raises ParseErrors that name the file and the 1-based line.
 class CsvLines {
  public:
-  CsvLines(std::istream& in, std::string source) : in_(in), source_(std::move(source)) {}
+  /// A station line is under 100 characters; 4096 leaves room for any comment a user writes.
+  static constexpr std::size_t kMaxLineLength = 4096;
+
+  CsvLines(std::istream& in, std::string source) : in_(in, kMaxLineLength), source_(std::move(source)) {}
 
   /// Next data line (comments and blank lines skipped, their text kept as last_comment()).
   bool next(std::string_view& line) {
-    while (std::getline(in_, buffer_)) {
+    while (in_.next(buffer_)) {
       ++line_no_;
+      if (in_.too_long()) fail("line longer than " + std::to_string(kMaxLineLength) + " characters");
       const std::string_view t = trim(buffer_);
       if (t.empty()) continue;
       if (t.front() == '#') {
@@ -85,7 +90,7 @@ class CsvLines {
   }
 
  private:
-  std::istream& in_;
+  BoundedLines in_;
   std::string source_;
   std::string buffer_;
   std::string last_comment_;
@@ -159,10 +164,10 @@ inline Track read_track_csv(std::istream& in, const std::string& source_name,
   return Track(std::move(stations), std::move(track_name));
 }
 
-/// Loads a track file; the track is named after the file's stem.
+/// Loads a track file; the track is named after the file's stem. Only a regular file of at most
+/// 64 MiB is read (a real circuit at 1 m spacing is under 1 MiB).
 inline Track load_track_csv(const std::filesystem::path& file) {
-  std::ifstream in(file);
-  if (!in) throw InputError("cannot open track file '" + file.string() + "'");
+  std::ifstream in = open_bounded(file, "track file");
   return read_track_csv(in, file.string(), file.stem().string());
 }
 
