@@ -51,7 +51,7 @@ TEST_CASE("vehicle YAML errors name the key", "[io][yaml][bad_input]") {
     std::string s = good;
     const auto pos = s.find("\nmass:");
     s.replace(pos + 1, s.find('\n', pos + 1) - pos - 1, "mass: -5");
-    CHECK_THROWS_WITH(io::parse_vehicle_params(s), Catch::Contains("mass must be > 0"));
+    CHECK_THROWS_WITH(io::parse_vehicle_params(s), Catch::Contains("mass = -5.000000 is outside [1.000000, 5000.000000] kg"));
   }
   SECTION("syntax") {
     CHECK_THROWS_WITH(io::parse_vehicle_params("mass: [1, 2\n"), Catch::Contains("YAML syntax error"));

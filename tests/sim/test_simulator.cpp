@@ -202,8 +202,13 @@ TEST_CASE("simulator settings are validated", "[sim][bad_input]") {
   bad.dt = 0.0;
   CHECK_THROWS_AS(sim::Simulator(setup.track, setup.model, bad), InputError);
   sim::SimSettings fast;
-  fast.control_rate_hz = 5000.0;  // faster than the 1 kHz physics
+  fast.dt = 0.01;
+  fast.control_rate_hz = 500.0;  // in its range, but faster than the 100 Hz physics
   CHECK_THROWS_WITH(sim::Simulator(setup.track, setup.model, fast), Catch::Contains("control period"));
+  sim::SimSettings faster;
+  faster.control_rate_hz = 5000.0;  // outside its range
+  CHECK_THROWS_WITH(sim::Simulator(setup.track, setup.model, faster),
+                    Catch::Contains("control_rate_hz = 5000.000000 is outside [1.000000, 1000.000000] Hz"));
 }
 
 TEST_CASE("closed loop on real circuits from the racetrack database completes a clean lap", "[sim][closed_loop][data]") {

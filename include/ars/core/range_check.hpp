@@ -2,6 +2,8 @@
 /// @file range_check.hpp
 /// Collects every out-of-range setting of a Settings struct into one message, so validate()
 /// reports all of them at once, each with its field name, value and range.
+#include <cmath>
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 
@@ -13,7 +15,7 @@ class RangeCheck {
   RangeCheck& operator()(const char* name, double v, double lo, double hi, const char* unit = "") {
     if (!(v >= lo && v <= hi)) {
       if (!errors_.empty()) errors_ += "; ";
-      errors_ += std::string(name) + " = " + std::to_string(v) + " is outside [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
+      errors_ += std::string(name) + " = " + num(v) + " is outside [" + num(lo) + ", " + num(hi) + "]";
       if (*unit) errors_ += std::string(" ") + unit;
     }
     return *this;
@@ -25,12 +27,24 @@ class RangeCheck {
     return *this;
   }
   [[nodiscard]] bool ok() const { return errors_.empty(); }
+  /// Every failure recorded so far, "; "-separated (empty when ok()).
+  [[nodiscard]] const std::string& errors() const { return errors_; }
   /// Throws std::invalid_argument("<what>: <every failure>") when anything was recorded.
   void throw_if_any(const char* what) const {
     if (!errors_.empty()) throw std::invalid_argument(std::string(what) + ": " + errors_);
   }
 
  private:
+  /// Six decimals where that shows the value (std::to_string's format), else %g: 1e+300 is not
+  /// written out in 301 digits, nor 1e-09 as 0.000000.
+  static std::string num(double v) {
+    const double a = std::abs(v);
+    if (v == 0.0 || (a >= 1e-4 && a < 1e7) || !std::isfinite(v)) return std::to_string(v);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%g", v);
+    return buf;
+  }
+
   std::string errors_;
 };
 

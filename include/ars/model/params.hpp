@@ -2,8 +2,10 @@
 /// @file params.hpp
 /// Vehicle parameters for the single-track models, with an AV-24-class preset.
 #include <string>
+#include <utility>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/interp.hpp"
 
 namespace ars::model {
@@ -91,39 +93,54 @@ struct VehicleParams {
   double static_load_front() const { return mass * kGravity * lr / wheelbase(); }
   double static_load_rear() const { return mass * kGravity * lf / wheelbase(); }
 
-  /// Throws InputError naming the first parameter that is out of its physical range.
+  /// Throws InputError naming every parameter outside its physical range (the table at the
+  /// definition below), each with its key, value and range.
   void validate() const;
 
 };
 
-namespace detail {
-inline void require(bool ok, const char* what) {
-  if (!ok) throw InputError(std::string("invalid vehicle parameter: ") + what);
-}
-}  // namespace detail
-
+/// The physical range of every parameter, one table: wide enough for a 1:10 F1TENTH car (3.5 kg,
+/// 5 cm wheels) and a heavy road car, narrow enough that a typo (a unit off by 10^3, a sign)
+/// is caught. validate() reports every value outside its range at once, each by its key.
 inline void VehicleParams::validate() const {
-  using detail::require;
-  require(mass > 0, "mass must be > 0");
-  require(lf > 0 && lr > 0, "lf and lr must be > 0");
-  require(h_cog >= 0, "h_cog must be >= 0");
-  require(Iz > 0, "Iz must be > 0");
-  require(wheel_radius > 0, "wheel_radius must be > 0");
-  require(Iw_front > 0 && Iw_rear > 0, "Iw_front and Iw_rear must be > 0");
-  for (const MagicFormula* mf : {&tyre_lat_front, &tyre_lat_rear, &tyre_lon_front, &tyre_lon_rear}) {
-    require(mf->B > 0 && mf->C > 0 && mf->D0 > 0 && mf->Fz0 > 0, "tyre B, C, D0, Fz0 must be > 0");
-    require(mf->E <= 1.0, "tyre E must be <= 1");
+  RangeCheck rc;
+  rc("mass", mass, 1.0, 5000.0, "kg")("lf", lf, 0.05, 5.0, "m")("lr", lr, 0.05, 5.0, "m")("h_cog", h_cog, 0.0, 2.0, "m")(
+      "Iz", Iz, 1e-3, 2e4, "kg m^2")("track_width", track_width, 0.1, 3.0, "m")("length", length, 0.2, 10.0, "m")(
+      "width", width, 0.1, 3.0, "m")("wheel_radius", wheel_radius, 0.02, 1.0, "m")(
+      "Iw_front", Iw_front, 1e-6, 50.0, "kg m^2")("Iw_rear", Iw_rear, 1e-6, 50.0, "kg m^2")(
+      "rho_air", rho_air, 0.0, 2.0, "kg/m^3")("cd_a", cd_a, 0.0, 10.0, "m^2")(
+      "cl_a_front", cl_a_front, -5.0, 20.0, "m^2")("cl_a_rear", cl_a_rear, -5.0, 20.0, "m^2")("c_rr", c_rr, 0.0, 0.1)(
+      "tau_load_transfer", tau_load_transfer, 1e-3, 2.0, "s");
+  const std::pair<const char*, const MagicFormula*> tyres[] = {{"tyre_lat_front", &tyre_lat_front},
+                                                               {"tyre_lat_rear", &tyre_lat_rear},
+                                                               {"tyre_lon_front", &tyre_lon_front},
+                                                               {"tyre_lon_rear", &tyre_lon_rear}};
+  for (const auto& [tyre, mf] : tyres) {
+    const std::string n = tyre;
+    rc((n + ".B").c_str(), mf->B, 1e-3, 100.0)((n + ".C").c_str(), mf->C, 1e-3, 5.0)(
+        (n + ".D0").c_str(), mf->D0, 1e-3, 1e5, "N")((n + ".E").c_str(), mf->E, -10.0, 1.0)(
+        (n + ".Fz0").c_str(), mf->Fz0, 1e-3, 1e5, "N");
   }
-  require(rho_air >= 0 && cd_a >= 0 && c_rr >= 0, "aero and rolling coefficients must be >= 0");
-  require(tau_load_transfer > 0, "tau_load_transfer must be > 0");
-  require(steering.tau > 0 && steering.rate_max > 0 && steering.delta_max > 0, "steering tau, rate_max, delta_max must be > 0");
-  require(steering.dead_time >= 0, "steering dead_time must be >= 0");
-  require(powertrain.torque_map.is_increasing(), "torque_map rpm breakpoints must increase");
-  for (double g : powertrain.gear_ratios) require(g > 0, "gear ratios must be > 0");
-  require(powertrain.final_drive > 0, "final_drive must be > 0");
-  require(powertrain.efficiency > 0 && powertrain.efficiency <= 1, "efficiency must be in (0, 1]");
-  require(brakes.bias_front >= 0 && brakes.bias_front <= 1, "brake bias_front must be in [0, 1]");
-  require(brakes.torque_per_pa > 0 && brakes.pressure_max > 0, "brake torque_per_pa and pressure_max must be > 0");
+  rc("steering.tau", steering.tau, 1e-4, 1.0, "s")("steering.rate_max", steering.rate_max, 1e-3, 20.0, "rad/s")(
+      "steering.dead_time", steering.dead_time, 0.0, 0.5, "s")("steering.delta_max", steering.delta_max, 1e-3, 1.2, "rad")(
+      "steering.ratio", steering.ratio, 1.0, 50.0);
+  const Powertrain& pt = powertrain;
+  for (std::size_t k = 0; k < pt.torque_map.x.size(); ++k) {
+    rc(("powertrain.torque_map_rpm." + std::to_string(k)).c_str(), pt.torque_map.x[k], 0.0, 3e4, "rpm");
+    rc(("powertrain.torque_map_nm." + std::to_string(k)).c_str(), pt.torque_map.y[k], 0.0, 5e3, "N m");
+  }
+  if (!pt.torque_map.is_increasing()) rc.fail("powertrain.torque_map_rpm must increase");
+  for (int g = 0; g < Powertrain::kNumGears; ++g)
+    rc(("powertrain.gear_ratios." + std::to_string(g)).c_str(), pt.gear_ratios[g], 0.05, 20.0);
+  rc("powertrain.final_drive", pt.final_drive, 0.05, 30.0)("powertrain.efficiency", pt.efficiency, 0.05, 1.0)(
+      "powertrain.rpm_idle", pt.rpm_idle, 100.0, 2e4, "rpm")("powertrain.rpm_redline", pt.rpm_redline, 200.0, 3e4, "rpm")(
+      "powertrain.rpm_limiter_band", pt.rpm_limiter_band, 0.0, 5e3, "rpm")(
+      "powertrain.engine_inertia", pt.engine_inertia, 1e-5, 10.0, "kg m^2")(
+      "powertrain.engine_brake_torque", pt.engine_brake_torque, 0.0, 2e3, "N m");
+  if (!(pt.rpm_redline > pt.rpm_idle)) rc.fail("powertrain.rpm_redline must be above powertrain.rpm_idle");
+  rc("brakes.torque_per_pa", brakes.torque_per_pa, 1e-9, 1.0, "N m/Pa")("brakes.bias_front", brakes.bias_front, 0.0, 1.0)(
+      "brakes.pressure_max", brakes.pressure_max, 1.0, 5e7, "Pa");
+  if (!rc.ok()) throw InputError("invalid vehicle parameter(s): " + rc.errors());
 }
 
 /// AV-24-class preset (Dallara IL-15 chassis, 2.0 l turbo I4). Sources per field above; the MF

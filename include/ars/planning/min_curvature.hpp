@@ -55,6 +55,7 @@
 #include <Eigen/SparseCore>
 
 #include "ars/core/error.hpp"
+#include "ars/core/size_limit.hpp"
 #include "ars/optim/banded.hpp"
 #include "ars/optim/banded_ipm.hpp"
 #include "ars/optim/qp.hpp"
@@ -193,6 +194,11 @@ struct MinCurvatureWorkspace {
   if (!(st.iter_tol > 0)) throw InputError("min curvature: iter_tol must be > 0");
   if (!(st.band_tol > 0 && st.band_tol < 1)) throw InputError("min curvature: band_tol must be in (0, 1)");
   if (!(st.regularisation > 0)) throw InputError("min curvature: regularisation must be > 0");
+  // The QP is n x n (banded: n x band), the output m samples: both are refused before the
+  // reference is prepared. 1e5 stations is a 300 km loop at the default 3 m step.
+  const double kMaxStations = st.structure == MinCurvatureSettings::Structure::Dense ? 5e3 : 1e5;
+  (void)checked_count(trk.length(), st.step_opt, kMaxStations, "min curvature (step_opt)", "stations");
+  (void)checked_count(trk.length(), st.step_out, 1e6, "min curvature (step_out)", "output samples");
   if (st.reference.smoothing_length != 0.0) {
     MinCurvatureSettings inner = st;
     inner.reference.smoothing_length = 0.0;
@@ -200,7 +206,7 @@ struct MinCurvatureWorkspace {
   }
 
   const double L = trk.length();
-  const int n = std::max(8, static_cast<int>(std::lround(L / st.step_opt)));
+  const int n = std::max(8, static_cast<int>(checked_count(L, st.step_opt, kMaxStations, "min curvature (step_opt)", "stations")));
   const double h = L / n;
   const auto nz = static_cast<std::size_t>(n);
 
@@ -454,7 +460,7 @@ struct MinCurvatureWorkspace {
   std::vector<double> cum(nz + 1, 0.0);
   for (std::size_t i = 0; i < nz; ++i) cum[i + 1] = cum[i] + sp.segment_arc_length(i);
   out.length = cum[nz];
-  const auto m = static_cast<std::size_t>(std::max<long>(3, std::lround(out.length / st.step_out)));
+  const auto m = std::max<std::size_t>(3, checked_count(out.length, st.step_out, 1e6, "min curvature (step_out)", "output samples"));
   const double ds = out.length / static_cast<double>(m);
   for (auto* v : {&out.s, &out.x, &out.y, &out.psi, &out.kappa, &out.bank}) v->resize(m);
   std::size_t seg = 0;

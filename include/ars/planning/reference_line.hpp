@@ -27,6 +27,7 @@
 #include <Eigen/Core>
 
 #include "ars/core/error.hpp"
+#include "ars/core/size_limit.hpp"
 #include "ars/optim/banded.hpp"
 #include "ars/track/track.hpp"
 
@@ -46,7 +47,7 @@ struct ReferenceSettings {
   if (!(rs.smoothing_length >= 0) || !std::isfinite(rs.smoothing_length))
     throw InputError("reference line: smoothing_length must be >= 0 and finite");
   const double L = trk.length();
-  const int n = std::max(16, static_cast<int>(std::lround(L / rs.step_prep)));
+  const int n = std::max(16, static_cast<int>(checked_count(L, rs.step_prep, 1e6, "reference line (step_prep)")));
   const double h = L / n;
   Eigen::VectorXd rx(n), ry(n);
   for (int i = 0; i < n; ++i) {

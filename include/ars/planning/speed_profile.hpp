@@ -105,11 +105,22 @@ struct SpeedProfile {
   }
 };
 
+/// [m/s] the highest speed cap a g-g-v table is built for (900 km/h, far above any circuit
+/// car's): the tables are filled every 1 m/s up to the cap, so it bounds their size.
+inline constexpr double kMaxSpeedCap = 250.0;
+
+inline void check_speed_cap(double v_max, const char* what) {
+  if (!(v_max > 0 && v_max <= kMaxSpeedCap))
+    throw InputError(std::string(what) + ": v_max = " + std::to_string(v_max) + " m/s is outside (0, " +
+                     std::to_string(kMaxSpeedCap) + "] m/s");
+}
+
 /// Friction-ratio settings as a g-g-v diagram: a_y and braking scale with the normal acceleration
 /// g + c_l v^2 (downforce), tabulated every 1 m/s up to v_max.
 [[nodiscard]] inline VelocityProfileSettings to_ggv(const SpeedProfileSettings& st) {
-  if (!(st.mu > 0) || !(st.ax_max > 0) || !(st.ax_min < 0) || !(st.v_max > 0))
-    throw InputError("speed profile: mu, ax_max, v_max must be > 0 and ax_min < 0");
+  check_speed_cap(st.v_max, "speed profile");
+  if (!(st.mu > 0) || !(st.ax_max > 0) || !(st.ax_min < 0))
+    throw InputError("speed profile: mu and ax_max must be > 0 and ax_min < 0");
   VelocityProfileSettings o;
   o.v_max = st.v_max;
   o.drag_per_mass = st.drag_per_mass;
@@ -137,8 +148,9 @@ struct SpeedProfile {
                                                         const VelocityProfileSettings& st) {
   const std::size_t n = kappa.size();
   if (n < 3 || bank.size() != n) throw InputError("speed profile: need >= 3 stations and one bank per station");
-  if (!(length > 0) || !(st.v_max > 0) || st.drag_per_mass < 0 || !(st.ggv.exponent >= 1.0))
-    throw InputError("speed profile: length and v_max must be > 0, drag >= 0, exponent >= 1");
+  // The cap only bounds the result here (no table is sized by it): any finite value will do.
+  if (!(length > 0) || !(st.v_max > 0) || !std::isfinite(st.v_max) || st.drag_per_mass < 0 || !(st.ggv.exponent >= 1.0))
+    throw InputError("speed profile: length and v_max must be > 0 and finite, drag >= 0, exponent >= 1");
   st.ggv.ax_max.validate("ggv.ax_max");
   st.ggv.ax_brake.validate("ggv.ax_brake");
   st.ggv.ay_max.validate("ggv.ay_max");
@@ -237,7 +249,8 @@ struct SpeedProfile {
 /// A vehicle's own g-g-v: lateral and braking limits mu (g + c_l v^2), traction on the driven
 /// rear axle's share of the load, drag from CdA, and the engine's best-gear drive force.
 [[nodiscard]] inline VelocityProfileSettings vehicle_settings(const model::VehicleParams& p, double mu, double v_max) {
-  if (!(mu > 0) || !(v_max > 0)) throw InputError("vehicle_settings: mu and v_max must be > 0");
+  check_speed_cap(v_max, "vehicle_settings");
+  if (!(mu > 0)) throw InputError("vehicle_settings: mu must be > 0");
   VelocityProfileSettings s;
   s.v_max = v_max;
   s.drag_per_mass = 0.5 * p.rho_air * p.cd_a / p.mass;
@@ -308,7 +321,7 @@ inline constexpr double kGripMarginMax = 1.0;
   if (!(margin >= kGripMarginMin && margin <= kGripMarginMax))
     throw InputError("tyre_limit_settings: margin must be in [" + std::to_string(kGripMarginMin) + ", " +
                      std::to_string(kGripMarginMax) + "], got " + std::to_string(margin));
-  if (!(v_max > 0) || !std::isfinite(v_max)) throw InputError("tyre_limit_settings: v_max must be > 0 and finite");
+  check_speed_cap(v_max, "tyre_limit_settings");
   VelocityProfileSettings s = vehicle_settings(p, 1.0, v_max);
   s.ggv.ax_max = {};
   s.ggv.ax_brake = {};

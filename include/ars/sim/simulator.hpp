@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "ars/core/range_check.hpp"
 #include "ars/core/rng.hpp"
 #include "ars/model/dynamic_single_track.hpp"
 #include "ars/model/integrators.hpp"
@@ -35,17 +36,32 @@ struct Command {
 };
 
 struct SimSettings {
-  double dt = 1e-3;                 ///< physics step [s]
-  double control_rate_hz = 100.0;   ///< driver rate [Hz]
-  double log_rate_hz = 100.0;       ///< log rate [Hz]
-  double actuation_latency = 0.01;  ///< command transport delay, all channels [s]
+  double dt = 1e-3;                 ///< physics step [s], in [1e-5, 0.01]
+  double control_rate_hz = 100.0;   ///< driver rate [Hz], in [1, 1000]
+  double log_rate_hz = 100.0;       ///< log rate [Hz], in [0.1, 1000]
+  double actuation_latency = 0.01;  ///< command transport delay, all channels [s], in [0, 1]
   std::uint64_t seed = 0;           ///< seeds the simulator's RNG (sensor models draw from it)
-  double t_max = 600.0;             ///< hard stop [s]
-  int laps = 2;                     ///< stop after this many completed laps (0: run to t_max)
-  double lost_margin = 25.0;        ///< |d| beyond the track edge that ends the run [m]
+  double t_max = 600.0;             ///< hard stop [s], in [0.001, 86400]
+  int laps = 2;                     ///< stop after this many completed laps (0: run to t_max), in [0, 1000]
+  double lost_margin = 25.0;        ///< |d| beyond the track edge that ends the run [m], in [0, 1000]
   /// Added to every road-wheel angle command the car receives [rad]: a misaligned steering
-  /// sensor or rack, which the driver does not know about (plant mismatch runs).
+  /// sensor or rack, which the driver does not know about (plant mismatch runs). In [-0.05, 0.05].
   double steering_offset = 0.0;
+
+  /// At most this many physics steps in one run (t_max / dt): 28 h of simulated time at 1 ms.
+  static constexpr double kMaxSteps = 1e8;
+
+  /// Throws InputError naming every setting outside its range, and t_max / dt over kMaxSteps.
+  void validate() const {
+    RangeCheck rc;
+    rc("dt", dt, 1e-5, 0.01, "s")("control_rate_hz", control_rate_hz, 1.0, 1000.0, "Hz")(
+        "log_rate_hz", log_rate_hz, 0.1, 1000.0, "Hz")("actuation_latency", actuation_latency, 0.0, 1.0, "s")(
+        "t_max", t_max, 1e-3, 86400.0, "s")("laps", laps, 0, 1000)("lost_margin", lost_margin, 0.0, 1000.0, "m")(
+        "steering_offset", steering_offset, -0.05, 0.05, "rad");
+    if (rc.ok() && !(t_max / dt <= kMaxSteps))
+      rc.fail("t_max / dt = " + std::to_string(t_max / dt) + " physics steps; the limit is 1e8");
+    if (!rc.ok()) throw InputError("SimSettings: " + rc.errors());
+  }
 };
 
 /// What the driver sees each control tick (ground truth until an estimator is plugged in).
@@ -102,9 +118,7 @@ class Simulator {
 
   Simulator(const track::Track& track, const model::DynamicSingleTrack& model, const SimSettings& s = {})
       : track_(track), model_(model), s_(s), rng_(s.seed) {
-    if (!(s.dt > 0) || !(s.control_rate_hz > 0) || !(s.log_rate_hz > 0) || s.actuation_latency < 0)
-      throw InputError("SimSettings: dt, control_rate_hz and log_rate_hz must be > 0, actuation_latency >= 0");
-    if (!(std::abs(s.steering_offset) <= 0.05)) throw InputError("SimSettings: |steering_offset| must be <= 0.05 rad");
+    s.validate();
     control_every_ = ticks(1.0 / s.control_rate_hz, "control period");
     log_every_ = ticks(1.0 / s.log_rate_hz, "log period");
     const auto lat = static_cast<std::size_t>(std::lround(s.actuation_latency / s.dt));

@@ -256,6 +256,14 @@ class Track {
   static constexpr double kSpeedTolerance = 1e-4;  ///< on | |dp/ds| - 1 |
   static constexpr double kBoundaryStep = 1.0;     ///< [m] boundary polygon spacing along s
   static constexpr double kCoincident = 1e-6;      ///< [m] points closer than this are the same
+  /// Bounds that keep every size derived from a track (spline samples at down to 1/8 m, boundary
+  /// polygons at 1 m, the containment grid) small: the Nordschleife is 21 km, real surveys space
+  /// their stations 1-10 m apart, and the steepest banking raced on is about 36 degrees.
+  static constexpr double kMaxLength = 100e3;         ///< [m] centreline polygon length
+  static constexpr std::size_t kMaxStations = 1'000'000;
+  static constexpr double kMaxStationSpacing = 1000.0;  ///< [m] between consecutive stations
+  static constexpr double kMaxWidth = 100.0;            ///< [m] each side of the centreline
+  static constexpr double kMaxBank = 0.8;               ///< [rad] |bank|, 46 degrees
 
   /// stations form a closed loop (the last joins the first; a duplicated closing point is
   /// dropped). Throws ars::InputError naming the problem.
@@ -355,17 +363,35 @@ class Track {
     }
     const std::size_t n = stations_.size();
     if (n < 4) fail("needs at least 4 stations, got " + std::to_string(n));
+    if (n > kMaxStations)
+      fail("has " + std::to_string(n) + " stations; the limit is " + std::to_string(kMaxStations));
     for (std::size_t i = 0; i < n; ++i) {
       const Station& st = stations_[i];
-      const std::string at = "station " + std::to_string(i) + ": ";
       if (!std::isfinite(st.x) || !std::isfinite(st.y) || !std::isfinite(st.w_right) ||
           !std::isfinite(st.w_left) || !std::isfinite(st.bank))
-        fail(at + "non-finite value");
-      if (!(st.w_right > 0.0) || !(st.w_left > 0.0)) fail(at + "width must be positive");
-      const Station& next = stations_[(i + 1) % n];
-      if (std::hypot(next.x - st.x, next.y - st.y) <= kCoincident)
-        fail(at + "coincides with station " + std::to_string((i + 1) % n));
+        fail("station " + std::to_string(i) + ": non-finite value");
     }
+    double polygon_length = 0.0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const Station& st = stations_[i];
+      const std::string at = "station " + std::to_string(i) + " (" + std::to_string(st.x) + ", " + std::to_string(st.y) + "): ";
+      if (!(st.w_right > 0.0) || !(st.w_left > 0.0)) fail(at + "width must be positive");
+      if (!(st.w_right <= kMaxWidth) || !(st.w_left <= kMaxWidth))
+        fail(at + "a width over " + std::to_string(kMaxWidth) + " m");
+      if (!(std::abs(st.bank) <= kMaxBank))
+        fail(at + "bank " + std::to_string(st.bank) + " rad is outside [-" + std::to_string(kMaxBank) + ", " +
+             std::to_string(kMaxBank) + "] rad");
+      const Station& next = stations_[(i + 1) % n];
+      const double gap = std::hypot(next.x - st.x, next.y - st.y);
+      if (gap <= kCoincident) fail(at + "coincides with station " + std::to_string((i + 1) % n));
+      if (!(gap <= kMaxStationSpacing))
+        fail(at + std::to_string(gap) + " m from station " + std::to_string((i + 1) % n) + "; the limit is " +
+             std::to_string(kMaxStationSpacing) + " m");
+      polygon_length += gap;
+    }
+    if (!(polygon_length <= kMaxLength))
+      fail("the centreline is " + std::to_string(polygon_length) + " m long; the limit is " +
+           std::to_string(kMaxLength) + " m");
   }
 
   /// Periodic linear interpolation of one station field at s.
