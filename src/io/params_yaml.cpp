@@ -3,6 +3,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "ars/core/bounded_io.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/planning/speed_profile.hpp"
 
 #include <cmath>
@@ -279,6 +280,10 @@ sim::Scenario parse_scenario(const std::string& yaml, const std::string& source)
       {"actuation_latency", [&](const YAML::Node& n, const std::string& k) { s.actuation_latency = as_number(n, source, k); }},
       {"opponents", [&](const YAML::Node& n, const std::string& k) {
          if (!n.IsSequence()) throw InputError(source + ": key '" + k + "' must be a list" + line(n));
+         constexpr std::size_t kMaxOpponents = 64;  // a full grid is 33 cars
+         if (n.size() > kMaxOpponents)
+           throw InputError(source + ": key '" + k + "' lists " + std::to_string(n.size()) + " opponents; the limit is " +
+                            std::to_string(kMaxOpponents) + line(n));
          for (std::size_t i = 0; i < n.size(); ++i) {
            sim::OpponentSpec o;
            const std::string base = k + "." + std::to_string(i);
@@ -293,6 +298,11 @@ sim::Scenario parse_scenario(const std::string& yaml, const std::string& source)
              else if (ok == "width") o.width = as_number(kv.second, source, full);
              else throw InputError(source + ": unknown key '" + full + "'" + line(kv.first));
            }
+           RangeCheck rc;
+           rc((base + ".s0").c_str(), o.s0, -1e5, 1e5, "m")((base + ".lateral_offset").c_str(), o.lateral_offset, -100.0, 100.0, "m")(
+               (base + ".speed_scale").c_str(), o.speed_scale, 0.0, 2.0)((base + ".length").c_str(), o.length, 0.2, 10.0, "m")(
+               (base + ".width").c_str(), o.width, 0.1, 3.0, "m");
+           if (!rc.ok()) throw InputError(source + ": " + rc.errors() + line(n[i]));
            s.opponents.push_back(o);
          }
        }}};
@@ -303,18 +313,17 @@ sim::Scenario parse_scenario(const std::string& yaml, const std::string& source)
     it->second(kv.second, key);
   }
   if (s.name.empty()) throw InputError(source + ": missing key 'name'");
-  const auto positive = [&](double v, const char* k) {
-    if (!(v > 0)) throw InputError(source + ": key '" + std::string(k) + "' must be > 0");
-  };
-  positive(s.vmax_kph, "vmax_kph");
-  positive(s.start_speed_kph, "start_speed_kph");
-  positive(s.mu, "mu");
-  positive(s.ax_max, "ax_max");
-  positive(s.t_max, "t_max");
-  positive(s.dt, "dt");
-  positive(s.control_rate_hz, "control_rate_hz");
-  if (!(s.ax_min < 0)) throw InputError(source + ": key 'ax_min' must be < 0");
-  if (s.actuation_latency < 0) throw InputError(source + ": key 'actuation_latency' must be >= 0");
+  // Every numeric key's range (the simulator's own, SimSettings::validate, for its four): a
+  // friction ratio of 100 or a 1e9 s latency is refused here, naming the file and the key.
+  RangeCheck rc;
+  rc("vmax_kph", s.vmax_kph, 1.0, 3.6 * planning::kMaxSpeedCap, "km/h")(
+      "start_speed_kph", s.start_speed_kph, 0.1, 3.6 * planning::kMaxSpeedCap, "km/h")("mu", s.mu, 0.05, 3.0)(
+      "ax_max", s.ax_max, 0.1, 30.0, "m/s^2")("ax_min", s.ax_min, -60.0, -0.1, "m/s^2")(
+      "t_max", s.t_max, 1e-3, 86400.0, "s")("dt", s.dt, 1e-5, 0.01, "s")(
+      "control_rate_hz", s.control_rate_hz, 1.0, 1000.0, "Hz")("actuation_latency", s.actuation_latency, 0.0, 1.0, "s");
+  if (rc.ok() && !(s.t_max / s.dt <= 1e8))  // sim::SimSettings::kMaxSteps
+    rc.fail("t_max / dt = " + fmt(s.t_max / s.dt) + " physics steps; the limit is 1e8");
+  if (!rc.ok()) throw InputError(source + ": " + rc.errors());
   return s;
 }
 

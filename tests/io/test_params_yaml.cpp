@@ -80,7 +80,7 @@ opponents:
   CHECK_THROWS_WITH(io::parse_scenario("track: ims\n"), Catch::Contains("missing key 'name'"));
   CHECK_THROWS_WITH(io::parse_scenario("name: a\nlaps: 2.5\n"), Catch::Contains("'laps' must be an integer"));
   CHECK_THROWS_WITH(io::parse_scenario("name: a\nopponents:\n  - {s0: 1, speedscale: 2}\n"), Catch::Contains("unknown key 'opponents.0.speedscale'"));
-  CHECK_THROWS_WITH(io::parse_scenario("name: a\ndt: -1\n"), Catch::Contains("'dt' must be > 0"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\ndt: -1\n"), Catch::Contains("dt = -1.000000 is outside [1e-05, 0.010000] s"));
 }
 
 TEST_CASE("scenario YAML: the line, the grip margin and the plant overrides, each range checked", "[io][yaml][scenario]") {
@@ -141,4 +141,32 @@ TEST_CASE("vehicle YAML: nested aliases and deep nesting are refused within a fi
   // The file readers: a device is refused by name.
   CHECK_THROWS_WITH(io::load_vehicle_params("/dev/zero"), Catch::Contains("'/dev/zero' is not a regular file"));
   CHECK_THROWS_WITH(io::load_scenario("/dev/zero"), Catch::Contains("'/dev/zero' is not a regular file"));
+}
+
+TEST_CASE("scenario YAML: every numeric key has a range, the file and the key are named", "[io][yaml][scenario][bad_input][bounded]") {
+  struct Case {
+    const char* yaml;
+    const char* message;
+  };
+  std::string many = "name: a\nopponents:\n";
+  for (int i = 0; i < 20000; ++i) many += "  - {s0: 1}\n";
+  const Case cases[] = {
+      {"name: a\nmu: 100\n", "sc.yaml: mu = 100.000000 is outside [0.050000, 3.000000]"},
+      {"name: a\ncontrol_rate_hz: 1e-9\n", "sc.yaml: control_rate_hz = 1e-09 is outside [1.000000, 1000.000000] Hz"},
+      {"name: a\nactuation_latency: 1e9\n", "sc.yaml: actuation_latency = 1e+09 is outside [0.000000, 1.000000] s"},
+      {"name: a\nvmax_kph: 1e300\n", "sc.yaml: vmax_kph = 1e+300 is outside [1.000000, 900.000000] km/h"},
+      {"name: a\ndt: 1e-9\n", "sc.yaml: dt = 1e-09 is outside"},
+      {"name: a\nt_max: 1e12\nlaps: 0\n", "sc.yaml: t_max = 1e+12 is outside"},
+      {"name: a\nt_max: 86400\ndt: 1e-4\n", "sc.yaml: t_max / dt = 864000000 physics steps; the limit is 1e8"},
+      {"name: a\nopponents:\n  - {s0: 1, length: -4}\n", "sc.yaml: opponents.0.length = -4.000000 is outside [0.200000, 10.000000] m (line 3)"},
+      {"name: a\nopponents:\n  - {s0: 1e300}\n", "sc.yaml: opponents.0.s0 = 1e+300 is outside"},
+      {"name: a\nopponents:\n  - {s0: 1, speed_scale: -1}\n", "sc.yaml: opponents.0.speed_scale = -1.000000 is outside [0.000000, 2.000000]"},
+      {many.c_str(), "sc.yaml: key 'opponents' lists 20000 opponents; the limit is 64 (line 3)"},
+      {"name: a\nmu: 100\ndt: 0\n", "mu = 100.000000 is outside [0.050000, 3.000000]; dt = 0.000000 is outside"},
+  };
+  for (const Case& c : cases) {
+    INFO(c.yaml);
+    CHECK_THROWS_AS(io::parse_scenario(c.yaml, "sc.yaml"), InputError);
+    CHECK_THROWS_WITH(io::parse_scenario(c.yaml, "sc.yaml"), Catch::Contains(c.message));
+  }
 }
