@@ -310,6 +310,24 @@ if(TARGET ars-raceline)
   set_tests_properties(raceline:lvms_tum_default PROPERTIES PASS_REGULAR_EXPRESSION "status +Ok")
   add_test(NAME raceline:bad_track COMMAND ars-raceline no_such_track -o ${CMAKE_CURRENT_BINARY_DIR}/x.csv)
   set_tests_properties(raceline:bad_track PROPERTIES WILL_FAIL ON)
+  # Bad options are refused by name, and derived sizes before any work (issue 18): these ran out
+  # of memory (--step-out 1e-6) or ran for minutes (--step 1e-4) before. (A ';' would split the
+  # case, so the regexes match it with '.'.)
+  set(_rl_out -o ${CMAKE_CURRENT_BINARY_DIR}/x.csv)
+  foreach(_case "width|--width;-5|--width must be in \\(0, 20\\] m"
+                "mu_no_vehicle|--mu;0.9|--mu needs --vehicle"
+                "mu_and_margin|--vehicle;av24;--mu;0.9;--margin;0.9|--mu and --margin exclude each other"
+                "step_out|--step-out;1e-6|min curvature \\(step_out\\): .* needs 4.02e\\+09 output samples. the limit is 1e\\+06"
+                "step|--step;1e-4|needs 4.02e\\+07 stations. the limit is 1e\\+05"
+                "step_prep|--smooth;10;--step-prep;1e-5|reference line \\(step_prep\\): .* the limit is 1e\\+06"
+                "kappa|--kappa-max;0.001;--step;20|the centreline's curvature reaches")
+    string(REPLACE "|" ";" _parts "${_case}")
+    list(GET _parts 0 _name)
+    list(GET _parts -1 _regex)
+    list(REMOVE_AT _parts 0 -1)
+    add_test(NAME raceline:bad_option:${_name} COMMAND ars-raceline ims ${_rl_out} ${_parts})
+    set_tests_properties(raceline:bad_option:${_name} PROPERTIES PASS_REGULAR_EXPRESSION "${_regex}" TIMEOUT 20)
+  endforeach()
 endif()
 add_subdirectory(fp_contract)
 

@@ -53,19 +53,20 @@ int main(int argc, char** argv) {
     std::string track_arg, out, vehicle = "tum_default";
     planning::MinCurvatureSettings st;
     double width = -1.0, mu = -1.0, margin = 1.0;
+    bool width_given = false, mu_given = false, margin_given = false, vehicle_given = false;
     while (!args.empty()) {
       const std::string a = args.next();
       if (a == "-o" || a == "--output") out = args.value(a);
-      else if (a == "--vehicle") vehicle = args.value(a);
+      else if (a == "--vehicle") { vehicle = args.value(a); vehicle_given = true; }
       else if (a == "--iterative") st.iterative = true;
-      else if (a == "--width") width = args.number(a);
+      else if (a == "--width") { width = args.number(a); width_given = true; }
       else if (a == "--kappa-max") st.kappa_max = args.number(a);
       else if (a == "--step") st.step_opt = args.number(a);
       else if (a == "--step-out") st.step_out = args.number(a);
       else if (a == "--smooth") st.reference.smoothing_length = args.number(a);
       else if (a == "--step-prep") st.reference.step_prep = args.number(a);
-      else if (a == "--mu") mu = args.number(a);
-      else if (a == "--margin") margin = args.number(a);
+      else if (a == "--mu") { mu = args.number(a); mu_given = true; }
+      else if (a == "--margin") { margin = args.number(a); margin_given = true; }
       else if (a == "-h" || a == "--help") { std::cout << kUsage; return 0; }
       else if (!a.empty() && a[0] == '-') throw std::invalid_argument("unknown option '" + a + "'");
       else if (track_arg.empty()) track_arg = a;
@@ -78,12 +79,18 @@ int main(int argc, char** argv) {
     if (!(st.step_out > 0)) throw std::invalid_argument("--step-out must be > 0");
     if (!(st.reference.smoothing_length >= 0)) throw std::invalid_argument("--smooth must be >= 0");
     if (!(st.reference.step_prep > 0)) throw std::invalid_argument("--step-prep must be > 0");
-    if (mu != -1.0 && !(mu > 0 && mu <= 3)) throw std::invalid_argument("--mu must be in (0, 3]");
+    if (mu_given && !(mu > 0 && mu <= 3)) throw std::invalid_argument("--mu must be in (0, 3]");
+    if (width_given && !(width > 0 && width <= 20)) throw std::invalid_argument("--width must be in (0, 20] m");
+    if (mu_given && margin_given) throw std::invalid_argument("--mu and --margin exclude each other");
+    // The default profile (tum_default) has its own friction: a --mu or --margin would be ignored.
+    if ((mu_given || margin_given) && !vehicle_given)
+      throw std::invalid_argument(std::string(mu_given ? "--mu" : "--margin") + " needs --vehicle (the default "
+                                  "tum_default profile has its own friction and would ignore it)");
 
     const auto t0 = std::chrono::steady_clock::now();
     const track::Track track = track::load(track_arg);
     const Vehicle veh = vehicle_preset(vehicle, mu, margin);
-    st.width_opt = width > 0 ? width : veh.width_opt;
+    st.width_opt = width_given ? width : veh.width_opt;
     const double t_track = seconds_since(t0);
     std::cerr << "ars-raceline: " << track.name() << ", " << track.length() << " m; optimising"
               << (st.iterative ? " (iterative)" : "") << " at " << st.step_opt << " m...\n";
@@ -93,6 +100,19 @@ int main(int argc, char** argv) {
     const double t_opt = seconds_since(t1);
     if (rl.status == planning::MinCurvatureStatus::QpFailed) {
       std::cerr << "ars-raceline: the QP failed (" << optim::to_string(rl.qp_status) << "); nothing written\n";
+      // The likely causes, checked on the centreline every metre: a curvature limit below the
+      // track's own curvature, or a car wider than the track less the curvature's room.
+      double k_max = 0.0, s_k = 0.0, w_min = 1e300, s_w = 0.0;
+      for (double s = 0.0; s < track.length(); s += 1.0) {
+        const double k = std::abs(track.curvature(s)), w = track.width_left(s) + track.width_right(s);
+        if (k > k_max) { k_max = k; s_k = s; }
+        if (w < w_min) { w_min = w; s_w = s; }
+      }
+      if (k_max > st.kappa_max)
+        std::cerr << "ars-raceline: the centreline's curvature reaches " << k_max << " 1/m at s = " << s_k
+                  << " m, above --kappa-max " << st.kappa_max << " (a line that tight may not fit the track there)\n";
+      std::cerr << "ars-raceline: the narrowest point is " << w_min << " m wide at s = " << s_w
+                << " m, for an optimisation width of " << st.width_opt << " m\n";
       return 1;
     }
     const auto t2 = std::chrono::steady_clock::now();
