@@ -425,3 +425,22 @@ endif()
 list(LENGTH _alone_eigen _n_eigen)
 list(LENGTH _alone_plain _n_plain)
 message(STATUS "ars: header check: ${_n_eigen} headers after a precompiled <Eigen/Core>, ${_n_plain} with nothing in front")
+
+# libFuzzer targets for the readers users hand files to (issue 18): the track CSV reader with the
+# Track it builds, and the vehicle and scenario YAML loaders (ars::io compiled again with coverage,
+# as cmake/ArsFuzz.cmake asks). Seeds: small files here, the shared circuits and the example
+# scenario. CTest runs a short pass of each (ARS_FUZZ_SECONDS).
+set(_track_corpus ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_track)
+if(EXISTS "${ARS_SHARED_DATA_DIR}/tracks")
+  list(APPEND _track_corpus "${ARS_SHARED_DATA_DIR}/tracks")
+endif()
+ars_add_fuzzer(fuzz_track_csv SOURCES fuzz/fuzz_track_csv.cpp LIBS ars::core CORPUS ${_track_corpus})
+if(TARGET ars_io)
+  ars_fuzz_objects(ars_io_fuzz_objects ${PROJECT_SOURCE_DIR}/src/io/params_yaml.cpp)
+  if(TARGET ars_io_fuzz_objects)
+    target_include_directories(ars_io_fuzz_objects PUBLIC ${PROJECT_SOURCE_DIR}/src/io/include)
+    target_link_libraries(ars_io_fuzz_objects PUBLIC ars::core yaml-cpp)
+    ars_add_fuzzer(fuzz_yaml SOURCES fuzz/fuzz_yaml.cpp LIBS ars_io_fuzz_objects
+      CORPUS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_yaml ${PROJECT_SOURCE_DIR}/examples/scenarios)
+  endif()
+endif()

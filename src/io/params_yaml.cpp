@@ -125,7 +125,8 @@ std::string fmt(double v) {
 
 }  // namespace
 
-model::VehicleParams parse_vehicle_params(const std::string& yaml, const std::string& source) {
+namespace {
+model::VehicleParams parse_vehicle_params_unguarded(const std::string& yaml, const std::string& source) {
   const YAML::Node root = parse(yaml, source);
   if (!root.IsMap()) throw InputError(source + ": a vehicle file must be a YAML map");
   std::vector<std::pair<std::string, YAML::Node>> flat;
@@ -155,6 +156,17 @@ model::VehicleParams parse_vehicle_params(const std::string& yaml, const std::st
     throw InputError(source + ": " + e.what());
   }
   return p;
+}
+}  // namespace
+
+// yaml-cpp throws its own exceptions from conversions the loaders do not foresee (a key that is
+// a sequence, say): they leave as InputError naming the file and the line, never as YAML::*.
+model::VehicleParams parse_vehicle_params(const std::string& yaml, const std::string& source) {
+  try {
+    return parse_vehicle_params_unguarded(yaml, source);
+  } catch (const YAML::Exception& e) {
+    throw InputError(source + ": line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
+  }
 }
 
 model::VehicleParams load_vehicle_params(const std::filesystem::path& file) {
@@ -206,7 +218,8 @@ void save_vehicle_params(const model::VehicleParams& p, const std::filesystem::p
   if (!o) throw InputError("error while writing " + file.string());
 }
 
-sim::Scenario parse_scenario(const std::string& yaml, const std::string& source) {
+namespace {
+sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::string& source) {
   const YAML::Node root = parse(yaml, source);
   if (!root.IsMap()) throw InputError(source + ": a scenario file must be a YAML map");
   sim::Scenario s;
@@ -325,6 +338,15 @@ sim::Scenario parse_scenario(const std::string& yaml, const std::string& source)
     rc.fail("t_max / dt = " + fmt(s.t_max / s.dt) + " physics steps; the limit is 1e8");
   if (!rc.ok()) throw InputError(source + ": " + rc.errors());
   return s;
+}
+}  // namespace
+
+sim::Scenario parse_scenario(const std::string& yaml, const std::string& source) {
+  try {
+    return parse_scenario_unguarded(yaml, source);
+  } catch (const YAML::Exception& e) {
+    throw InputError(source + ": line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
+  }
 }
 
 sim::Scenario load_scenario(const std::filesystem::path& file) { return parse_scenario(read_file(file), file.string()); }
