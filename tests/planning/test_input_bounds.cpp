@@ -60,6 +60,14 @@ TEST_CASE("tracks: sizes and geometry out of range are refused by name before th
       {"150 m width", [] { (void)track::Track(circle(500.0, 400, 150.0)); }, "a width over 100"},
       {"bank 100 rad", [] { (void)track::Track(circle(500.0, 400, 5.0, 100.0)); }, "bank 100.000000 rad is outside"},
       {"bank -0.9 rad", [] { (void)track::Track(circle(500.0, 400, 5.0, -0.9)); }, "station 0 (500.000000, 0.000000): bank"},
+      // Found by fuzz_track_csv: a station that doubles back made the arc-length fit throw a bare
+      // std::invalid_argument ("knots not increasing").
+      {"a centreline that doubles back",
+       [] {
+         (void)track::Track({{0, 0, 5, 5, 0}, {100, 0, 5, 5, 0}, {100, 100, 5, 5, 0}, {50, 100, 5, 5, 0},
+                             {60, 100.5, 5, 5, 0}, {0, 100, 5, 5, 0}});
+       },
+       "station 3 (50.000000, 100.000000): the centreline turns back by 177."},
   });
   // The edges of the ranges are accepted: 46 degrees of bank, 100 m each side.
   CHECK_NOTHROW(track::Track(circle(500.0, 400, 100.0, 0.8)));

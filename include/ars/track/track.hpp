@@ -264,6 +264,7 @@ class Track {
   static constexpr double kMaxStationSpacing = 1000.0;  ///< [m] between consecutive stations
   static constexpr double kMaxWidth = 100.0;            ///< [m] each side of the centreline
   static constexpr double kMaxBank = 0.8;               ///< [rad] |bank|, 46 degrees
+  static constexpr double kMaxTurn = 150.0 * kPi / 180.0;  ///< [rad] heading change at one station
 
   /// stations form a closed loop (the last joins the first; a duplicated closing point is
   /// dropped). Throws ars::InputError naming the problem.
@@ -273,7 +274,15 @@ class Track {
     std::vector<Eigen::Vector2d> points;
     points.reserve(stations_.size());
     for (const Station& st : stations_) points.emplace_back(st.x, st.y);
-    ArcLengthSpline fit = fit_arc_length(points, kSplineStep, kSpeedTolerance);
+    // The checks above leave folds the spline cannot parametrise by arc length (a run of
+    // stations that doubles back); its error becomes the track's, naming the file's track.
+    ArcLengthSpline fit;
+    try {
+      fit = fit_arc_length(points, kSplineStep, kSpeedTolerance);
+    } catch (const std::invalid_argument& e) {
+      fail(std::string("the centreline cannot be fitted by arc length (stations that double back on "
+                       "themselves?): ") + e.what());
+    }
     spline_ = std::move(fit.spline);
     station_s_ = std::move(fit.point_s);
     station_s_.push_back(spline_.period());
@@ -388,6 +397,14 @@ class Track {
         fail(at + std::to_string(gap) + " m from station " + std::to_string((i + 1) % n) + "; the limit is " +
              std::to_string(kMaxStationSpacing) + " m");
       polygon_length += gap;
+      // A centreline that reverses between two stations is a survey error (or a mutated file),
+      // never a corner: real surveys turn a few degrees per station. 150 degrees is refused.
+      const Station& prev = stations_[(i + n - 1) % n];
+      const double ax = st.x - prev.x, ay = st.y - prev.y, bx = next.x - st.x, by = next.y - st.y;
+      const double turn = std::atan2(ax * by - ay * bx, ax * bx + ay * by);
+      if (std::abs(turn) > kMaxTurn)
+        fail(at + "the centreline turns back by " + std::to_string(std::abs(turn) * 180.0 / kPi) +
+             " degrees (the limit is 150)");
     }
     if (!(polygon_length <= kMaxLength))
       fail("the centreline is " + std::to_string(polygon_length) + " m long; the limit is " +
