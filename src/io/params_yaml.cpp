@@ -126,6 +126,17 @@ std::string fmt(double v) {
 }  // namespace
 
 namespace {
+// yaml-cpp throws its own exceptions from conversions the loaders do not foresee (a key that is
+// a sequence, say): they leave as InputError naming the file and the line, never as YAML::*.
+template <class F>
+auto yaml_errors_as_input_errors(const std::string& source, F&& load) {
+  try {
+    return load();
+  } catch (const YAML::Exception& e) {
+    throw InputError(source + ": line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
+  }
+}
+
 model::VehicleParams parse_vehicle_params_unguarded(const std::string& yaml, const std::string& source) {
   const YAML::Node root = parse(yaml, source);
   if (!root.IsMap()) throw InputError(source + ": a vehicle file must be a YAML map");
@@ -159,14 +170,8 @@ model::VehicleParams parse_vehicle_params_unguarded(const std::string& yaml, con
 }
 }  // namespace
 
-// yaml-cpp throws its own exceptions from conversions the loaders do not foresee (a key that is
-// a sequence, say): they leave as InputError naming the file and the line, never as YAML::*.
 model::VehicleParams parse_vehicle_params(const std::string& yaml, const std::string& source) {
-  try {
-    return parse_vehicle_params_unguarded(yaml, source);
-  } catch (const YAML::Exception& e) {
-    throw InputError(source + ": line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
-  }
+  return yaml_errors_as_input_errors(source, [&] { return parse_vehicle_params_unguarded(yaml, source); });
 }
 
 model::VehicleParams load_vehicle_params(const std::filesystem::path& file) {
@@ -342,11 +347,7 @@ sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::strin
 }  // namespace
 
 sim::Scenario parse_scenario(const std::string& yaml, const std::string& source) {
-  try {
-    return parse_scenario_unguarded(yaml, source);
-  } catch (const YAML::Exception& e) {
-    throw InputError(source + ": line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
-  }
+  return yaml_errors_as_input_errors(source, [&] { return parse_scenario_unguarded(yaml, source); });
 }
 
 sim::Scenario load_scenario(const std::filesystem::path& file) { return parse_scenario(read_file(file), file.string()); }

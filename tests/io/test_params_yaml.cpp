@@ -163,6 +163,8 @@ TEST_CASE("scenario YAML: every numeric key has a range, the file and the key ar
       {"name: a\nopponents:\n  - {s0: 1, speed_scale: -1}\n", "sc.yaml: opponents.0.speed_scale = -1.000000 is outside [0.000000, 2.000000]"},
       {many.c_str(), "sc.yaml: key 'opponents' lists 20000 opponents; the limit is 64 (line 3)"},
       {"name: a\nmu: 100\ndt: 0\n", "mu = 100.000000 is outside [0.050000, 3.000000]; dt = 0.000000 is outside"},
+      // A sequence as a key: yaml-cpp's own conversion error, turned into an InputError.
+      {"name: a\nparams:\n  ? [1, 2]\n  : 3\n", "sc.yaml: line 3: bad conversion"},
   };
   for (const Case& c : cases) {
     INFO(c.yaml);
