@@ -119,17 +119,6 @@ sim::Scenario find_scenario(const std::string& name_or_file) {
   throw InputError("unknown scenario '" + name_or_file + "' (built-in: " + names + "; or a YAML scenario file)");
 }
 
-sim::SimSettings sim_settings(const sim::Scenario& sc) {
-  sim::SimSettings ss;
-  ss.dt = sc.dt;
-  ss.control_rate_hz = sc.control_rate_hz;
-  ss.actuation_latency = sc.actuation_latency;
-  ss.seed = sc.seed;
-  ss.t_max = sc.t_max;
-  ss.laps = sc.laps;
-  return ss;
-}
-
 planning::MinCurvatureSettings raceline_settings(const model::VehicleParams& p) {
   planning::MinCurvatureSettings st;
   st.iterative = true;

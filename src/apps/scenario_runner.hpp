@@ -84,8 +84,7 @@ struct RaceContext {
   [[nodiscard]] const track::Track& path() const { return line ? *line : track; }
 };
 [[nodiscard]] std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc);
-/// The simulator settings a scenario asks for (step, rates, latency, seed, stop conditions).
-[[nodiscard]] sim::SimSettings sim_settings(const sim::Scenario& sc);
+using sim::sim_settings;  // (ars/sim/scenario.hpp)
 /// The common summary keys of a finished run (laps, speeds, errors, events) and its log.
 [[nodiscard]] RunResult summarize(const RaceContext& ctx, sim::RunStatus status);
 

@@ -331,16 +331,13 @@ sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::strin
     it->second(kv.second, key);
   }
   if (s.name.empty()) throw InputError(source + ": missing key 'name'");
-  // Every numeric key's range (the simulator's own, SimSettings::validate, for its four): a
-  // friction ratio of 100 or a 1e9 s latency is refused here, naming the file and the key.
+  // Every numeric key's range, named with the file: the profile's here, the simulator's from
+  // its own table (SimSettings::problems). A friction ratio of 100 or a 1e9 s latency is refused.
   RangeCheck rc;
   rc("vmax_kph", s.vmax_kph, 1.0, 3.6 * planning::kMaxSpeedCap, "km/h")(
       "start_speed_kph", s.start_speed_kph, 0.1, 3.6 * planning::kMaxSpeedCap, "km/h")("mu", s.mu, 0.05, 3.0)(
-      "ax_max", s.ax_max, 0.1, 30.0, "m/s^2")("ax_min", s.ax_min, -60.0, -0.1, "m/s^2")(
-      "t_max", s.t_max, 1e-3, 86400.0, "s")("dt", s.dt, 1e-5, 0.01, "s")(
-      "control_rate_hz", s.control_rate_hz, 1.0, 1000.0, "Hz")("actuation_latency", s.actuation_latency, 0.0, 1.0, "s");
-  if (rc.ok() && !(s.t_max / s.dt <= 1e8))  // sim::SimSettings::kMaxSteps
-    rc.fail("t_max / dt = " + fmt(s.t_max / s.dt) + " physics steps; the limit is 1e8");
+      "ax_max", s.ax_max, 0.1, 30.0, "m/s^2")("ax_min", s.ax_min, -60.0, -0.1, "m/s^2");
+  if (const std::string sim_problems = sim::sim_settings(s).problems(); !sim_problems.empty()) rc.fail(sim_problems);
   if (!rc.ok()) throw InputError(source + ": " + rc.errors());
   return s;
 }

@@ -157,7 +157,7 @@ TEST_CASE("scenario YAML: every numeric key has a range, the file and the key ar
       {"name: a\nvmax_kph: 1e300\n", "sc.yaml: vmax_kph = 1e+300 is outside [1.000000, 900.000000] km/h"},
       {"name: a\ndt: 1e-9\n", "sc.yaml: dt = 1e-09 is outside"},
       {"name: a\nt_max: 1e12\nlaps: 0\n", "sc.yaml: t_max = 1e+12 is outside"},
-      {"name: a\nt_max: 86400\ndt: 1e-4\n", "sc.yaml: t_max / dt = 864000000 physics steps; the limit is 1e8"},
+      {"name: a\nt_max: 86400\ndt: 1e-4\n", "sc.yaml: t_max / dt = 8.64e+08 physics steps; the limit is 1e8"},
       {"name: a\nopponents:\n  - {s0: 1, length: -4}\n", "sc.yaml: opponents.0.length = -4.000000 is outside [0.200000, 10.000000] m (line 3)"},
       {"name: a\nopponents:\n  - {s0: 1e300}\n", "sc.yaml: opponents.0.s0 = 1e+300 is outside"},
       {"name: a\nopponents:\n  - {s0: 1, speed_scale: -1}\n", "sc.yaml: opponents.0.speed_scale = -1.000000 is outside [0.000000, 2.000000]"},

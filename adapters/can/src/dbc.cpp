@@ -11,6 +11,7 @@
 #include <system_error>
 
 #include "ars/can/codec.hpp"
+#include "ars/core/bounded_io.hpp"
 
 namespace ars::can {
 
@@ -502,19 +503,13 @@ Database parse_dbc(std::string_view text, const std::string& file, const DbcRead
 }
 
 Database load_dbc(const std::string& path, const DbcReadSettings& s) {
-  std::error_code ec;
-  const auto st = std::filesystem::status(path, ec);
-  if (ec || !std::filesystem::exists(st)) throw DbcError(path, 0, "cannot open the DBC file");
-  if (!std::filesystem::is_regular_file(st)) throw DbcError(path, 0, "not a regular file (a device or FIFO is refused)");
-  const auto size = std::filesystem::file_size(path, ec);
-  if (ec) throw DbcError(path, 0, "cannot read the file size");
-  if (size > s.max_file_bytes)
-    throw DbcError(path, 0, "file is " + std::to_string(size) + " bytes; the limit is " + std::to_string(s.max_file_bytes));
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw DbcError(path, 0, "cannot open the DBC file");
-  std::string text(static_cast<std::size_t>(size), '\0');
-  in.read(text.data(), static_cast<std::streamsize>(size));
-  if (in.gcount() != static_cast<std::streamsize>(size)) throw DbcError(path, 0, "short read");
+  // The library's bounded reader: a regular file only, its size checked before it is read.
+  std::string text;
+  try {
+    text = read_bounded(path, "DBC file", FileLimits{s.max_file_bytes, FileLimits{}.max_line_length});
+  } catch (const InputError& e) {
+    throw DbcError(path, 0, e.what());
+  }
   return parse_dbc(text, path, s);
 }
 

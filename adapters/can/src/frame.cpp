@@ -1,5 +1,7 @@
 #include "ars/can/frame.hpp"
 
+#include "ars/core/bounded_io.hpp"
+
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -151,12 +153,13 @@ std::vector<LoggedFrame> read_log(std::istream& in, const std::string& source, c
 }
 
 std::vector<LoggedFrame> read_log_file(const std::string& path, const LogReadSettings& s) {
-  std::error_code ec;
-  const auto st = std::filesystem::status(path, ec);
-  if (ec || !std::filesystem::exists(st)) throw LogError(path, 0, "cannot open the log");
-  if (!std::filesystem::is_regular_file(st)) throw LogError(path, 0, "not a regular file (a device or FIFO is refused)");
-  std::ifstream in(path);
-  if (!in) throw LogError(path, 0, "cannot open the log");
+  // The library's bounded opener (a regular file only); max_frames bounds what is kept.
+  std::ifstream in;
+  try {
+    in = open_bounded(path, "CAN log", FileLimits{1ull << 31, FileLimits{}.max_line_length});
+  } catch (const InputError& e) {
+    throw LogError(path, 0, e.what());
+  }
   return read_log(in, path, s);
 }
 

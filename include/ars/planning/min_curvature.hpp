@@ -197,7 +197,7 @@ struct MinCurvatureWorkspace {
   // The QP is n x n (banded: n x band), the output m samples: both are refused before the
   // reference is prepared. 1e5 stations is a 300 km loop at the default 3 m step.
   const double kMaxStations = st.structure == MinCurvatureSettings::Structure::Dense ? 5e3 : 1e5;
-  (void)checked_count(trk.length(), st.step_opt, kMaxStations, "min curvature (step_opt)", "stations");
+  const std::size_t n_opt = checked_count(trk.length(), st.step_opt, kMaxStations, "min curvature (step_opt)", "stations");
   (void)checked_count(trk.length(), st.step_out, 1e6, "min curvature (step_out)", "output samples");
   if (st.reference.smoothing_length != 0.0) {
     MinCurvatureSettings inner = st;
@@ -206,7 +206,7 @@ struct MinCurvatureWorkspace {
   }
 
   const double L = trk.length();
-  const int n = std::max(8, static_cast<int>(checked_count(L, st.step_opt, kMaxStations, "min curvature (step_opt)", "stations")));
+  const int n = std::max(8, static_cast<int>(n_opt));
   const double h = L / n;
   const auto nz = static_cast<std::size_t>(n);
 

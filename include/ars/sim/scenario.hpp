@@ -63,6 +63,19 @@ struct Scenario {
   std::map<std::string, double> params;
 };
 
+/// The simulator settings a scenario asks for (step, rates, latency, seed, stop conditions; the
+/// plant's extra latency is the runner's to add). SimSettings::validate() holds their ranges.
+[[nodiscard]] inline SimSettings sim_settings(const Scenario& sc) {
+  SimSettings ss;
+  ss.dt = sc.dt;
+  ss.control_rate_hz = sc.control_rate_hz;
+  ss.actuation_latency = sc.actuation_latency;
+  ss.seed = sc.seed;
+  ss.t_max = sc.t_max;
+  ss.laps = sc.laps;
+  return ss;
+}
+
 /// The plant's vehicle parameters: `nominal` with the overrides applied. Throws InputError naming
 /// an override outside its range. The cornering stiffness of a Magic Formula curve is B C D, so
 /// with D scaled by the peak factor, B is scaled by (stiffness factor / peak factor).

@@ -7,6 +7,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <functional>
 #include <string>
 #include <vector>
@@ -51,16 +52,24 @@ struct SimSettings {
   /// At most this many physics steps in one run (t_max / dt): 28 h of simulated time at 1 ms.
   static constexpr double kMaxSteps = 1e8;
 
-  /// Throws InputError naming every setting outside its range, and t_max / dt over kMaxSteps.
-  void validate() const {
+  /// Every setting outside its range, and t_max / dt over kMaxSteps, "; "-separated by name
+  /// (empty when all are in range).
+  [[nodiscard]] std::string problems() const {
     RangeCheck rc;
     rc("dt", dt, 1e-5, 0.01, "s")("control_rate_hz", control_rate_hz, 1.0, 1000.0, "Hz")(
         "log_rate_hz", log_rate_hz, 0.1, 1000.0, "Hz")("actuation_latency", actuation_latency, 0.0, 1.0, "s")(
         "t_max", t_max, 1e-3, 86400.0, "s")("laps", laps, 0, 1000)("lost_margin", lost_margin, 0.0, 1000.0, "m")(
         "steering_offset", steering_offset, -0.05, 0.05, "rad");
-    if (rc.ok() && !(t_max / dt <= kMaxSteps))
-      rc.fail("t_max / dt = " + std::to_string(t_max / dt) + " physics steps; the limit is 1e8");
-    if (!rc.ok()) throw InputError("SimSettings: " + rc.errors());
+    if (rc.ok() && !(t_max / dt <= kMaxSteps)) {
+      char n[32];
+      std::snprintf(n, sizeof n, "%.3g", t_max / dt);
+      rc.fail("t_max / dt = " + std::string(n) + " physics steps; the limit is 1e8");
+    }
+    return rc.errors();
+  }
+  /// Throws InputError naming every setting outside its range (problems()).
+  void validate() const {
+    if (const std::string p = problems(); !p.empty()) throw InputError("SimSettings: " + p);
   }
 };
 
