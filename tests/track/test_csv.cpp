@@ -161,7 +161,8 @@ TEST_CASE("every shared circuit file loads", "[track][data]") {
   CHECK(files.size() >= 25);
   for (const auto& f : files) {
     INFO(f.string());
-    Track t = ars::track::load_track_csv(f);
+    // Suzuka's bridge is the set's one crossing (test_crossings.cpp).
+    Track t = ars::track::load_track_csv(f, {.crossings = f.stem() == "Suzuka" ? 1u : 0u});
     CHECK(t.name() == f.stem().string());
     // every circuit is between 1 km (the ltpl "LO" loop) and 7.1 km (Spa)
     CHECK(t.length() > 1000.0);

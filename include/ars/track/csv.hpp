@@ -62,6 +62,7 @@ class CsvLines {
       if (t.front() == '#') {
         last_comment_ = std::string(trim(t.substr(1)));
         comment_line_ = line_no_;
+        read_directive(last_comment_);
         continue;
       }
       line = t;
@@ -75,6 +76,8 @@ class CsvLines {
     throw ParseError(source_, line, what);
   }
   [[nodiscard]] int line_no() const { return line_no_; }
+  /// The `# crossings: N` declaration, if the file has one (TrackOptions::crossings).
+  [[nodiscard]] const std::optional<std::size_t>& crossings() const { return crossings_; }
   [[nodiscard]] const std::string& last_comment() const { return last_comment_; }
   [[nodiscard]] int comment_line() const { return comment_line_; }
 
@@ -90,7 +93,22 @@ class CsvLines {
   }
 
  private:
+  /// `crossings: N` in a comment declares the track's bridges; any other comment is free text.
+  void read_directive(std::string_view c) {
+    constexpr std::string_view kKey = "crossings:";
+    if (c.substr(0, kKey.size()) != kKey) return;
+    const std::string_view v = trim(c.substr(kKey.size()));
+    std::size_t n = 0;
+    const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), n);
+    if (v.empty() || ec != std::errc() || end != v.data() + v.size() || n > TrackOptions::kMaxCrossings)
+      fail("'# crossings:' needs a count in 0.." + std::to_string(TrackOptions::kMaxCrossings) + ", got '" +
+           std::string(v) + "'");
+    if (crossings_) fail("'# crossings:' is given twice");
+    crossings_ = n;
+  }
+
   BoundedLines in_;
+  std::optional<std::size_t> crossings_;
   std::string source_;
   std::string buffer_;
   std::string last_comment_;
@@ -140,8 +158,9 @@ inline ColumnMap ltpl_columns(const CsvLines& lines) {
 
 /// Reads a track in either format (see the file comment). Throws ars::ParseError naming
 /// source_name and the line for malformed input, ars::InputError for a bad loop (Track's checks).
+/// A `# crossings: N` comment in the file overrides options.crossings.
 inline Track read_track_csv(std::istream& in, const std::string& source_name,
-                            std::string track_name) {
+                            std::string track_name, TrackOptions options = {}) {
   detail::CsvLines lines(in, source_name);
   std::string_view line;
   if (!lines.next(line)) lines.fail("no stations");
@@ -161,14 +180,21 @@ inline Track read_track_csv(std::istream& in, const std::string& source_name,
   do {
     stations.push_back(detail::parse_station(lines, detail::split(line, sep), map));
   } while (lines.next(line));
-  return Track(std::move(stations), std::move(track_name));
+  if (lines.crossings()) options.crossings = *lines.crossings();
+  try {
+    return Track(std::move(stations), std::move(track_name), options);
+  } catch (const ParseError&) {
+    throw;
+  } catch (const InputError& e) {
+    throw InputError(source_name + ": " + e.what());  // the loop's problems, named with the file
+  }
 }
 
 /// Loads a track file; the track is named after the file's stem. Only a regular file of at most
 /// 64 MiB is read (a real circuit at 1 m spacing is under 1 MiB).
-inline Track load_track_csv(const std::filesystem::path& file) {
+inline Track load_track_csv(const std::filesystem::path& file, TrackOptions options = {}) {
   std::ifstream in = open_bounded(file, "track file");
-  return read_track_csv(in, file.string(), file.stem().string());
+  return read_track_csv(in, file.string(), file.stem().string(), options);
 }
 
 }  // namespace ars::track

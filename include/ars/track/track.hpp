@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <optional>
 #include <stdexcept>
@@ -17,6 +18,7 @@
 
 #include "ars/core/error.hpp"
 #include "ars/core/scalar.hpp"
+#include "ars/track/crossings.hpp"
 #include "ars/track/spline.hpp"
 
 namespace ars::track {
@@ -28,6 +30,15 @@ struct Station {
   double w_right;     ///< [m] centreline to the right edge, > 0
   double w_left;      ///< [m] centreline to the left edge, > 0
   double bank = 0.0;  ///< [rad] road roll about the driving direction, ISO 8855 (left edge up > 0)
+};
+
+/// What a track's geometry may do that the checks would otherwise refuse.
+struct TrackOptions {
+  /// Grade-separated crossings (bridges, tunnels: Suzuka has one) the centreline may have, in
+  /// 0 .. kMaxCrossings. Boundary crossings next to an allowed one are part of it. Track files
+  /// declare theirs with a comment line `# crossings: N`.
+  std::size_t crossings = 0;
+  static constexpr std::size_t kMaxCrossings = 8;
 };
 
 /// A map-frame pose in the track's Frenet frame.
@@ -265,11 +276,15 @@ class Track {
   static constexpr double kMaxWidth = 100.0;            ///< [m] each side of the centreline
   static constexpr double kMaxBank = 0.8;               ///< [rad] |bank|, 46 degrees
   static constexpr double kMaxTurn = 150.0 * kPi / 180.0;  ///< [rad] heading change at one station
+  static constexpr double kMaxBackwards = 10.0;  ///< [m] longest stretch a boundary may run backwards
 
   /// stations form a closed loop (the last joins the first; a duplicated closing point is
   /// dropped). Throws ars::InputError naming the problem.
-  explicit Track(std::vector<Station> stations, std::string name = "")
+  explicit Track(std::vector<Station> stations, std::string name = "", TrackOptions options = {})
       : name_(std::move(name)), stations_(std::move(stations)) {
+    if (options.crossings > TrackOptions::kMaxCrossings)
+      fail("declares " + std::to_string(options.crossings) + " crossings; the limit is " +
+           std::to_string(TrackOptions::kMaxCrossings));
     validate();
     std::vector<Eigen::Vector2d> points;
     points.reserve(stations_.size());
@@ -288,6 +303,7 @@ class Track {
     station_s_.push_back(spline_.period());
     build_blocks();
     build_boundaries();
+    check_crossings(options.crossings);
   }
 
   [[nodiscard]] const std::string& name() const { return name_; }
@@ -409,6 +425,75 @@ class Track {
     if (!(polygon_length <= kMaxLength))
       fail("the centreline is " + std::to_string(polygon_length) + " m long; the limit is " +
            std::to_string(kMaxLength) + " m");
+  }
+
+  /// Rule: the centreline may not cross itself (beyond `allowed` declared bridges), and neither
+  /// boundary may cross itself, the other or the centreline, nor run backwards (a boundary
+  /// offset by more than the corner radius folds over and reverses). All three curves
+  /// are sampled on the boundaries' 1 m grid, so a fold down to a metre is seen.
+  void check_crossings(std::size_t allowed) const {
+    const std::size_t n = left_.size();
+    const double step = length() / static_cast<double>(n);
+    std::vector<Eigen::Vector2d> centre(n);
+    for (std::size_t i = 0; i < n; ++i) centre[i] = position(step * static_cast<double>(i));
+    const auto where = [&](std::size_t seg, const Eigen::Vector2d& p) {
+      const double s = step * (static_cast<double>(seg) + 0.5);
+      const auto it = std::upper_bound(station_s_.begin(), station_s_.end(), s);
+      const auto station = static_cast<std::size_t>(std::max<std::ptrdiff_t>(it - station_s_.begin() - 1, 0));
+      char buf[160];
+      std::snprintf(buf, sizeof buf, "at (%.2f, %.2f), near station %zu (s = %.1f m)", p.x(), p.y(), station, s);
+      return std::string(buf);
+    };
+    const std::vector<PolylineCrossing> hits = polyline_crossings({&centre, &left_, &right_}, 4 * allowed + 64);
+    static constexpr const char* kCurve[] = {"the centreline", "the left boundary", "the right boundary"};
+    std::vector<Eigen::Vector2d> bridges;
+    for (const PolylineCrossing& h : hits) {
+      if (h.poly_a != 0 || h.poly_b != 0) continue;
+      if (bridges.size() == allowed)
+        fail("the centreline crosses itself " + where(h.seg_a, h.p) + " and again at s = " +
+             std::to_string(static_cast<long>(step * static_cast<double>(h.seg_b))) + " m" +
+             (allowed == 0 ? std::string("; a track with a bridge declares it (# crossings: 1)")
+                           : "; " + std::to_string(allowed) + " crossing(s) declared"));
+      bridges.push_back(h.p);
+    }
+    // Near a bridge the boundaries cross each other as the two roads do: within the reach of
+    // both roads' full widths, at any crossing angle down to 20 degrees.
+    double w_max = 0.0;
+    for (const Station& st : stations_) w_max = std::max(w_max, st.w_left + st.w_right);
+    const double reach = 3.0 * w_max;
+    for (const PolylineCrossing& h : hits) {
+      if (h.poly_a == 0 && h.poly_b == 0) continue;
+      const bool at_bridge = std::any_of(bridges.begin(), bridges.end(),
+                                         [&](const Eigen::Vector2d& b) { return (b - h.p).norm() <= reach; });
+      if (at_bridge) continue;
+      fail(std::string(kCurve[h.poly_a]) + " crosses " +
+           (h.poly_a == h.poly_b ? std::string("itself") : std::string(kCurve[h.poly_b])) + " " + where(h.seg_a, h.p) +
+           " (a width larger than the corner's radius, or stations that fold back?)");
+    }
+    // A boundary offset by more than the corner's radius runs backwards there (its tangent is
+    // t (1 - w kappa)). Where a corner does that, its boundary loops and crosses itself, which
+    // the test above sees; but a whole loop can invert without a crossing (a 90 m width on an
+    // 80 m circle). Survey noise folds a boundary over for a metre or two at a kerb (Austin,
+    // Shanghai, Sochi and Spa do): runs backwards longer than kMaxBackwards are refused.
+    for (const auto* side : {&left_, &right_}) {
+      std::size_t run = 0, first = 0;
+      for (std::size_t k = 0; k < 2 * n && k < n + run + 1; ++k) {
+        const std::size_t i = k % n, j = (i + 1) % n;
+        if (((*side)[j] - (*side)[i]).dot(centre[j] - centre[i]) > 0.0) {
+          run = 0;
+          continue;
+        }
+        if (run++ == 0) first = i;
+        if (static_cast<double>(run) * step > kMaxBackwards) {
+          const double s = step * (static_cast<double>(first) + 0.5);
+          char buf[96];
+          std::snprintf(buf, sizeof buf, ": its width %.1f m is over the corner's radius %.1f m",
+                        side == &left_ ? width_left(s) : width_right(s), 1.0 / std::max(std::abs(curvature(s)), 1e-12));
+          fail(std::string(side == &left_ ? kCurve[1] : kCurve[2]) + " runs backwards for over " +
+               std::to_string(static_cast<int>(kMaxBackwards)) + " m " + where(first, (*side)[first]) + buf);
+        }
+      }
+    }
   }
 
   /// Periodic linear interpolation of one station field at s.
