@@ -123,6 +123,7 @@ std::vector<ScenarioModule> can_modules() {
   s.line = "centre";  // as demo_lvms
   m.scenarios.push_back(s);
   m.run = run_dbw_can;
+  m.params = driver_params(estimation_params());
   return {m};
 }
 #else

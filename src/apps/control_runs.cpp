@@ -15,40 +15,64 @@ namespace ars::apps {
 namespace {
 
 /// The race driver's tuning knobs in scenario.params (SI units; flags are 0/1): one table for
-/// applying them and for telling other kinds' runners which params are the driver's.
+/// applying them, for checking them (param_problems) and for the generated range page.
 struct DriverKnob {
-  const char* name;
+  sim::ParamSpec spec;
   void (*apply)(sim::RaceDriverSettings&, double);
 };
-constexpr DriverKnob kDriverKnobs[] = {
-    {"pp_lookahead_min", [](sim::RaceDriverSettings& d, double v) { d.pure_pursuit.lookahead_min = v; }},
-    {"pp_lookahead_gain", [](sim::RaceDriverSettings& d, double v) { d.pure_pursuit.lookahead_gain = v; }},
-    {"lmpc_q_ey", [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.q_ey = v; }},
-    {"lmpc_q_epsi", [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.q_epsi = v; }},
-    {"lmpc_r_du", [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.r_du = v; }},
-    {"slip_feedforward_preview", [](sim::RaceDriverSettings& d, double v) { d.slip_feedforward_preview = v; }},
-    {"speed_preview", [](sim::RaceDriverSettings& d, double v) { d.preview = v; }},
-    {"tc_peak_share", [](sim::RaceDriverSettings& d, double v) { d.tc_peak_share = v; }},
-    {"tc_band", [](sim::RaceDriverSettings& d, double v) { d.tc_band = v; }},
-    {"tc_fixed_slip", [](sim::RaceDriverSettings& d, double v) { d.tc_fixed_slip = v; }},
-    {"abs", [](sim::RaceDriverSettings& d, double v) { d.abs = v != 0.0; }},
-    {"brake_on_profile", [](sim::RaceDriverSettings& d, double v) { d.longitudinal.brake_on_profile = v != 0.0; }},
-    {"grip_adaptation", [](sim::RaceDriverSettings& d, double v) { d.grip_adaptation = v != 0.0; }},
-    {"grip_min_samples", [](sim::RaceDriverSettings& d, double v) { d.grip_min_samples = std::lround(v); }},
-    {"grip_excitation", [](sim::RaceDriverSettings& d, double v) { d.grip.min_excitation = v; }},
-    {"grip_time_constant", [](sim::RaceDriverSettings& d, double v) { d.grip.time_constant = v; }},
-    {"grip_urgent", [](sim::RaceDriverSettings& d, double v) { d.grip_urgent = v; }},
-    {"grip_start_scale", [](sim::RaceDriverSettings& d, double v) { d.grip_start_scale = v; }},
+const DriverKnob kDriverKnobs[] = {
+    {{"pp_lookahead_min", 1.0, 100.0, "m", "pure pursuit look-ahead at standstill"},
+     [](sim::RaceDriverSettings& d, double v) { d.pure_pursuit.lookahead_min = v; }},
+    {{"pp_lookahead_gain", 0.0, 3.0, "s", "pure pursuit look-ahead growth with speed"},
+     [](sim::RaceDriverSettings& d, double v) { d.pure_pursuit.lookahead_gain = v; }},
+    {{"lmpc_q_ey", 0.0, 1e4, "1/m^2", "LMPC weight on the lateral error"},
+     [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.q_ey = v; }},
+    {{"lmpc_q_epsi", 0.0, 1e5, "1/rad^2", "LMPC weight on the heading error"},
+     [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.q_epsi = v; }},
+    {{"lmpc_r_du", 0.0, 1e6, "1/rad^2", "LMPC weight on steering steps"},
+     [](sim::RaceDriverSettings& d, double v) { d.lmpc_settings.r_du = v; }},
+    {{"slip_feedforward_preview", 0.0, 2.0, "s", "curvature preview of the backup's slip feed-forward"},
+     [](sim::RaceDriverSettings& d, double v) { d.slip_feedforward_preview = v; }},
+    {{"speed_preview", 0.0, 2.0, "s", "speed target taken this far ahead on the profile"},
+     [](sim::RaceDriverSettings& d, double v) { d.preview = v; }},
+    {{"tc_peak_share", 0.0, 1.2, "", "traction control: share of the rear slip peak allowed"},
+     [](sim::RaceDriverSettings& d, double v) { d.tc_peak_share = v; }},
+    {{"tc_band", 0.01, 5.0, "", "traction control: throttle fade band above the limit"},
+     [](sim::RaceDriverSettings& d, double v) { d.tc_band = v; }},
+    {{"tc_fixed_slip", 0.0, 0.2, "", "> 0: the fixed-threshold traction control at this slip"},
+     [](sim::RaceDriverSettings& d, double v) { d.tc_fixed_slip = v; }},
+    {{"abs", 0.0, 1.0, "", "brake through the ABS (else the slip guard)", ParamType::Flag},
+     [](sim::RaceDriverSettings& d, double v) { d.abs = v != 0.0; }},
+    {{"brake_on_profile", 0.0, 1.0, "", "brake when the profile decelerates", ParamType::Flag},
+     [](sim::RaceDriverSettings& d, double v) { d.longitudinal.brake_on_profile = v != 0.0; }},
+    {{"grip_adaptation", 0.0, 1.0, "", "estimate the grip online and switch profiles", ParamType::Flag},
+     [](sim::RaceDriverSettings& d, double v) { d.grip_adaptation = v != 0.0; }},
+    {{"grip_min_samples", 1.0, 1e6, "", "excited samples before the first profile switch", ParamType::Integer},
+     [](sim::RaceDriverSettings& d, double v) { d.grip_min_samples = std::lround(v); }},
+    {{"grip_excitation", 0.05, 1.0, "", "normalised slip a grip sample needs"},
+     [](sim::RaceDriverSettings& d, double v) { d.grip.min_excitation = v; }},
+    {{"grip_time_constant", 0.01, 10.0, "s", "low-pass of the grip estimate"},
+     [](sim::RaceDriverSettings& d, double v) { d.grip.time_constant = v; }},
+    {{"grip_urgent", 0.0, 0.5, "", "grip shortfall that switches profile at once"},
+     [](sim::RaceDriverSettings& d, double v) { d.grip_urgent = v; }},
+    {{"grip_start_scale", 0.5, 1.0, "", "grip scale of the profile the run starts on"},
+     [](sim::RaceDriverSettings& d, double v) { d.grip_start_scale = v; }},
     // Simulated time is not wall time: a solve that the shared CI machine preempts would count
     // as a deadline miss and make runs irreproducible. The deadline check is exercised with
     // injected solve times (tests/control/test_manager.cpp); lmpc_wall_deadline = 1 turns it on.
-    {"lmpc_wall_deadline", [](sim::RaceDriverSettings& d, double v) { d.measure_solve_time = v != 0.0; }},
+    {{"lmpc_wall_deadline", 0.0, 1.0, "", "check the LMPC's wall-clock solve time", ParamType::Flag},
+     [](sim::RaceDriverSettings& d, double v) { d.measure_solve_time = v != 0.0; }},
 };
 
 }  // namespace
 
 bool is_driver_knob(const std::string& key) {
-  return std::any_of(std::begin(kDriverKnobs), std::end(kDriverKnobs), [&](const DriverKnob& k) { return key == k.name; });
+  return std::any_of(std::begin(kDriverKnobs), std::end(kDriverKnobs), [&](const DriverKnob& k) { return key == k.spec.name; });
+}
+
+std::vector<sim::ParamSpec> driver_params(std::vector<sim::ParamSpec> own) {
+  for (const DriverKnob& k : kDriverKnobs) own.push_back(k.spec);
+  return own;
 }
 
 namespace {
@@ -63,7 +87,7 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   ds.measure_solve_time = false;  // deterministic runs unless lmpc_wall_deadline says otherwise
   // Other modules' params are left alone; the settings' own constructors range-check these.
   for (const DriverKnob& k : kDriverKnobs)
-    if (const auto it = sc.params.find(k.name); it != sc.params.end()) k.apply(ds, it->second);
+    if (const auto it = sc.params.find(k.spec.name); it != sc.params.end()) k.apply(ds, it->second);
   return ds;
 }
 
@@ -349,6 +373,7 @@ sim::Scenario time_trial(std::string name, std::string description, std::string 
 std::vector<ScenarioModule> control_modules() {
   ScenarioModule races;
   races.kind = "race";
+  races.params = driver_params(estimation_params());
   races.scenarios.push_back(race("pp_ims_205",
                                  "ARS1: pure pursuit on IMS at up to 205 km/h, one lap, look-ahead 8 m + 0.25 s v "
                                  "(issue 6: |CTE| <= 1 m)",
@@ -373,7 +398,9 @@ std::vector<ScenarioModule> control_modules() {
     f.line = "centre";  // its issue-6 bound was set on the centreline
     races.scenarios.push_back(f);
   }
-  ScenarioModule failover{"failover", {races.scenarios.back()}, run_failover};
+  ScenarioModule failover{"failover", {races.scenarios.back()}, run_failover,
+                          driver_params({{"fail_from", 0.0, 1e5, "s", "injected LMPC failure starts"},
+                                         {"fail_to", 0.0, 1e5, "s", "injected LMPC failure ends"}})};
   races.scenarios.pop_back();
   sim::Scenario a;
   a.name = "abs_straight";
@@ -385,8 +412,15 @@ std::vector<ScenarioModule> control_modules() {
   a.start_speed_kph = 250.0;
   a.vmax_kph = 300.0;
   a.t_max = 8.0;
-  ScenarioModule abs_mod{"abs", {a}, run_abs};
-  ScenarioModule lvrc{"lvrc_spin", {}, run_lvrc};
+  ScenarioModule abs_mod{"abs", {a}, run_abs,
+                         {{"stop_speed_kph", 1.0, 400.0, "km/h", "the stop ends at this speed"},
+                          {"abs_feed_forward", 0.0, 1.0, "", "the ABS's pressure feed-forward", ParamType::Flag}}};
+  ScenarioModule lvrc{"lvrc_spin", {}, run_lvrc,
+                      driver_params({{"ars_protections", 0.0, 1.0, "", "1: ars's protections, 0: ARS2's logic", ParamType::Flag},
+                                     {"abs_tuned", 0.0, 1.0, "", "the tuned ABS (default: the mode's)", ParamType::Flag},
+                                     {"gear_protection", 0.0, 1.0, "", "no downshift at high slip (default: the mode's)", ParamType::Flag},
+                                     {"grip_aware_lmpc", 0.0, 1.0, "", "the LMPC's grip-aware linearisation (default: the mode's)",
+                                      ParamType::Flag}})};
   for (const bool ars : {false, true}) {
     sim::Scenario l = race(ars ? "lvrc_spin_ars" : "lvrc_spin_ars2",
                            ars ? "The paper's LVRC spin with ars's protections (tuned ABS, no downshift at high slip, "
@@ -401,7 +435,7 @@ std::vector<ScenarioModule> control_modules() {
     l.params = {{"ars_protections", ars ? 1.0 : 0.0}};
     lvrc.scenarios.push_back(l);
   }
-  ScenarioModule tt{"time_trial", {}, run_time_trial};
+  ScenarioModule tt{"time_trial", {}, run_time_trial, driver_params(estimation_params())};
   tt.scenarios.push_back(time_trial("time_trial_road", "Time trial: a flying lap of the road course on the raceline at the "
                                     "tyre limit (issue 12: within 3% of the ideal lap, 0 violations, no spin)", "road"));
   tt.scenarios.push_back(time_trial("time_trial_lvms", "Time trial: a flying lap of LVMS on the raceline at the tyre limit "

@@ -16,31 +16,45 @@ namespace {
 using sim::SimEstimator;
 using sim::SimEstimatorConfig;
 
-/// The estimation knobs a scenario may set in `params` (SI units, flags as 0/1).
-SimEstimatorConfig config_from(const sim::Scenario& sc, bool strict) {
+/// The estimation knobs a scenario may set in `params` (SI units, flags as 0/1): applied here,
+/// checked by param_problems, listed on the generated range page.
+struct EstimationKnob {
+  sim::ParamSpec spec;
+  void (*apply)(SimEstimatorConfig&, double);
+};
+const EstimationKnob kEstimationKnobs[] = {
+    {{"wheel_odometry", 0, 1, "", "fuse single-track wheel odometry (ARS2) or not (ARS1)", ParamType::Flag},
+     [](SimEstimatorConfig& c, double v) { c.wheel_odometry = v != 0.0; }},
+    {{"imq", 0, 1, "", "IMQ-weighted updates (0: plain Kalman)", ParamType::Flag}, [](SimEstimatorConfig& c, double v) { c.imq = v != 0.0; }},
+    {{"imq_paper", 0, 1, "", "the paper's Euclidean GNSS norm (0: Mahalanobis)", ParamType::Flag},
+     [](SimEstimatorConfig& c, double v) {
+       c.gnss_position_norm = v != 0.0 ? estimation::ImqNorm::Euclidean : estimation::ImqNorm::Mahalanobis;
+     }},
+    {{"imq_sigma", 0.5, 20.0, "std devs", "Mahalanobis IMQ threshold"}, [](SimEstimatorConfig& c, double v) { c.imq_sigma = v; }},
+    {{"outlier_prob", 0.0, 0.5, "", "multipath jumps per GNSS fix"}, [](SimEstimatorConfig& c, double v) { c.outlier_prob = v; }},
+    {{"denial_s", -1.0, 1e5, "m", "GNSS denial starts at this arc length (< 0: none)"},
+     [](SimEstimatorConfig& c, double v) { c.denial_s = v; }},
+    {{"denial_after", 0.0, 1e5, "s", "... at its first pass after this time"}, [](SimEstimatorConfig& c, double v) { c.denial_after = v; }},
+    {{"denial_duration", 0.0, 600.0, "s", "GNSS denial length"}, [](SimEstimatorConfig& c, double v) { c.denial_duration = v; }},
+    {{"top_outage_start", -1.0, 1e5, "s", "the Top receiver falls silent (< 0: never)"},
+     [](SimEstimatorConfig& c, double v) { c.top_outage_start = v; }},
+    {{"top_outage_duration", 0.0, 600.0, "s", "Top receiver outage length"},
+     [](SimEstimatorConfig& c, double v) { c.top_outage_duration = v; }},
+    {{"warmup", 0.0, 600.0, "s", "metrics start after this"}, [](SimEstimatorConfig& c, double v) { c.warmup = v; }},
+    {{"smooth_output", 0, 1, "", "rate-limit corrections in the controller's view", ParamType::Flag},
+     [](SimEstimatorConfig& c, double v) { c.smooth_output = v != 0.0; }},
+    {{"wheel_scale", 0, 1, "", "calibrate the wheel-speed scale online", ParamType::Flag},
+     [](SimEstimatorConfig& c, double v) { c.wheel_scale = v != 0.0; }},
+    {{"wheel_slip_model", 0, 1, "", "front spin-up slip correction and braking std dev", ParamType::Flag},
+     [](SimEstimatorConfig& c, double v) { c.wheel_slip_model = v != 0.0; }},
+    {{"wheel_radius_error", -0.1, 0.1, "", "relative error of the wheel radius the filter assumes"},
+     [](SimEstimatorConfig& c, double v) { c.wheels.radius_error = v; }},
+};
+
+SimEstimatorConfig config_from(const sim::Scenario& sc) {
   SimEstimatorConfig c;
-  for (const auto& [key, v] : sc.params) {
-    if (!std::isfinite(v)) throw InputError("scenario '" + sc.name + "': parameter '" + key + "' is not finite");
-    if (key == "wheel_odometry") c.wheel_odometry = v != 0.0;
-    else if (key == "imq") c.imq = v != 0.0;
-    else if (key == "imq_paper") c.gnss_position_norm = v != 0.0 ? estimation::ImqNorm::Euclidean : estimation::ImqNorm::Mahalanobis;
-    else if (key == "imq_sigma") c.imq_sigma = v;
-    else if (key == "outlier_prob") c.outlier_prob = v;
-    else if (key == "denial_s") c.denial_s = v;
-    else if (key == "denial_after") c.denial_after = v;
-    else if (key == "denial_duration") c.denial_duration = v;
-    else if (key == "top_outage_start") c.top_outage_start = v;
-    else if (key == "top_outage_duration") c.top_outage_duration = v;
-    else if (key == "warmup") c.warmup = v;
-    else if (key == "smooth_output") c.smooth_output = v != 0.0;
-    else if (key == "wheel_scale") c.wheel_scale = v != 0.0;
-    else if (key == "wheel_slip_model") c.wheel_slip_model = v != 0.0;
-    else if (key == "wheel_radius_error") c.wheels.radius_error = v;
-    else if (strict)
-      throw InputError("scenario '" + sc.name + "': unknown estimation parameter '" + key +
-                       "' (known: wheel_odometry, imq, imq_paper, imq_sigma, outlier_prob, denial_s, denial_after, "
-                       "denial_duration, top_outage_start, top_outage_duration, warmup, smooth_output, wheel_scale, wheel_slip_model, wheel_radius_error)");
-  }
+  for (const EstimationKnob& k : kEstimationKnobs)
+    if (const auto it = sc.params.find(k.spec.name); it != sc.params.end()) k.apply(c, it->second);
   return c;
 }
 
@@ -82,8 +96,8 @@ void add_metrics(const SimEstimator& est, Summary& s) {
   s.set("wheel_speed_scale", est.wheel_scale().scale());
 }
 
-std::shared_ptr<SimEstimator> make_estimator(RaceContext& ctx, bool strict) {
-  return std::make_shared<SimEstimator>(*ctx.sim, ctx.track, ctx.model, config_from(ctx.scenario, strict),
+std::shared_ptr<SimEstimator> make_estimator(RaceContext& ctx) {
+  return std::make_shared<SimEstimator>(*ctx.sim, ctx.track, ctx.model, config_from(ctx.scenario),
                                         ctx.scenario.seed);
 }
 
@@ -91,7 +105,7 @@ std::shared_ptr<SimEstimator> make_estimator(RaceContext& ctx, bool strict) {
 RunResult run_estimation(const sim::Scenario& sc) {
   const auto ctx = prepare_race(sc);
   DriverBundle driver = make_race_driver(*ctx);
-  const auto est = make_estimator(*ctx, true);
+  const auto est = make_estimator(*ctx);
   sim::EgoObservation seen;
   sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
     seen = o;
@@ -126,10 +140,16 @@ sim::Scenario make(std::string name, std::string description, std::string track,
 
 }  // namespace
 
-sim::SimEstimatorConfig estimator_config(const sim::Scenario& sc) { return config_from(sc, false); }
+sim::SimEstimatorConfig estimator_config(const sim::Scenario& sc) { return config_from(sc); }
+
+std::vector<sim::ParamSpec> estimation_params() {
+  std::vector<sim::ParamSpec> out;
+  for (const EstimationKnob& k : kEstimationKnobs) out.push_back(k.spec);
+  return out;
+}
 
 EstimatorBundle attach_estimator(RaceContext& ctx) {
-  const auto est = make_estimator(ctx, false);
+  const auto est = make_estimator(ctx);
   return {[est](sim::EgoObservation& o) { est->filter(o); }, [est](Summary& s) { add_metrics(*est, s); }};
 }
 
@@ -137,6 +157,7 @@ std::vector<ScenarioModule> estimation_modules() {
   ScenarioModule m;
   m.kind = "estimation";
   m.run = run_estimation;
+  m.params = driver_params(estimation_params());
   // LVMS: back straight from s ~ 1030 m, turn 1 arc from s ~ 450 m (see track::lvms()). Road
   // course: the main straight from the line to s ~ 540 m, the fast sweepers from s ~ 900 m.
   m.scenarios = {

@@ -55,11 +55,7 @@ RunResult run_radar(const sim::Scenario& sc_in) {
     else if (k == "acc_k_d") acc_s.k_d = v;
     else if (k == "acc_tau") acc_s.tau_des = v;
     else if (k == "settle_s") settle_s = v;
-    else if (is_driver_knob(k)) continue;  // the race driver's (control_runs.cpp)
-    else
-      throw InputError("scenario '" + sc.name + "': unknown radar param '" + k +
-                       "' (known: start_before_tightest, ghost_probability, false_alarm_mean, wall_points, acc, acc_d0, "
-                       "acc_k_d, acc_tau, settle_s)");
+    // the rest are the race driver's and the estimator's (kRadarParams below; run_scenario checked them)
   }
   try {
     acc_s.validate();
@@ -322,6 +318,17 @@ std::vector<ScenarioModule> perception_modules() {
   ScenarioModule m;
   m.kind = "radar";
   m.run = run_radar;
+    m.params = driver_params(
+      {{"start_before_tightest", 0.0, 1e4, "m", "start this far before the tightest corner, opponents' s0 relative"},
+       {"ghost_probability", 0.0, 1.0, "", "radar model: a multipath image per opponent return"},
+       {"false_alarm_mean", 0.0, 200.0, "", "radar model: false alarms per cycle"},
+       {"wall_points", 0.0, 2000.0, "", "radar model: wall samples drawn per cycle", ParamType::Integer},
+       {"acc", 0.0, 1.0, "", "follow the car ahead with the ACC", ParamType::Flag},
+       {"acc_d0", 1.0, 500.0, "m", "ACC target separation"},
+       {"acc_k_d", 0.01, 5.0, "1/s", "ACC gap gain"},
+       {"acc_tau", 0.0, 5.0, "s", "ACC time gap"},
+       {"settle_s", 0.0, 1e4, "s", "the gap error is scored from this time on"}});
+  for (const sim::ParamSpec& p : estimation_params()) m.params.push_back(p);
   {
     auto s = radar_scenario("radar_h2h_lvms",
                             "Radar tracking of two opponents on LVMS: overtaken ahead, then behind (30 s)",

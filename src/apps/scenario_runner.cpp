@@ -41,7 +41,7 @@ model::VehicleParams load_vehicle(const std::string& preset_or_file) {
 
 namespace {
 
-std::vector<ScenarioModule> all_modules() {
+std::vector<ScenarioModule> make_modules() {
   std::vector<ScenarioModule> m;
   for (auto&& part : {control_modules(), estimation_modules(), perception_modules(), can_modules()})
     for (auto& x : part) m.push_back(x);
@@ -49,6 +49,20 @@ std::vector<ScenarioModule> all_modules() {
 }
 
 }  // namespace
+
+const std::vector<ScenarioModule>& all_modules() {
+  static const std::vector<ScenarioModule> modules = make_modules();
+  return modules;
+}
+
+std::string scenario_param_problems(const sim::Scenario& sc) {
+  std::string kinds;
+  for (const auto& m : all_modules()) {
+    if (m.kind == sc.kind) return sim::param_problems(sc, m.params);
+    kinds += (kinds.empty() ? "" : ", ") + m.kind;
+  }
+  return "unknown kind '" + sc.kind + "' (known: " + kinds + ")";
+}
 
 RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::EgoObservation&)>& monitor,
                    const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate) {
@@ -112,7 +126,12 @@ sim::Scenario find_scenario(const std::string& name_or_file) {
   for (const auto& s : builtin_scenarios())
     if (s.name == name_or_file) return s;
 #ifdef ARS_HAVE_IO
-  if (std::filesystem::exists(name_or_file)) return io::load_scenario(name_or_file);
+  if (std::filesystem::exists(name_or_file)) {
+    sim::Scenario sc = io::load_scenario(name_or_file);
+    // The loader knows no kind's params; the kinds' own tables check them, named with the file.
+    if (const std::string p = scenario_param_problems(sc); !p.empty()) throw InputError(name_or_file + ": " + p);
+    return sc;
+  }
 #endif
   std::string names;
   for (const auto& s : builtin_scenarios()) names += (names.empty() ? "" : ", ") + s.name;
@@ -223,22 +242,14 @@ std::unique_ptr<RaceContext> prepare_race(const sim::Scenario& sc) {
 
 RunResult run_scenario(const sim::Scenario& sc) {
   const auto wall0 = std::chrono::steady_clock::now();
+  if (const std::string p = scenario_param_problems(sc); !p.empty())
+    throw InputError("scenario '" + sc.name + "': " + p);
   RunResult r;
   if (sc.kind == "race") {
     r = run_race(sc);
   } else {
-    std::string kinds = "race";
-    bool found = false;
-    for (const auto& m : all_modules()) {
-      if (!m.run) continue;
-      kinds += ", " + m.kind;
-      if (m.kind == sc.kind) {
-        r = m.run(sc);
-        found = true;
-        break;
-      }
-    }
-    if (!found) throw InputError("scenario '" + sc.name + "': unknown kind '" + sc.kind + "' (known: " + kinds + ")");
+    for (const auto& m : all_modules())
+      if (m.kind == sc.kind) r = m.run(sc);
   }
   r.summary.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   return r;

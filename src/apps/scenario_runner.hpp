@@ -104,9 +104,13 @@ struct DriverBundle {
                                  const std::function<void(const sim::EgoObservation&)>& monitor = {},
                                  const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate = {});
 
-/// Whether `key` is one of the race driver's tuning knobs in scenario.params (control_runs.cpp):
-/// other kinds' runners accept them beside their own.
+/// Whether `key` is one of the race driver's tuning knobs in scenario.params (control_runs.cpp).
 [[nodiscard]] bool is_driver_knob(const std::string& key);
+using ParamType = sim::ParamSpec::Type;
+/// `own` followed by the race driver's knobs: the params of a kind whose runner drives with it.
+[[nodiscard]] std::vector<sim::ParamSpec> driver_params(std::vector<sim::ParamSpec> own = {});
+/// The estimator's knobs in scenario.params (estimation_runs.cpp), for kinds that run it.
+[[nodiscard]] std::vector<sim::ParamSpec> estimation_params();
 
 /// A state estimator attached to a race run (estimation module): it adds its sensor tasks to
 /// the simulator, and `filter` replaces the ground truth in the driver's observation by the
@@ -125,7 +129,14 @@ struct ScenarioModule {
   std::string kind;
   std::vector<sim::Scenario> scenarios;
   std::function<RunResult(const sim::Scenario&)> run;
+  /// Every key the kind accepts under `params`; run_scenario refuses any other (param_problems).
+  std::vector<sim::ParamSpec> params;
 };
+/// Every module's, in listing order (built once).
+[[nodiscard]] const std::vector<ScenarioModule>& all_modules();
+/// sc.params checked against the table of sc.kind (param_problems), or the unknown kind named;
+/// empty when all is well.
+[[nodiscard]] std::string scenario_param_problems(const sim::Scenario& sc);
 /// One per module, each defined in its own file (control_runs.cpp, estimation_runs.cpp,
 /// perception_runs.cpp).
 [[nodiscard]] std::vector<ScenarioModule> control_modules();

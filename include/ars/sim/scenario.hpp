@@ -2,11 +2,13 @@
 /// @file scenario.hpp
 /// A named, seeded closed-loop experiment: track, vehicle, driver limits, opponents and stop
 /// conditions. Plain data, so scenarios can be defined in code or read from YAML (ars::io).
+#include <cmath>
 #include <cstdint>
 #include <map>
 #include <string>
 #include <vector>
 
+#include "ars/core/range_check.hpp"
 #include "ars/sim/simulator.hpp"
 
 namespace ars::sim {
@@ -62,6 +64,44 @@ struct Scenario {
   /// runner of that kind documents and validates them; unknown names are an error there.
   std::map<std::string, double> params;
 };
+
+/// One knob a scenario may set under `params`, as the runner of a kind declares it: the table is
+/// what param_problems checks and what the generated range page (docs/ranges.md) lists.
+struct ParamSpec {
+  enum class Type { Real, Integer, Flag };
+  const char* name;
+  double lo, hi;     ///< accepted range, inclusive (a flag's is 0 .. 1)
+  const char* unit;  ///< "" for a ratio or a count
+  const char* what;
+  Type type = Type::Real;
+};
+
+/// Every problem of sc.params against `known`, "; "-separated (empty when there is none): a
+/// name that is not known (the known names are listed), a value outside its range, a flag that
+/// is not 0 or 1, a count that is not whole. Keys are named as the scenario file writes them.
+[[nodiscard]] inline std::string param_problems(const Scenario& sc, const std::vector<ParamSpec>& known) {
+  std::string out;
+  const auto add = [&](const std::string& m) { out += (out.empty() ? "" : "; ") + m; };
+  for (const auto& [key, v] : sc.params) {
+    const ParamSpec* spec = nullptr;
+    for (const ParamSpec& k : known)
+      if (key == k.name) spec = &k;
+    if (spec == nullptr) {
+      std::string names;
+      for (const ParamSpec& k : known) names += (names.empty() ? "" : ", ") + std::string(k.name);
+      add("unknown key 'params." + key + "' for kind '" + sc.kind + "' (known: " + (names.empty() ? "none" : names) + ")");
+      continue;
+    }
+    RangeCheck rc;
+    rc(("params." + key).c_str(), v, spec->lo, spec->hi, spec->unit);
+    if (!rc.ok()) add(rc.errors());
+    else if (spec->type == ParamSpec::Type::Flag && v != 0.0 && v != 1.0)
+      add("params." + key + " is a flag: 0 or 1");
+    else if (spec->type == ParamSpec::Type::Integer && v != std::floor(v))
+      add("params." + key + " must be a whole number");
+  }
+  return out;
+}
 
 /// The simulator settings a scenario asks for (step, rates, latency, seed, stop conditions; the
 /// plant's extra latency is the runner's to add). SimSettings::validate() holds their ranges.
