@@ -295,6 +295,12 @@ if(TARGET ars-sim)
   set_tests_properties(sweep:bad_seeds PROPERTIES PASS_REGULAR_EXPRESSION "range '9-1' runs backwards")
   set_tests_properties(sweep:bad_shard PROPERTIES PASS_REGULAR_EXPRESSION "'3/3' is not I/N")
   set_tests_properties(sweep:not_time_trial PROPERTIES PASS_REGULAR_EXPRESSION "'abs_straight' is of kind 'abs', not a time trial")
+  # docs/ranges.md is `ars-sim ranges`, generated from the code's range tables (issue 18); the
+  # page lists the CAN kind and the YAML limits, so it is compared in the full build only.
+  if(TARGET ars_io AND ARS_WITH_CAN)
+    add_test(NAME docs:ranges_up_to_date COMMAND ${CMAKE_COMMAND} -DTOOL=$<TARGET_FILE:ars-sim>
+      -DPAGE=${PROJECT_SOURCE_DIR}/docs/ranges.md -P ${PROJECT_SOURCE_DIR}/cmake/CheckRangePage.cmake)
+  endif()
   add_test(NAME scenario:list COMMAND ars-sim list)
   set_tests_properties(scenario:list PROPERTIES PASS_REGULAR_EXPRESSION "demo_lvms")
   add_test(NAME scenario:bad_name COMMAND ars-sim run no_such_scenario)
@@ -310,16 +316,16 @@ if(TARGET ars-raceline)
   set_tests_properties(raceline:lvms_tum_default PROPERTIES PASS_REGULAR_EXPRESSION "status +Ok")
   add_test(NAME raceline:bad_track COMMAND ars-raceline no_such_track -o ${CMAKE_CURRENT_BINARY_DIR}/x.csv)
   set_tests_properties(raceline:bad_track PROPERTIES WILL_FAIL ON)
-  # Bad options are refused by name, and derived sizes before any work (issue 18): these ran out
-  # of memory (--step-out 1e-6) or ran for minutes (--step 1e-4) before. (A ';' would split the
-  # case, so the regexes match it with '.'.)
+  # Bad options are refused by name and range before any work (issue 18): --step-out 1e-6 ran
+  # out of memory and --step 1e-4 ran for minutes before. (A ';' would split the case, so the
+  # regexes match it with '.'.) The derived-size checks behind them: tests/planning/test_input_bounds.cpp.
   set(_rl_out -o ${CMAKE_CURRENT_BINARY_DIR}/x.csv)
-  foreach(_case "width|--width;-5|--width must be in \\(0, 20\\] m"
+  foreach(_case "width|--width;-5|option --width = -5 is outside \\[0.1, 20\\] m"
                 "mu_no_vehicle|--mu;0.9|--mu needs --vehicle"
                 "mu_and_margin|--vehicle;av24;--mu;0.9;--margin;0.9|--mu and --margin exclude each other"
-                "step_out|--step-out;1e-6|min curvature \\(step_out\\): .* needs 4.02e\\+09 output samples. the limit is 1e\\+06"
-                "step|--step;1e-4|needs 4.02e\\+07 stations. the limit is 1e\\+05"
-                "step_prep|--smooth;10;--step-prep;1e-5|reference line \\(step_prep\\): .* the limit is 1e\\+06"
+                "step_out|--step-out;1e-6|option --step-out = 1e-06 is outside \\[0.05, 100\\] m"
+                "step|--step;1e-4|option --step = 0.0001 is outside \\[0.1, 100\\] m"
+                "step_prep|--smooth;10;--step-prep;1e-5|option --step-prep = 1e-05 is outside"
                 "kappa|--kappa-max;0.001;--step;20|the centreline's curvature reaches")
     string(REPLACE "|" ";" _parts "${_case}")
     list(GET _parts 0 _name)

@@ -10,21 +10,10 @@
 
 #include "ars/planning/min_curvature.hpp"
 #include "ars/track/embedded.hpp"
-#include "cli.hpp"
 #include "scenario_runner.hpp"
+#include "tool_args.hpp"
 
 namespace {
-
-constexpr const char* kUsage =
-    "usage: ars-raceline TRACK -o RACELINE.csv [--vehicle tum_default|av24|FILE.yaml] [--iterative]\n"
-    "                    [--width W] [--kappa-max K] [--step S] [--step-out S] [--smooth L]\n"
-    "                    [--step-prep S] [--mu MU | --margin M]\n"
-    "  --margin M     a vehicle preset on its own tyres at M of their peak [0.5, 1] (1: the ideal lap)\n"
-    "  --mu MU        instead, a uniform friction ratio MU for the vehicle preset\n"
-    "  --step S       optimisation step [m] (3)     --step-out S  output step [m] (2)\n"
-    "  --smooth L     reference smoothing length [m] (0: the centreline as is)\n"
-    "  --step-prep S  resampling step of the reference before smoothing [m] (1)\n"
-    "  TRACK: an embedded track (ims, lvms, road) or a racetrack-database CSV\n";
 
 struct Vehicle {
   ars::planning::VelocityProfileSettings profile;
@@ -50,47 +39,19 @@ int main(int argc, char** argv) {
   using namespace ars;
   try {
     apps::Args args(argc, argv);
-    std::string track_arg, out, vehicle = "tum_default";
-    planning::MinCurvatureSettings st;
-    double width = -1.0, mu = -1.0, margin = 1.0;
-    bool width_given = false, mu_given = false, margin_given = false, vehicle_given = false;
-    while (!args.empty()) {
-      const std::string a = args.next();
-      if (a == "-o" || a == "--output") out = args.value(a);
-      else if (a == "--vehicle") { vehicle = args.value(a); vehicle_given = true; }
-      else if (a == "--iterative") st.iterative = true;
-      else if (a == "--width") { width = args.number(a); width_given = true; }
-      else if (a == "--kappa-max") st.kappa_max = args.number(a);
-      else if (a == "--step") st.step_opt = args.number(a);
-      else if (a == "--step-out") st.step_out = args.number(a);
-      else if (a == "--smooth") st.reference.smoothing_length = args.number(a);
-      else if (a == "--step-prep") st.reference.step_prep = args.number(a);
-      else if (a == "--mu") { mu = args.number(a); mu_given = true; }
-      else if (a == "--margin") { margin = args.number(a); margin_given = true; }
-      else if (a == "-h" || a == "--help") { std::cout << kUsage; return 0; }
-      else if (!a.empty() && a[0] == '-') throw std::invalid_argument("unknown option '" + a + "'");
-      else if (track_arg.empty()) track_arg = a;
-      else throw std::invalid_argument("more than one TRACK given ('" + track_arg + "', '" + a + "')");
+    const apps::RacelineArgs ra = apps::parse_raceline_args(args);
+    if (ra.help) {
+      std::cout << apps::kRacelineUsage;
+      return 0;
     }
-    if (track_arg.empty()) throw std::invalid_argument("no TRACK given");
-    if (out.empty()) throw std::invalid_argument("no output file given (-o RACELINE.csv)");
-    if (!(st.kappa_max > 0)) throw std::invalid_argument("--kappa-max must be > 0");
-    if (!(st.step_opt > 0)) throw std::invalid_argument("--step must be > 0");
-    if (!(st.step_out > 0)) throw std::invalid_argument("--step-out must be > 0");
-    if (!(st.reference.smoothing_length >= 0)) throw std::invalid_argument("--smooth must be >= 0");
-    if (!(st.reference.step_prep > 0)) throw std::invalid_argument("--step-prep must be > 0");
-    if (mu_given && !(mu > 0 && mu <= 3)) throw std::invalid_argument("--mu must be in (0, 3]");
-    if (width_given && !(width > 0 && width <= 20)) throw std::invalid_argument("--width must be in (0, 20] m");
-    if (mu_given && margin_given) throw std::invalid_argument("--mu and --margin exclude each other");
-    // The default profile (tum_default) has its own friction: a --mu or --margin would be ignored.
-    if ((mu_given || margin_given) && !vehicle_given)
-      throw std::invalid_argument(std::string(mu_given ? "--mu" : "--margin") + " needs --vehicle (the default "
-                                  "tum_default profile has its own friction and would ignore it)");
+    planning::MinCurvatureSettings st = ra.settings;
+    const std::string& vehicle = ra.vehicle;
+    const double mu = ra.mu.value_or(-1.0), margin = ra.margin.value_or(1.0);
 
     const auto t0 = std::chrono::steady_clock::now();
-    const track::Track track = track::load(track_arg);
+    const track::Track track = track::load(ra.track);
     const Vehicle veh = vehicle_preset(vehicle, mu, margin);
-    st.width_opt = width_given ? width : veh.width_opt;
+    st.width_opt = ra.width.value_or(veh.width_opt);
     const double t_track = seconds_since(t0);
     std::cerr << "ars-raceline: " << track.name() << ", " << track.length() << " m; optimising"
               << (st.iterative ? " (iterative)" : "") << " at " << st.step_opt << " m...\n";
@@ -119,8 +80,8 @@ int main(int argc, char** argv) {
     const planning::SpeedProfile vp = planning::raceline_speed_profile(rl, veh.profile);
     const double t_vel = seconds_since(t2);
 
-    std::ofstream f(out);
-    if (!f) throw InputError("cannot write " + out);
+    std::ofstream f(ra.out);
+    if (!f) throw InputError("cannot write " + ra.out);
     f << "# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2\n";
     char buf[256];
     for (std::size_t i = 0; i < rl.s.size(); ++i) {
@@ -128,7 +89,7 @@ int main(int argc, char** argv) {
                     rl.psi[i], rl.kappa[i], vp.v[i], vp.ax[i]);
       f << buf;
     }
-    if (!f) throw InputError("error while writing " + out);
+    if (!f) throw InputError("error while writing " + ra.out);
 
     std::printf("track            %s (%.1f m)\n", track.name().c_str(), track.length());
     std::printf("vehicle          %s, optimisation width %.2f m, kappa_max %.3f 1/m\n", vehicle.c_str(), st.width_opt,
@@ -138,12 +99,12 @@ int main(int argc, char** argv) {
     std::printf("lap time         %.3f s\n", vp.lap_time);
     std::printf("sum kappa^2 ds   %.5f 1/m\n", rl.kappa_sq_integral);
     std::printf("max |kappa|      %.5f 1/m\n", rl.max_abs_kappa);
-    std::printf("raceline length  %.1f m (%zu samples) -> %s\n", rl.length, rl.s.size(), out.c_str());
+    std::printf("raceline length  %.1f m (%zu samples) -> %s\n", rl.length, rl.s.size(), ra.out.c_str());
     std::printf("timing           track %.1f ms, optimisation %.1f ms, velocity profile %.1f ms\n", 1e3 * t_track,
                 1e3 * t_opt, 1e3 * t_vel);
     return rl.status == planning::MinCurvatureStatus::Ok ? 0 : 1;
   } catch (const std::exception& e) {
-    std::cerr << "ars-raceline: " << e.what() << "\n" << kUsage;
+    std::cerr << "ars-raceline: " << e.what() << "\n" << apps::kRacelineUsage;
     return 2;
   }
 }

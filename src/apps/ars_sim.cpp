@@ -18,18 +18,14 @@
 #include "ars/sim/radar.hpp"
 #include "ars/sim/run_log.hpp"
 #include "ars/sim/sensors.hpp"
-#include "cli.hpp"
+#include "range_page.hpp"
 #include "scenario_runner.hpp"
 #include "sweep.hpp"
+#include "tool_args.hpp"
 
 namespace {
 int usage(std::ostream& os, int code) {
-  os << "usage: ars-sim list\n"
-        "       ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]\n"
-        "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n"
-        "       ars-sim sweep NAME|time_trial --seeds A-B[,C...] [--threads N] [--shard I/N]\n"
-        "                     [--param KNOB=VALUE ...] [--json]\n"
-        "       ars-sim sweep merge FILE...\n";
+  os << ars::apps::kSimUsage;
   return code;
 }
 
@@ -37,16 +33,12 @@ int usage(std::ostream& os, int code) {
 /// stdout in seed order, then the summary line (--json), or the summary as a table. merge: the
 /// JSON lines of several shards' outputs, one summary over all. Exit 0 when every run completed
 /// without a track-limit violation or a spin.
-int sweep(ars::apps::Args& args) {
+int sweep(const ars::apps::SimArgs& a) {
   using namespace ars::apps;
-  if (args.empty()) throw std::invalid_argument("sweep needs a time-trial scenario, 'time_trial' or 'merge'");
-  const std::string target = args.next();
   std::vector<SweepRun> runs;
-  bool json = false;
-  if (target == "merge") {
-    if (args.empty()) throw std::invalid_argument("sweep merge needs the JSON-lines files of the shards");
-    while (!args.empty()) {
-      const std::string file = args.next();
+  bool json = a.json;
+  if (a.command == "sweep-merge") {
+    for (const std::string& file : a.merge_files) {
       std::ifstream in = ars::open_bounded(file, "sweep shard file", ars::FileLimits{256ull << 20, 1 << 16});
       ars::BoundedLines lines(in, 1 << 16);
       std::string line;
@@ -61,36 +53,7 @@ int sweep(ars::apps::Args& args) {
     json = true;
     for (const auto& r : runs) std::cout << to_json_line(r) << "\n";
   } else {
-    SweepSettings s;
-    s.target = target;
-    s.threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-    while (!args.empty()) {
-      const std::string a = args.next();
-      if (a == "--seeds") {
-        s.seeds = parse_seeds(args.value(a));
-      } else if (a == "--threads") {
-        const auto n = args.integer(a);
-        if (n < 1 || n > 256) throw std::invalid_argument("--threads must be in 1..256");
-        s.threads = static_cast<int>(n);
-      } else if (a == "--shard") {
-        std::tie(s.shard_index, s.shard_count) = parse_shard(args.value(a));
-      } else if (a == "--param") {
-        const std::string kv = args.value(a);
-        const auto eq = kv.find('=');
-        if (eq == std::string::npos || eq == 0) throw std::invalid_argument("--param needs KEY=VALUE, got '" + kv + "'");
-        const std::string key = kv.substr(0, eq);
-        if (!is_driver_knob(key)) throw std::invalid_argument("--param: '" + key + "' is not one of the driver's knobs");
-        const std::optional<double> v = parse_finite(kv.substr(eq + 1));
-        if (!v) throw std::invalid_argument("--param " + key + ": '" + kv.substr(eq + 1) + "' is not a number");
-        s.params[key] = *v;
-      } else if (a == "--json") {
-        json = true;
-      } else {
-        throw std::invalid_argument("unknown option '" + a + "'");
-      }
-    }
-    if (s.seeds.empty()) throw std::invalid_argument("sweep needs --seeds (e.g. 1-50)");
-    runs = run_sweep(s);
+    runs = run_sweep(a.sweep);
     if (json)
       for (const auto& r : runs) std::cout << to_json_line(r) << "\n";
   }
@@ -123,28 +86,15 @@ int sweep(ars::apps::Args& args) {
 ///                 radars at 20 Hz: polar measurement, std devs and quality fields
 ///   ego.csv       the ego car's true planar pose and body velocity at each radar frame
 ///   opponents.csv every opponent's true position and velocity at each radar frame
-int export_sensors(ars::apps::Args& args) {
+int export_sensors(const ars::apps::SimArgs& a) {
   using namespace ars;
-  if (args.empty()) throw std::invalid_argument("export-sensors needs a scenario name or file");
-  sim::Scenario sc = apps::find_scenario(args.next());
-  std::string out;
-  while (!args.empty()) {
-    const std::string a = args.next();
-    if (a == "--out") {
-      out = args.value(a);
-    } else if (a == "--seed") {
-      const auto seed = args.integer(a);
-      if (seed < 0) throw std::invalid_argument("--seed must be >= 0");
-      sc.seed = static_cast<std::uint64_t>(seed);
-    } else if (a == "--duration") {
-      sc.t_max = args.number(a);
-      if (!(sc.t_max > 0)) throw std::invalid_argument("--duration must be > 0");
-      sc.laps = 0;
-    } else {
-      throw std::invalid_argument("unknown option '" + a + "'");
-    }
+  sim::Scenario sc = apps::find_scenario(a.target);
+  if (a.seed) sc.seed = *a.seed;
+  if (a.duration) {
+    sc.t_max = *a.duration;
+    sc.laps = 0;
   }
-  if (out.empty()) throw std::invalid_argument("export-sensors needs --out DIR");
+  const std::string& out = a.out;
   const std::filesystem::path dir(out);
   std::filesystem::create_directories(dir);
 
@@ -223,40 +173,24 @@ int main(int argc, char** argv) {
   try {
     Args args(argc, argv);
     if (args.empty()) return usage(std::cerr, 2);
-    const std::string cmd = args.next();
-    if (cmd == "list") {
+    const SimArgs a = parse_sim_args(args);
+    if (a.command == "help") return usage(std::cout, 0);
+    if (a.command == "list") {
       for (const auto& s : builtin_scenarios()) std::cout << s.name << "\t" << s.description << "\n";
       return 0;
     }
-    if (cmd == "-h" || cmd == "--help") return usage(std::cout, 0);
-    if (cmd == "export-sensors") return export_sensors(args);
-    if (cmd == "sweep") return sweep(args);
-    if (cmd != "run") {
-      std::cerr << "ars-sim: unknown command '" << cmd << "'\n";
-      return usage(std::cerr, 2);
+    if (a.command == "ranges") {
+      std::cout << range_page();
+      return 0;
     }
-    if (args.empty()) throw std::invalid_argument("run needs a scenario name or file");
-    ars::sim::Scenario sc = find_scenario(args.next());
-    bool json = false;
-    std::string out;
-    while (!args.empty()) {
-      const std::string a = args.next();
-      if (a == "--seed") {
-        const auto seed = args.integer(a);
-        if (seed < 0) throw std::invalid_argument("--seed must be >= 0");
-        sc.seed = static_cast<std::uint64_t>(seed);
-      } else if (a == "--json") {
-        json = true;
-      } else if (a == "--out") {
-        out = args.value(a);
-      } else {
-        throw std::invalid_argument("unknown option '" + a + "'");
-      }
-    }
+    if (a.command == "export-sensors") return export_sensors(a);
+    if (a.command == "sweep" || a.command == "sweep-merge") return sweep(a);
+    ars::sim::Scenario sc = find_scenario(a.target);
+    if (a.seed) sc.seed = *a.seed;
     const RunResult r = run_scenario(sc);
-    print_summary(r.summary, json);
-    if (!out.empty()) {
-      for (const auto& f : write_outputs(r, out)) std::cerr << "wrote " << f.string() << "\n";
+    print_summary(r.summary, a.json);
+    if (!a.out.empty()) {
+      for (const auto& f : write_outputs(r, a.out)) std::cerr << "wrote " << f.string() << "\n";
     }
     return r.summary.status == "completed" ? 0 : 1;
   } catch (const std::exception& e) {

@@ -2,6 +2,7 @@
 /// Minimal command-line helpers for the ars tools: every bad argument is an error naming it.
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -22,9 +23,20 @@ namespace ars::apps {
   return d;
 }
 
+/// One numeric command-line option: the range the tool accepts, for parsing, for the range page
+/// (docs/ranges.md) and for the tests. Inclusive; `integer` asks for a whole number.
+struct OptionSpec {
+  const char* name;
+  double lo, hi;
+  const char* unit;
+  const char* what;
+  bool integer = false;
+};
+
 class Args {
  public:
   Args(int argc, char** argv) : v_(argv + 1, argv + argc) {}
+  explicit Args(std::vector<std::string> v) : v_(std::move(v)) {}
   [[nodiscard]] bool empty() const { return i_ >= v_.size(); }
   [[nodiscard]] const std::string& peek() const { return v_.at(i_); }
   std::string next() { return v_.at(i_++); }
@@ -41,8 +53,19 @@ class Args {
   }
   std::int64_t integer(const std::string& opt) {
     const double d = number(opt);
-    if (d != static_cast<double>(static_cast<std::int64_t>(d))) throw std::invalid_argument("option " + opt + " needs an integer");
+    if (!(std::abs(d) < 9.2e18) || d != std::floor(d)) throw std::invalid_argument("option " + opt + " needs an integer");
     return static_cast<std::int64_t>(d);
+  }
+  /// The value of option `o`, checked against its range: the error names the option, the value
+  /// and the range.
+  double number(const OptionSpec& o) {
+    const double d = o.integer ? static_cast<double>(integer(o.name)) : number(o.name);
+    if (!(d >= o.lo && d <= o.hi)) {
+      char buf[160];
+      std::snprintf(buf, sizeof buf, "option %s = %g is outside [%g, %g]%s%s", o.name, d, o.lo, o.hi, *o.unit ? " " : "", o.unit);
+      throw std::invalid_argument(buf);
+    }
+    return d;
   }
 
  private:

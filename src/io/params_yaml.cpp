@@ -60,11 +60,9 @@ std::vector<Field> fields(model::VehicleParams& p) {
   return f;
 }
 
-/// Budget of the flattening walk. yaml-cpp shares an aliased node rather than copying it, so
-/// a document of nested aliases (the "billion laughs") loads small but would expand without
-/// end here; the deepest vehicle key is three levels down and a file has a few hundred keys.
-constexpr int kMaxDepth = 16;
-constexpr std::size_t kMaxNodes = 100'000;
+/// Budget of the flattening walk (params_yaml.hpp says why).
+constexpr int kMaxDepth = kYamlMaxDepth;
+constexpr std::size_t kMaxNodes = kYamlMaxNodes;
 
 /// Flattens a YAML document into dotted keys (sequence items get their index as the key part).
 void flatten(const YAML::Node& n, const std::string& prefix, std::vector<std::pair<std::string, YAML::Node>>& out,
@@ -112,9 +110,8 @@ double as_number(const YAML::Node& n, const std::string& source, const std::stri
   }
 }
 
-/// A parameter or scenario file: a regular file of at most 1 MiB (they are a few kB).
 std::string read_file(const std::filesystem::path& file) {
-  return read_bounded(file, "YAML file", FileLimits{1u << 20, 1 << 16});
+  return read_bounded(file, "YAML file", kYamlFileLimits);
 }
 
 std::string fmt(double v) {
@@ -258,12 +255,7 @@ sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::strin
        }},
       {"track", [&](const YAML::Node& n, const std::string& k) { s.track = str(n, k); }},
       {"line", [&](const YAML::Node& n, const std::string& k) { s.line = str(n, k); }},
-      {"grip_margin", [&](const YAML::Node& n, const std::string& k) {
-         s.grip_margin = as_number(n, source, k);
-         if (s.grip_margin != 0.0 && !(s.grip_margin >= planning::kGripMarginMin && s.grip_margin <= planning::kGripMarginMax))
-           throw InputError(source + ": key '" + k + "' must be 0 (off) or in [" + fmt(planning::kGripMarginMin) + ", " +
-                            fmt(planning::kGripMarginMax) + "]" + line(n));
-       }},
+      {"grip_margin", [&](const YAML::Node& n, const std::string& k) { s.grip_margin = as_number(n, source, k); }},
       {"plant", [&](const YAML::Node& n, const std::string& k) {
          if (!n.IsMap()) throw InputError(source + ": key '" + k + "' must be a map" + line(n));
          for (const auto& kv : n) {
@@ -277,11 +269,6 @@ sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::strin
            else
              throw InputError(source + ": unknown key '" + full + "' (known: tyre_peak_scale, mass_scale, "
                               "cornering_stiffness_scale, extra_latency, steering_offset)" + line(kv.first));
-         }
-         try {
-           (void)sim::plant_params(model::av24(), s.plant);
-         } catch (const InputError& e) {
-           throw InputError(source + ": " + e.what() + line(n));
          }
        }},
       {"vehicle", [&](const YAML::Node& n, const std::string& k) { s.vehicle = str(n, k); }},
@@ -298,10 +285,9 @@ sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::strin
       {"actuation_latency", [&](const YAML::Node& n, const std::string& k) { s.actuation_latency = as_number(n, source, k); }},
       {"opponents", [&](const YAML::Node& n, const std::string& k) {
          if (!n.IsSequence()) throw InputError(source + ": key '" + k + "' must be a list" + line(n));
-         constexpr std::size_t kMaxOpponents = 64;  // a full grid is 33 cars
-         if (n.size() > kMaxOpponents)
+         if (n.size() > sim::kMaxOpponents)
            throw InputError(source + ": key '" + k + "' lists " + std::to_string(n.size()) + " opponents; the limit is " +
-                            std::to_string(kMaxOpponents) + line(n));
+                            std::to_string(sim::kMaxOpponents) + line(n));
          for (std::size_t i = 0; i < n.size(); ++i) {
            sim::OpponentSpec o;
            const std::string base = k + "." + std::to_string(i);
@@ -317,9 +303,7 @@ sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::strin
              else throw InputError(source + ": unknown key '" + full + "'" + line(kv.first));
            }
            RangeCheck rc;
-           rc((base + ".s0").c_str(), o.s0, -1e5, 1e5, "m")((base + ".lateral_offset").c_str(), o.lateral_offset, -100.0, 100.0, "m")(
-               (base + ".speed_scale").c_str(), o.speed_scale, 0.0, 2.0)((base + ".length").c_str(), o.length, 0.2, 10.0, "m")(
-               (base + ".width").c_str(), o.width, 0.1, 3.0, "m");
+           sim::check_opponent(o, base, rc);
            if (!rc.ok()) throw InputError(source + ": " + rc.errors() + line(n[i]));
            s.opponents.push_back(o);
          }
@@ -331,13 +315,10 @@ sim::Scenario parse_scenario_unguarded(const std::string& yaml, const std::strin
     it->second(kv.second, key);
   }
   if (s.name.empty()) throw InputError(source + ": missing key 'name'");
-  // Every numeric key's range, named with the file: the profile's here, the simulator's from
-  // its own table (SimSettings::problems). A friction ratio of 100 or a 1e9 s latency is refused.
+  // Every numeric key's range, named with the file (sim::check_scenario holds the table): a
+  // friction ratio of 100 or a 1e9 s latency is refused.
   RangeCheck rc;
-  rc("vmax_kph", s.vmax_kph, 1.0, 3.6 * planning::kMaxSpeedCap, "km/h")(
-      "start_speed_kph", s.start_speed_kph, 0.1, 3.6 * planning::kMaxSpeedCap, "km/h")("mu", s.mu, 0.05, 3.0)(
-      "ax_max", s.ax_max, 0.1, 30.0, "m/s^2")("ax_min", s.ax_min, -60.0, -0.1, "m/s^2");
-  if (const std::string sim_problems = sim::sim_settings(s).problems(); !sim_problems.empty()) rc.fail(sim_problems);
+  sim::check_scenario(s, rc);
   if (!rc.ok()) throw InputError(source + ": " + rc.errors());
   return s;
 }

@@ -100,9 +100,9 @@ plant: {tyre_peak_scale: 0.9, mass_scale: 1.05, cornering_stiffness_scale: 0.85,
   CHECK(s.plant.steering_offset == -0.003);
   CHECK_FALSE(s.plant.nominal());
   CHECK(io::parse_scenario("name: a\n").plant.nominal());  // absent: no mismatch
-  CHECK_THROWS_WITH(io::parse_scenario("name: a\ngrip_margin: 0.3\n"), Catch::Contains("'grip_margin' must be 0 (off) or in"));
+  CHECK_THROWS_WITH(io::parse_scenario("name: a\ngrip_margin: 0.3\n"), Catch::Contains("grip_margin = 0.300000 is outside [0.500000, 1.000000]"));
   CHECK_THROWS_WITH(io::parse_scenario("name: a\nplant: {tyre_peak_scale: 2}\n"),
-                    Catch::Contains("tyre_peak_scale must be in [0.5, 1.5]"));
+                    Catch::Contains("plant.tyre_peak_scale = 2.000000 is outside [0.500000, 1.500000]"));
   CHECK_THROWS_WITH(io::parse_scenario("name: a\nplant: {grip: 1}\n"), Catch::Contains("unknown key 'plant.grip'"));
   CHECK_THROWS_WITH(io::parse_scenario("name: a\nplant: 3\n"), Catch::Contains("'plant' must be a map"));
 }

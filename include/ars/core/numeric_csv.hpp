@@ -85,10 +85,13 @@ struct NumericCsv {
   return out;
 }
 
+/// A numeric CSV (sensor logs): a regular file of at most 2 GiB, lines of at most 65536.
+inline constexpr FileLimits kNumericCsvFileLimits{1ull << 31, 1 << 16};
+
 /// Opens and reads `path` (see the stream overload): only a regular file, of at most 2 GiB.
 [[nodiscard]] inline NumericCsv read_numeric_csv(const std::string& path, const std::string& header,
                                                  const NumericCsvSettings& s = {}) {
-  std::ifstream in = open_bounded(path, "CSV file", FileLimits{1ull << 31, 1 << 16});
+  std::ifstream in = open_bounded(path, "CSV file", kNumericCsvFileLimits);
   return read_numeric_csv(in, path, header, s);
 }
 

@@ -6,13 +6,27 @@
 #include <cstdio>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace ars {
 
+/// One range a check() declared: what the generated range page lists.
+struct RangeEntry {
+  std::string name;
+  double lo, hi;
+  std::string unit;
+};
+
 class RangeCheck {
  public:
+  RangeCheck() = default;
+  /// Also records every range checked into *listing, whatever the value: a struct's check()
+  /// run on its defaults lists its table (docs/ranges.md is generated that way).
+  explicit RangeCheck(std::vector<RangeEntry>* listing) : listing_(listing) {}
+
   /// Records `name` = v when it is outside [lo, hi] (NaN is always outside); `unit` is appended.
   RangeCheck& operator()(const char* name, double v, double lo, double hi, const char* unit = "") {
+    if (listing_ != nullptr) listing_->push_back({name, lo, hi, unit});
     if (!(v >= lo && v <= hi)) {
       if (!errors_.empty()) errors_ += "; ";
       errors_ += std::string(name) + " = " + num(v) + " is outside [" + num(lo) + ", " + num(hi) + "]";
@@ -46,6 +60,7 @@ class RangeCheck {
   }
 
   std::string errors_;
+  std::vector<RangeEntry>* listing_ = nullptr;
 };
 
 }  // namespace ars

@@ -96,7 +96,9 @@ struct VehicleParams {
   /// Throws InputError naming every parameter outside its physical range (the table at the
   /// definition below), each with its key, value and range.
   void validate() const;
-
+  /// The range table itself: records every parameter outside its range into rc (validate()
+  /// throws on them; a listing RangeCheck collects the table for docs/ranges.md).
+  void check(RangeCheck& rc) const;
 };
 
 /// The physical range of every parameter, one table: wide enough for a 1:10 F1TENTH car (3.5 kg,
@@ -104,6 +106,11 @@ struct VehicleParams {
 /// is caught. validate() reports every value outside its range at once, each by its key.
 inline void VehicleParams::validate() const {
   RangeCheck rc;
+  check(rc);
+  if (!rc.ok()) throw InputError("invalid vehicle parameter(s): " + rc.errors());
+}
+
+inline void VehicleParams::check(RangeCheck& rc) const {
   rc("mass", mass, 1.0, 5000.0, "kg")("lf", lf, 0.05, 5.0, "m")("lr", lr, 0.05, 5.0, "m")("h_cog", h_cog, 0.0, 2.0, "m")(
       "Iz", Iz, 1e-3, 2e4, "kg m^2")("track_width", track_width, 0.1, 3.0, "m")("length", length, 0.2, 10.0, "m")(
       "width", width, 0.1, 3.0, "m")("wheel_radius", wheel_radius, 0.02, 1.0, "m")(
@@ -140,7 +147,6 @@ inline void VehicleParams::validate() const {
   if (!(pt.rpm_redline > pt.rpm_idle)) rc.fail("powertrain.rpm_redline must be above powertrain.rpm_idle");
   rc("brakes.torque_per_pa", brakes.torque_per_pa, 1e-9, 1.0, "N m/Pa")("brakes.bias_front", brakes.bias_front, 0.0, 1.0)(
       "brakes.pressure_max", brakes.pressure_max, 1.0, 5e7, "Pa");
-  if (!rc.ok()) throw InputError("invalid vehicle parameter(s): " + rc.errors());
 }
 
 /// AV-24-class preset (Dallara IL-15 chassis, 2.0 l turbo I4). Sources per field above; the MF

@@ -118,6 +118,10 @@ struct Trajectory {
   std::vector<double> s, x, y, psi, kappa, vx, ax;
 };
 
+/// A trajectory file: a regular file of at most 256 MiB (max_rows lines of seven numbers), lines
+/// of at most 4096 characters.
+inline constexpr FileLimits kTrajectoryFileLimits{256ull << 20, 4096};
+
 struct TrajectoryReadSettings {
   std::size_t max_rows = 1'000'000;  ///< samples at most (a 1000 km loop at 1 m)
   double spacing_tolerance = 0.05;   ///< [-] allowed relative deviation of a step from the mean
@@ -126,9 +130,8 @@ struct TrajectoryReadSettings {
 /// Reads a trajectory file; throws ParseError naming the file and the line for anything that is
 /// not seven finite numbers, a speed < 0, a non-increasing or unevenly spaced s, or too many rows.
 [[nodiscard]] inline Trajectory read_trajectory(const std::string& path, const TrajectoryReadSettings& rs = {}) {
-  // A regular file of at most 256 MiB (max_rows lines of seven numbers), lines of at most 4096.
-  std::ifstream in = open_bounded(path, "trajectory file", FileLimits{256ull << 20, 4096});
-  BoundedLines lines(in, 4096);
+  std::ifstream in = open_bounded(path, "trajectory file", kTrajectoryFileLimits);
+  BoundedLines lines(in, kTrajectoryFileLimits.max_line_length);
   Trajectory t;
   std::string line;
   std::size_t lineno = 0;

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "ars/core/range_check.hpp"
+#include "ars/planning/speed_profile.hpp"
 #include "ars/sim/simulator.hpp"
 
 namespace ars::sim {
@@ -22,6 +23,12 @@ struct PlantOverrides {
   double cornering_stiffness_scale = 1.0;  ///< B C D of the lateral curves [-], 0.5 .. 1.5
   double extra_latency = 0.0;              ///< actuation latency on top of the scenario's [s], 0 .. 0.2
   double steering_offset = 0.0;            ///< added to the road-wheel angle the car gets [rad], |.| <= 0.05
+  /// The range table (the ranges above), into rc.
+  void check(RangeCheck& rc) const {
+    rc("plant.tyre_peak_scale", tyre_peak_scale, 0.5, 1.5)("plant.mass_scale", mass_scale, 0.5, 2.0)(
+        "plant.cornering_stiffness_scale", cornering_stiffness_scale, 0.5, 1.5)(
+        "plant.extra_latency", extra_latency, 0.0, 0.2, "s")("plant.steering_offset", steering_offset, -0.05, 0.05, "rad");
+  }
   [[nodiscard]] bool nominal() const {
     return tyre_peak_scale == 1.0 && mass_scale == 1.0 && cornering_stiffness_scale == 1.0 &&
            extra_latency == 0.0 && steering_offset == 0.0;
@@ -116,16 +123,40 @@ struct ParamSpec {
   return ss;
 }
 
+/// An opponent's ranges, its keys under `prefix` (opponents.N in a scenario file).
+inline void check_opponent(const OpponentSpec& o, const std::string& prefix, RangeCheck& rc) {
+  rc((prefix + ".s0").c_str(), o.s0, -1e5, 1e5, "m")((prefix + ".lateral_offset").c_str(), o.lateral_offset, -100.0, 100.0, "m")(
+      (prefix + ".speed_scale").c_str(), o.speed_scale, 0.0, 2.0)((prefix + ".length").c_str(), o.length, 0.2, 10.0, "m")(
+      (prefix + ".width").c_str(), o.width, 0.1, 3.0, "m");
+}
+
+/// At most this many opponents in a scenario: a full grid is 33 cars.
+inline constexpr std::size_t kMaxOpponents = 64;
+
+/// Every numeric key of a scenario against its range, by the key a scenario file uses: the
+/// profile's limits here, the simulator's (SimSettings::check), the plant's, the opponents'.
+/// The kinds' own `params` are checked against their tables (param_problems) by the runner.
+inline void check_scenario(const Scenario& s, RangeCheck& rc) {
+  rc("vmax_kph", s.vmax_kph, 1.0, 3.6 * planning::kMaxSpeedCap, "km/h")(
+      "start_speed_kph", s.start_speed_kph, 0.1, 3.6 * planning::kMaxSpeedCap, "km/h")("mu", s.mu, 0.05, 3.0)(
+      "ax_max", s.ax_max, 0.1, 30.0, "m/s^2")("ax_min", s.ax_min, -60.0, -0.1, "m/s^2")(
+      "seed", static_cast<double>(s.seed), 0.0, 9e15);
+  if (s.grip_margin != 0.0) rc("grip_margin", s.grip_margin, planning::kGripMarginMin, planning::kGripMarginMax);
+  sim_settings(s).check(rc);
+  s.plant.check(rc);
+  if (s.opponents.size() > kMaxOpponents)
+    rc.fail("opponents lists " + std::to_string(s.opponents.size()) + " cars; the limit is " + std::to_string(kMaxOpponents));
+  for (std::size_t i = 0; i < s.opponents.size() && i < kMaxOpponents; ++i)
+    check_opponent(s.opponents[i], "opponents." + std::to_string(i), rc);
+}
+
 /// The plant's vehicle parameters: `nominal` with the overrides applied. Throws InputError naming
 /// an override outside its range. The cornering stiffness of a Magic Formula curve is B C D, so
 /// with D scaled by the peak factor, B is scaled by (stiffness factor / peak factor).
 [[nodiscard]] inline model::VehicleParams plant_params(model::VehicleParams p, const PlantOverrides& o) {
-  const auto in = [](double v, double lo, double hi) { return v >= lo && v <= hi; };
-  if (!in(o.tyre_peak_scale, 0.5, 1.5)) throw InputError("plant: tyre_peak_scale must be in [0.5, 1.5]");
-  if (!in(o.mass_scale, 0.5, 2.0)) throw InputError("plant: mass_scale must be in [0.5, 2]");
-  if (!in(o.cornering_stiffness_scale, 0.5, 1.5)) throw InputError("plant: cornering_stiffness_scale must be in [0.5, 1.5]");
-  if (!in(o.extra_latency, 0.0, 0.2)) throw InputError("plant: extra_latency must be in [0, 0.2] s");
-  if (!in(o.steering_offset, -0.05, 0.05)) throw InputError("plant: steering_offset must be in [-0.05, 0.05] rad");
+  RangeCheck rc;
+  o.check(rc);
+  if (!rc.ok()) throw InputError(rc.errors());
   for (model::MagicFormula* mf : {&p.tyre_lat_front, &p.tyre_lat_rear, &p.tyre_lon_front, &p.tyre_lon_rear})
     mf->D0 *= o.tyre_peak_scale;
   for (model::MagicFormula* mf : {&p.tyre_lat_front, &p.tyre_lat_rear})

@@ -56,16 +56,20 @@ struct SimSettings {
   /// (empty when all are in range).
   [[nodiscard]] std::string problems() const {
     RangeCheck rc;
+    check(rc);
+    return rc.errors();
+  }
+  /// The range table: records every setting outside its range into rc.
+  void check(RangeCheck& rc) const {
     rc("dt", dt, 1e-5, 0.01, "s")("control_rate_hz", control_rate_hz, 1.0, 1000.0, "Hz")(
         "log_rate_hz", log_rate_hz, 0.1, 1000.0, "Hz")("actuation_latency", actuation_latency, 0.0, 1.0, "s")(
         "t_max", t_max, 1e-3, 86400.0, "s")("laps", laps, 0, 1000)("lost_margin", lost_margin, 0.0, 1000.0, "m")(
         "steering_offset", steering_offset, -0.05, 0.05, "rad");
-    if (rc.ok() && !(t_max / dt <= kMaxSteps)) {
+    if (dt > 0.0 && !(t_max / dt <= kMaxSteps)) {
       char n[32];
       std::snprintf(n, sizeof n, "%.3g", t_max / dt);
       rc.fail("t_max / dt = " + std::string(n) + " physics steps; the limit is 1e8");
     }
-    return rc.errors();
   }
   /// Throws InputError naming every setting outside its range (problems()).
   void validate() const {

@@ -190,10 +190,13 @@ inline Track read_track_csv(std::istream& in, const std::string& source_name,
   }
 }
 
-/// Loads a track file; the track is named after the file's stem. Only a regular file of at most
-/// 64 MiB is read (a real circuit at 1 m spacing is under 1 MiB).
+/// A track file: a regular file of at most 64 MiB (a real circuit at 1 m spacing is under 1 MiB),
+/// lines of at most 4096 characters.
+inline constexpr FileLimits kTrackFileLimits{64ull << 20, detail::CsvLines::kMaxLineLength};
+
+/// Loads a track file; the track is named after the file's stem.
 inline Track load_track_csv(const std::filesystem::path& file, TrackOptions options = {}) {
-  std::ifstream in = open_bounded(file, "track file");
+  std::ifstream in = open_bounded(file, "track file", kTrackFileLimits);
   return read_track_csv(in, file.string(), file.stem().string(), options);
 }
 

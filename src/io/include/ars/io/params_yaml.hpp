@@ -5,10 +5,19 @@
 #include <filesystem>
 #include <string>
 
+#include "ars/core/bounded_io.hpp"
 #include "ars/model/params.hpp"
 #include "ars/sim/scenario.hpp"
 
 namespace ars::io {
+
+/// A vehicle or scenario file: a regular file of at most 1 MiB (they are a few kB).
+inline constexpr FileLimits kYamlFileLimits{1u << 20, 1 << 16};
+/// Budget of a document: yaml-cpp shares an aliased node rather than copying it, so nested
+/// aliases (the "billion laughs") load small but expand without end when walked; the deepest
+/// vehicle key is three levels down and a file has a few hundred keys.
+inline constexpr int kYamlMaxDepth = 16;
+inline constexpr std::size_t kYamlMaxNodes = 100'000;
 
 /// Reads every VehicleParams field; throws InputError naming the file and the offending key.
 [[nodiscard]] model::VehicleParams load_vehicle_params(const std::filesystem::path& file);
