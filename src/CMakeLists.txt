@@ -33,6 +33,9 @@ if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
   target_include_directories(ars_apps PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/apps)
   # The four runners all instantiate the simulator, the race driver and the controllers.
   set_target_properties(ars_apps PROPERTIES UNITY_BUILD ${ARS_UNITY_BUILD})
+  # Its own object in the archive: the CLI fuzzer (tests/) links a coverage-instrumented copy
+  # ahead of ars_apps, which must then not pull this one in with the unity blob.
+  set_source_files_properties(apps/tool_args.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
   target_link_libraries(ars_apps PUBLIC ars::core ars_plot)
   if(TARGET ars_io)
     target_link_libraries(ars_apps PUBLIC ars_io)

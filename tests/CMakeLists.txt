@@ -450,3 +450,15 @@ if(TARGET ars_io)
       CORPUS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_yaml ${PROJECT_SOURCE_DIR}/examples/scenarios)
   endif()
 endif()
+# The command lines of ars-raceline, ars-race-demo and ars-sim (tool_args.cpp, compiled again with
+# coverage; its own object in ars_apps, not in the unity blob, so that the archive's copy is not
+# pulled in). The rest (the scenario runner's knob tables, parse_seeds) comes from ars_apps.
+if(TARGET ars_apps)
+  ars_fuzz_objects(ars_cli_fuzz_objects ${PROJECT_SOURCE_DIR}/src/apps/tool_args.cpp)
+  if(TARGET ars_cli_fuzz_objects)
+    target_compile_definitions(ars_cli_fuzz_objects PRIVATE $<TARGET_PROPERTY:ars_apps,COMPILE_DEFINITIONS>)
+    target_link_libraries(ars_cli_fuzz_objects PUBLIC ars_apps)
+    ars_add_fuzzer(fuzz_cli SOURCES fuzz/fuzz_cli.cpp LIBS ars_cli_fuzz_objects
+      CORPUS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_cli)
+  endif()
+endif()

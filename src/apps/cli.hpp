@@ -43,7 +43,16 @@ class Args {
   /// The value after an option such as --laps; throws naming the option when it is missing.
   std::string value(const std::string& opt) {
     if (empty()) throw std::invalid_argument("option " + opt + " needs a value");
+    if (peek().empty()) throw std::invalid_argument("option " + opt + " has an empty value");
     return next();
+  }
+  /// A positional argument (a track, a scenario): neither empty nor an option.
+  std::string name(const std::string& what) {
+    if (empty()) throw std::invalid_argument(what + " missing");
+    const std::string s = next();
+    if (s.empty()) throw std::invalid_argument(what + " is empty");
+    if (s[0] == '-') throw std::invalid_argument(what + " missing before '" + s + "'");
+    return s;
   }
   double number(const std::string& opt) {
     const std::string s = value(opt);

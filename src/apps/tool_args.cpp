@@ -41,16 +41,18 @@ RacelineArgs parse_raceline_args(Args& args) {
     else if (a == "--margin") r.margin = num(a);
     else if (a == "-h" || a == "--help") { r.help = true; return r; }
     else if (!a.empty() && a[0] == '-') throw std::invalid_argument("unknown option '" + a + "'");
+    else if (a.empty()) throw std::invalid_argument("an empty argument where TRACK was expected");
     else if (r.track.empty()) r.track = a;
     else throw std::invalid_argument("more than one TRACK given ('" + r.track + "', '" + a + "')");
   }
   if (r.track.empty()) throw std::invalid_argument("no TRACK given");
   if (r.out.empty()) throw std::invalid_argument("no output file given (-o RACELINE.csv)");
   if (r.mu && r.margin) throw std::invalid_argument("--mu and --margin exclude each other");
-  // The default profile (tum_default) has its own friction: a --mu or --margin would be ignored.
-  if ((r.mu || r.margin) && !r.vehicle_given)
-    throw std::invalid_argument(std::string(r.mu ? "--mu" : "--margin") + " needs --vehicle (the default "
-                                "tum_default profile has its own friction and would ignore it)");
+  // The tum_default profile (the default, or named with --vehicle) has its own friction: a --mu
+  // or --margin would be ignored.
+  if ((r.mu || r.margin) && r.vehicle == "tum_default")
+    throw std::invalid_argument(std::string(r.mu ? "--mu" : "--margin") + " needs --vehicle with a vehicle model, not "
+                                "tum_default (that profile has its own friction and would ignore it)");
   return r;
 }
 
@@ -113,11 +115,11 @@ namespace {
 
 void parse_sweep(Args& args, SimArgs& r) {
   if (args.empty()) throw std::invalid_argument("sweep needs a time-trial scenario, 'time_trial' or 'merge'");
-  const std::string target = args.next();
+  const std::string target = args.name("sweep's scenario");
   if (target == "merge") {
     r.command = "sweep-merge";
     if (args.empty()) throw std::invalid_argument("sweep merge needs the JSON-lines files of the shards");
-    while (!args.empty()) r.merge_files.push_back(args.next());
+    while (!args.empty()) r.merge_files.push_back(args.name("a shard file"));
     return;
   }
   SweepSettings& s = r.sweep;
@@ -175,7 +177,7 @@ SimArgs parse_sim_args(Args& args) {
   if (r.command != "run" && r.command != "export-sensors") throw std::invalid_argument("unknown command '" + r.command + "'");
   const bool run = r.command == "run";
   if (args.empty()) throw std::invalid_argument(r.command + " needs a scenario name or file");
-  r.target = args.next();
+  r.target = args.name(r.command + "'s scenario name or file");
   while (!args.empty()) {
     const std::string a = args.next();
     if (a == "--seed") {

@@ -24,9 +24,9 @@ inline constexpr std::array kRacelineOptions{
     OptionSpec{"--step-out", 0.05, 100.0, "m", "output step"},
     OptionSpec{"--smooth", 0.0, 1000.0, "m", "reference smoothing length (0: the centreline as is)"},
     OptionSpec{"--step-prep", 0.05, 100.0, "m", "resampling step of the reference before smoothing"},
-    OptionSpec{"--mu", 0.05, 3.0, "", "a uniform friction ratio for the vehicle (needs --vehicle)"},
+    OptionSpec{"--mu", 0.05, 3.0, "", "a uniform friction ratio for the vehicle (needs a --vehicle model)"},
     OptionSpec{"--margin", planning::kGripMarginMin, planning::kGripMarginMax, "",
-               "the vehicle's own tyres at this share of their peak (needs --vehicle)"},
+               "the vehicle's own tyres at this share of their peak (needs a --vehicle model)"},
 };
 
 inline constexpr std::array kRaceDemoOptions{
