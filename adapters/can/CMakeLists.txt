@@ -7,8 +7,10 @@ target_include_directories(ars_can PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_compile_features(ars_can PUBLIC cxx_std_20)
-# ars/core/bounded_io.hpp (the bounded file reader; header-only, no Eigen), for its sources only.
-target_include_directories(ars_can PRIVATE $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>)
+# The core's Eigen-free headers: ars/core/range_check.hpp in the public dbw.hpp (the settings'
+# range tables), ars/core/bounded_io.hpp and ars/model/params.hpp (the steering ranges) in the
+# sources. Installed beside the core's, under the same include root.
+target_include_directories(ars_can PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include>)
 ars_set_warnings(ars_can)
 install(DIRECTORY include/ars DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 ars_export_component(can TARGETS ars_can)
@@ -22,7 +24,7 @@ install(TARGETS ars-dbw-node RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 # Fuzzing (clang, ARS_BUILD_FUZZERS): the DBC reader and the frame decoders, from seed corpora.
 ars_fuzz_objects(ars_can_fuzz_objects src/dbc.cpp src/codec.cpp src/frame.cpp src/dbw.cpp)
 if(TARGET ars_can_fuzz_objects)
-  target_include_directories(ars_can_fuzz_objects PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include PRIVATE ${PROJECT_SOURCE_DIR}/include)
+  target_include_directories(ars_can_fuzz_objects PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include ${PROJECT_SOURCE_DIR}/include)
   set(_can_shared "${PROJECT_SOURCE_DIR}/../shared/data/can")
   set(_dbc_corpus ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus_dbc)
   if(EXISTS ${_can_shared}/CAN1-INDY-V14.dbc)

@@ -46,10 +46,16 @@ extern "C" void on_signal(int) { g_stop.store(true); }
   std::exit(2);
 }
 
-double ranged(ars::apps::Args& a, const std::string& opt, double lo, double hi) {
-  const double v = a.number(opt);
-  if (v < lo || v > hi) throw std::invalid_argument("option " + opt + " = " + std::to_string(v) + " is outside [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
-  return v;
+double ranged(ars::apps::Args& a, const std::string& opt, double lo, double hi, const char* unit = "") {
+  return a.number(ars::apps::OptionSpec{opt.c_str(), lo, hi, unit, ""});
+}
+
+/// An option that sets a settings field: the field's range from its struct's table (the same
+/// check validate() makes), shown in the option's unit (`scale` option units per field unit).
+double field(ars::apps::Args& a, const std::string& opt, const std::vector<ars::RangeEntry>& table, const char* name,
+             double scale = 1.0, const char* unit = nullptr) {
+  const ars::RangeEntry r = ars::find_range(table, name);
+  return ranged(a, opt, r.lo * scale, r.hi * scale, unit != nullptr ? unit : r.unit.c_str()) / scale;
 }
 
 // ---- replay ----------------------------------------------------------------------------------
@@ -156,6 +162,7 @@ int run(ars::apps::Args& a) {
   DbwSettings ds;
   SupervisorSettings ss;
   CtStatus ct;
+  const std::vector<ars::RangeEntry> ds_ranges = ars::range_table(ds), ss_ranges = ars::range_table(ss);
   while (!a.empty()) {
     const std::string o = a.next();
     if (o == "--dbc") dbc = a.value(o);
@@ -165,15 +172,15 @@ int run(ars::apps::Args& a) {
     else if (o == "--record") record = a.value(o);
     else if (o == "--duration") duration = ranged(a, o, 0.0, 1e6);
     else if (o == "--rate") rate = ranged(a, o, 10.0, 500.0);
-    else if (o == "--cmd-timeout") ss.command_timeout = ranged(a, o, 0.02, 1.0);
-    else if (o == "--dbw-timeout") ss.dbw_timeout = ranged(a, o, 0.02, 1.0);
-    else if (o == "--base-timeout") ss.base_timeout = ranged(a, o, 0.1, 10.0);
+    else if (o == "--cmd-timeout") ss.command_timeout = field(a, o, ss_ranges, "command_timeout");
+    else if (o == "--dbw-timeout") ss.dbw_timeout = field(a, o, ss_ranges, "dbw_timeout");
+    else if (o == "--base-timeout") ss.base_timeout = field(a, o, ss_ranges, "base_timeout");
     else if (o == "--no-base-stop") ss.stop_on_base_loss = false;
-    else if (o == "--stop-brake-kpa") ss.safe_stop_brake = 1e3 * ranged(a, o, 100.0, 8000.0);
-    else if (o == "--stop-brake-rate") ss.safe_stop_brake_rate = 1e3 * ranged(a, o, 100.0, 1e5);
-    else if (o == "--steering-ratio") ds.steering_ratio = ranged(a, o, 1.0, 40.0);
+    else if (o == "--stop-brake-kpa") ss.safe_stop_brake = field(a, o, ss_ranges, "safe_stop_brake", 1e-3, "kPa");
+    else if (o == "--stop-brake-rate") ss.safe_stop_brake_rate = field(a, o, ss_ranges, "safe_stop_brake_rate", 1e-3, "kPa/s");
+    else if (o == "--steering-ratio") ds.steering_ratio = field(a, o, ds_ranges, "steering_ratio");
     else if (o == "--ct-state") ct.ct_state = int(ranged(a, o, 0, 65535));
-    else if (o == "--veh-num") ds.veh_num = int(ranged(a, o, 0, 255));
+    else if (o == "--veh-num") ds.veh_num = int(field(a, o, ds_ranges, "veh_num"));
     else throw std::invalid_argument("unknown option " + o + " for run");
   }
   if (dbc.empty()) usage("run needs --dbc");

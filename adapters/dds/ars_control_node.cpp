@@ -37,9 +37,10 @@ int run(int argc, char** argv) {
   if (args.scenario) sc_name = *args.scenario;
   const double odom_timeout = c.number("odometry_timeout_s", 0.1, 0.005, 5.0);
   const double brake_ramp = c.number("safe_stop.brake_ramp_kpa_s", 2000.0, 10.0, 1e5) * 1e3;  // [Pa/s]
-  const double brake_stop = c.number("safe_stop.brake_kpa", 2000.0, 0.0, 2e4) * 1e3;           // [Pa]
-  const double steering_ratio = c.number("steering_ratio", 15.0, 1.0, 50.0);
-  const double control_rate = c.number("rate_hz", 100.0, 10.0, 1000.0);
+  const double brake_stop = c.number("safe_stop.brake_kpa", 2000.0, 100.0, 2e4) * 1e3;         // [Pa]
+  // Keys that set a library setting take its range from that setting's own table.
+  const double steering_ratio = c.number("steering_ratio", 15.0, find_range(range_table(model::av24()), "steering.ratio"));
+  const double control_rate = c.number("rate_hz", 100.0, find_range(range_table(sim::SimSettings{}), "control_rate_hz"));
   const std::string t_odom = c.topic("topics.odometry", "/odometry/filtered");
   const std::string t_wheel = c.topic("topics.wheel_speed", "/raptor_dbw_interface/wheel_speed_report");
   const std::string t_steer_rep = c.topic("topics.steering_report", "/raptor_dbw_interface/steering_report");
@@ -62,9 +63,10 @@ int run(int argc, char** argv) {
   const double rc_timeout = c.number("race_control.timeout_s", 1.0, 0.05, 60.0);
   const bool acc_on = c.flag("acc.enabled", false);
   control::AccSettings acc_s;
-  acc_s.d0 = c.number("acc.d0_m", acc_s.d0, 1.0, 500.0);
-  acc_s.k_d = c.number("acc.k_d", acc_s.k_d, 0.01, 5.0);
-  acc_s.tau_des = c.number("acc.tau_s", acc_s.tau_des, 0.0, 5.0);
+  const std::vector<RangeEntry> acc_ranges = range_table(acc_s);
+  acc_s.d0 = c.number("acc.d0_m", acc_s.d0, find_range(acc_ranges, "d0"));
+  acc_s.k_d = c.number("acc.k_d", acc_s.k_d, find_range(acc_ranges, "k_d"));
+  acc_s.tau_des = c.number("acc.tau_s", acc_s.tau_des, find_range(acc_ranges, "tau_des"));
   const std::vector<std::string> loop = lockstep_nodes(c);
   const double discovery_s = c.number("discovery_timeout_s", 20.0, 0.1, 600.0);
   const std::uint32_t P = has_node(loop, "perception") ? 1 : 0, C = has_node(loop, "control") ? 1 : 0;

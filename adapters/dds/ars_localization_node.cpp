@@ -62,14 +62,20 @@ int run(int argc, char** argv) {
   wire.v_std_fixed = c.number("gnss.v_std_fixed", wire.v_std_fixed, 1e-4, 10.0);
   wire.v_std_float = c.number("gnss.v_std_float", wire.v_std_float, 1e-4, 10.0);
   wire.v_std_single = c.number("gnss.v_std_single", wire.v_std_single, 1e-4, 10.0);
-  const double steering_ratio = c.number("steering_ratio", 15.0, 1.0, 50.0);
+  const double steering_ratio = c.number("steering_ratio", 15.0, find_range(range_table(model::av24()), "steering.ratio"));
   const std::string vehicle = c.text("vehicle", "av24");
   const double step_timeout_s = c.number("step_timeout_s", 10.0, 0.1, 600.0);
   sim::SimEstimatorConfig est_cfg;  // the estimator settings of the closed-loop scenarios
   est_cfg.wheel_odometry = c.flag("localizer.wheel_odometry", est_cfg.wheel_odometry);
   est_cfg.imq = c.flag("localizer.imq", est_cfg.imq);
   est_cfg.smooth_output = c.flag("localizer.smooth_output", est_cfg.smooth_output);
-  est_cfg.imq_sigma = c.number("localizer.imq_sigma", est_cfg.imq_sigma, 0.5, 20.0);
+  // The scenario knob's range (estimation_params), the same a scenario file's params.imq_sigma has.
+  const auto knob = [](const std::string& name) {
+    for (const sim::ParamSpec& k : apps::estimation_params())
+      if (name == k.name) return RangeEntry{k.name, k.lo, k.hi, k.unit};
+    throw std::logic_error("no estimation knob " + name);
+  };
+  est_cfg.imq_sigma = c.number("localizer.imq_sigma", est_cfg.imq_sigma, knob("imq_sigma"));
   const std::vector<std::string> loop = lockstep_nodes(c);
   const double discovery_s = c.number("discovery_timeout_s", 20.0, 0.1, 600.0);
   const std::uint32_t P = has_node(loop, "perception") ? 1 : 0, C = has_node(loop, "control") ? 1 : 0;

@@ -83,7 +83,7 @@ BridgeConfig read_config(Config& c) {
   b.origin_lon_deg = c.number("origin.lon_deg", b.origin_lon_deg, -180.0, 180.0);
   b.origin_height_m = c.number("origin.height_m", b.origin_height_m, -1e4, 1e5);
   b.gnss.gps_week0 = static_cast<std::uint16_t>(c.integer("gnss.gps_week0", b.gnss.gps_week0, 0, 60000));
-  b.steering_ratio = c.number("steering_ratio", b.steering_ratio, 1.0, 50.0);
+  b.steering_ratio = c.number("steering_ratio", b.steering_ratio, find_range(range_table(model::av24()), "steering.ratio"));
   const std::string nodes = c.text("nodes", "localization,perception,control");
   b.nodes.clear();
   std::stringstream ss(nodes);

@@ -28,6 +28,7 @@
 #include <dds/ddsi/ddsi_cdrstream.h>
 
 #include "ars/core/error.hpp"
+#include "ars/model/params.hpp"
 #include "convert.hpp"
 #include "dds.hpp"
 #include "node_common.hpp"
@@ -1108,7 +1109,7 @@ TEST_CASE("dds: node config, ranges, unknown keys and topics", "[dds]") {
 TEST_CASE("dds: node config files that are refused", "[dds]") {
   const TempDir tmp;
   const std::string missing = (tmp.dir / "no_such.yaml").string();
-  CHECK_THROWS_WITH(Config::load(missing), Catch::Contains(missing) && Catch::Contains("not a regular file"));
+  CHECK_THROWS_WITH(Config::load(missing), Catch::Contains(missing) && Catch::Contains("no such file"));
   CHECK_THROWS_AS(Config::load(missing), ConfigError);
   CHECK_THROWS_WITH(Config::load(tmp.dir.string()), Catch::Contains("not a regular file"));  // a folder
   CHECK_THROWS_WITH(Config::load("/dev/null"), Catch::Contains("not a regular file"));       // a device
@@ -1117,6 +1118,29 @@ TEST_CASE("dds: node config files that are refused", "[dds]") {
   const std::string broken = tmp.write("broken.yaml", "a: [1, 2\n");
   CHECK_THROWS_WITH(Config::load(broken), Catch::Contains(broken));
   CHECK_THROWS_AS(Config::load(broken), ConfigError);
+  // The library loaders' budget (issue 18): nested aliases and deep nesting are refused by name,
+  // before the walk could expand them, and so is a file over 1 MiB.
+  // (Maps of maps: the walk descends into maps; a sequence is one leaf and never expanded.)
+  std::string laughs = "a: &a {k0: 1, k1: 1, k2: 1, k3: 1, k4: 1, k5: 1, k6: 1, k7: 1, k8: 1, k9: 1}\n";
+  for (char c = 'b'; c <= 'j'; ++c) {
+    laughs += std::string(1, c) + ": &" + c + " {";
+    for (int k = 0; k < 10; ++k) laughs += std::string(k ? ", k" : "k") + std::to_string(k) + ": *" + static_cast<char>(c - 1);
+    laughs += "}\n";
+  }
+  CHECK_THROWS_WITH(Config::load(tmp.write("laughs.yaml", laughs)), Catch::Contains("more than 100000 nodes"));
+  std::string deep = "a: ";
+  for (int i = 0; i < 20; ++i) deep += "{k: ";
+  deep += "1" + std::string(20, '}') + "\n";
+  CHECK_THROWS_WITH(Config::load(tmp.write("deep.yaml", deep)), Catch::Contains("nested deeper than 16"));
+  CHECK_THROWS_WITH(Config::load(tmp.write("key.yaml", "? [a, b]\n: 1\n")), Catch::Contains("not a plain name"));
+  const std::string big = tmp.write("big.yaml", "a: 1\n");
+  std::filesystem::resize_file(big, (1u << 20) + 1);
+  CHECK_THROWS_WITH(Config::load(big), Catch::Contains(big) && Catch::Contains("1048577"));
+  // A key that sets a library setting has that setting's range, and says whose.
+  Config r = Config::load(tmp.write("ratio.yaml", "steering_ratio: 60\n"));
+  const ars::RangeEntry ratio = ars::find_range(ars::range_table(ars::model::av24()), "steering.ratio");
+  CHECK_THROWS_WITH(r.number("steering_ratio", 15.0, ratio), Catch::Contains("ratio.yaml: steering_ratio: 60 is outside [1, 50]") &&
+                                                                 Catch::Contains("(the range of steering.ratio)"));
   // An empty file is an empty map: every value at its default, nothing unknown.
   Config e = Config::load(tmp.write("empty.yaml", ""));
   CHECK(e.number("x", 1.5, 0, 2) == 1.5);

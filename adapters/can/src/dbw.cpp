@@ -1,5 +1,7 @@
 #include "ars/can/dbw.hpp"
 
+#include "ars/model/params.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -17,15 +19,6 @@ constexpr double kKpa = 1000.0;          // [Pa] per kPa
 constexpr const char* kCommandMessages[CommandFrames::kCount] = {"steering_cmd", "accelerator_cmd", "brake_pressure_cmd",
                                                                  "gear_shift_cmd", "ct_report"};
 
-void check_range(std::string& errors, const char* name, double v, double lo, double hi, const char* unit) {
-  if (!(v >= lo && v <= hi))
-    errors += std::string(errors.empty() ? "" : "; ") + name + " = " + std::to_string(v) + " is outside [" + std::to_string(lo) + ", " +
-              std::to_string(hi) + "] " + unit;
-}
-void throw_if(const std::string& errors, const char* what) {
-  if (!errors.empty()) throw std::invalid_argument(std::string(what) + ": " + errors);
-}
-
 /// A rolling counter's wrap value: its DBC maximum when given, else the field's raw maximum.
 std::int64_t counter_max(const SignalCodec& c) {
   const Signal& s = c.signal();
@@ -41,32 +34,43 @@ bool ActuatorCommand::finite() const {
   return std::isfinite(delta) && std::isfinite(throttle) && std::isfinite(brake);
 }
 
+void DbwSettings::check(RangeCheck& rc) const {
+  // The steering conversion is the vehicle model's: its ranges come from VehicleParams' table.
+  const std::vector<RangeEntry> vehicle = range_table(model::av24());
+  for (const auto& [name, v] : {std::pair{"steering.ratio", steering_ratio}, std::pair{"steering.delta_max", delta_max}}) {
+    const RangeEntry r = find_range(vehicle, name);
+    rc(name == std::string("steering.ratio") ? "steering_ratio" : "delta_max", v, r.lo, r.hi, r.unit.c_str());
+  }
+  rc("brake_max", brake_max, 1e5, 8.191e6, "Pa")("max_gear", max_gear, 1, 10)("veh_num", veh_num, 0, 255)(
+      "cycle", cycle, 0.002, 0.1, "s");
+}
+
 void DbwSettings::validate() const {
-  std::string e;
-  check_range(e, "steering_ratio", steering_ratio, 1.0, 40.0, "[-]");
-  check_range(e, "delta_max", delta_max, 0.01, 1.0, "[rad]");
-  check_range(e, "brake_max", brake_max, 1e5, 8.191e6, "[Pa]");
-  check_range(e, "max_gear", max_gear, 1, 10, "[-]");
-  check_range(e, "veh_num", veh_num, 0, 255, "[-]");
-  check_range(e, "cycle", cycle, 0.002, 0.1, "[s]");
-  throw_if(e, "DbwSettings");
+  RangeCheck rc;
+  check(rc);
+  rc.throw_if_any("DbwSettings");
+}
+
+void SupervisorSettings::check(RangeCheck& rc) const {
+  rc("command_timeout", command_timeout, 0.02, 1.0, "s")("dbw_timeout", dbw_timeout, 0.02, 1.0, "s")(
+      "base_timeout", base_timeout, 0.1, 10.0, "s")("safe_stop_brake", safe_stop_brake, 1e5, 8e6, "Pa")(
+      "safe_stop_brake_rate", safe_stop_brake_rate, 1e5, 1e8, "Pa/s");
 }
 
 void SupervisorSettings::validate() const {
-  std::string e;
-  check_range(e, "command_timeout", command_timeout, 0.02, 1.0, "[s]");
-  check_range(e, "dbw_timeout", dbw_timeout, 0.02, 1.0, "[s]");
-  check_range(e, "base_timeout", base_timeout, 0.1, 10.0, "[s]");
-  check_range(e, "safe_stop_brake", safe_stop_brake, 1e5, 8e6, "[Pa]");
-  check_range(e, "safe_stop_brake_rate", safe_stop_brake_rate, 1e5, 1e8, "[Pa/s]");
-  throw_if(e, "SupervisorSettings");
+  RangeCheck rc;
+  check(rc);
+  rc.throw_if_any("SupervisorSettings");
+}
+
+void EmulatorSettings::check(RangeCheck& rc) const {
+  rc("heartbeat_timeout", heartbeat_timeout, 0.05, 5.0, "s")("stop_brake", stop_brake, 1e5, 8e6, "Pa");
 }
 
 void EmulatorSettings::validate() const {
-  std::string e;
-  check_range(e, "heartbeat_timeout", heartbeat_timeout, 0.05, 5.0, "[s]");
-  check_range(e, "stop_brake", stop_brake, 1e5, 8e6, "[Pa]");
-  throw_if(e, "EmulatorSettings");
+  RangeCheck rc;
+  check(rc);
+  rc.throw_if_any("EmulatorSettings");
 }
 
 namespace {

@@ -12,15 +12,30 @@
 #include <optional>
 #include <sstream>
 
+#include "ars/core/bounded_io.hpp"
+#include "ars/core/error.hpp"
 #include "dds.hpp"
 
 namespace ars::dds {
 
 namespace {
 
-void collect(const YAML::Node& n, const std::string& prefix, std::set<std::string>& out) {
+/// The same budget as the library's YAML loaders (ars/io/params_yaml.hpp): nested aliases
+/// expand when walked, so the walk stops at a node count and a depth.
+constexpr int kMaxDepth = 16;
+constexpr std::size_t kMaxNodes = 100'000;
+
+void collect(const YAML::Node& n, const std::string& prefix, std::set<std::string>& out, const std::string& file,
+             int depth, std::size_t& nodes) {
+  if (++nodes > kMaxNodes)
+    throw ConfigError(file + ": the document expands to more than " + std::to_string(kMaxNodes) + " nodes (nested aliases?)");
+  if (depth > kMaxDepth) throw ConfigError(file + ": " + prefix + ": nested deeper than " + std::to_string(kMaxDepth) + " levels");
   if (n.IsMap()) {
-    for (const auto& kv : n) collect(kv.second, prefix.empty() ? kv.first.as<std::string>() : prefix + "." + kv.first.as<std::string>(), out);
+    for (const auto& kv : n) {
+      if (!kv.first.IsScalar()) throw ConfigError(file + ": a key under '" + prefix + "' is not a plain name");
+      collect(kv.second, prefix.empty() ? kv.first.as<std::string>() : prefix + "." + kv.first.as<std::string>(), out, file,
+              depth + 1, nodes);
+    }
   } else if (!prefix.empty()) {
     out.insert(prefix);
   }
@@ -37,19 +52,23 @@ Config::Config(Config&&) noexcept = default;
 Config& Config::operator=(Config&&) noexcept = default;
 
 Config Config::load(const std::string& path) {
-  std::error_code ec;
-  if (!std::filesystem::is_regular_file(path, ec)) throw ConfigError(path + ": not a regular file");
-  if (std::filesystem::file_size(path, ec) > (1u << 20)) throw ConfigError(path + ": larger than 1 MiB");
+  std::string text;
+  try {
+    text = read_bounded(path, "config file", FileLimits{1u << 20, 1 << 16});  // a regular file, at most 1 MiB
+  } catch (const InputError& e) {
+    throw ConfigError(e.what());
+  }
   Config c;
   c.file_ = path;
   try {
-    *c.root_ = YAML::LoadFile(path);
+    *c.root_ = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     throw ConfigError(path + ": " + e.what());
   }
   if (c.root_->IsNull()) *c.root_ = YAML::Node(YAML::NodeType::Map);
   if (!c.root_->IsMap()) throw ConfigError(path + ": the top level must be a map of keys");
-  collect(*c.root_, "", c.leaves_);
+  std::size_t nodes = 0;
+  collect(*c.root_, "", c.leaves_, path, 0, nodes);
   return c;
 }
 
@@ -88,6 +107,26 @@ double Config::number(const std::string& key, double def, double lo, double hi) 
   if (!std::isfinite(v) || v < lo || v > hi) {
     std::ostringstream os;
     os << where(key) << ": " << v << " is outside [" << lo << ", " << hi << "]";
+    throw ConfigError(os.str());
+  }
+  return v;
+}
+
+double Config::number(const std::string& key, double def, const RangeEntry& r, double scale) {
+  const std::optional<YAML::Node> n = find(key);
+  double v = def;
+  if (n) {
+    try {
+      v = n->as<double>();
+    } catch (const YAML::Exception&) {
+      throw ConfigError(where(key) + ": '" + n->as<std::string>("?") + "' is not a number");
+    }
+  }
+  const double lo = r.lo * scale, hi = r.hi * scale;
+  if (!std::isfinite(v) || v < lo || v > hi) {
+    std::ostringstream os;
+    os << where(key) << ": " << v << " is outside [" << lo << ", " << hi << "]" << (scale == 1.0 && !r.unit.empty() ? " " + r.unit : "")
+       << " (the range of " << r.name << ")";
     throw ConfigError(os.str());
   }
   return v;

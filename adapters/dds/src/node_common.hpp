@@ -13,6 +13,8 @@
 #include <string>
 #include <vector>
 
+#include "ars/core/range_check.hpp"
+
 namespace YAML {
 class Node;
 }
@@ -39,6 +41,9 @@ class Config {
   Config& operator=(Config&&) noexcept;
 
   [[nodiscard]] double number(const std::string& key, double def, double lo, double hi);
+  /// A key that sets a library setting: the range is that setting's own, from its struct's
+  /// table (ars::range_table), in the key's unit (`scale` key units per field unit).
+  [[nodiscard]] double number(const std::string& key, double def, const RangeEntry& r, double scale = 1.0);
   [[nodiscard]] long long integer(const std::string& key, long long def, long long lo, long long hi);
   [[nodiscard]] bool flag(const std::string& key, bool def);
   [[nodiscard]] std::string text(const std::string& key, const std::string& def);

@@ -27,11 +27,16 @@ struct AccSettings {
   double accel_max = 6.0; ///< rate limit of v_des upward [m/s^2], 0.1..30
   double decel_max = 12.0;///< rate limit of v_des downward [m/s^2], 0.1..30 (AV-24 brakes ~1.3 g)
 
+  /// The range table (the ranges above), into rc; the DDS control node reads its keys' ranges here.
+  void check(RangeCheck& rc) const {
+    rc("k_d", k_d, 0.01, 5.0, "1/s")("d0", d0, 1.0, 500.0, "m")("tau_des", tau_des, 0.0, 5.0, "s")(
+        "accel_max", accel_max, 0.1, 30.0, "m/s^2")("decel_max", decel_max, 0.1, 30.0, "m/s^2");
+  }
   /// Throws std::invalid_argument naming every field outside its range.
   void validate() const {
-    RangeCheck()("k_d", k_d, 0.01, 5.0, "[1/s]")("d0", d0, 1.0, 500.0, "[m]")("tau_des", tau_des, 0.0, 5.0, "[s]")(
-        "accel_max", accel_max, 0.1, 30.0, "[m/s^2]")("decel_max", decel_max, 0.1, 30.0, "[m/s^2]")
-        .throw_if_any("AccSettings");
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("AccSettings");
   }
 };
 

@@ -63,4 +63,20 @@ class RangeCheck {
   std::vector<RangeEntry>* listing_ = nullptr;
 };
 
+/// The range table of a Settings struct with a `check(RangeCheck&) const`: every entry it checks.
+template <class Settings>
+[[nodiscard]] std::vector<RangeEntry> range_table(const Settings& s) {
+  std::vector<RangeEntry> out;
+  RangeCheck rc(&out);
+  s.check(rc);
+  return out;
+}
+
+/// The entry `name` of a range table; a missing one is a programming error (std::logic_error).
+[[nodiscard]] inline RangeEntry find_range(const std::vector<RangeEntry>& table, const std::string& name) {
+  for (const RangeEntry& e : table)
+    if (e.name == name) return e;
+  throw std::logic_error("no range named '" + name + "'");
+}
+
 }  // namespace ars

@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "ars/core/range_check.hpp"
 #include "ars/can/codec.hpp"
 #include "ars/can/dbc.hpp"
 
@@ -34,8 +35,8 @@ struct ActuatorCommand {
 
 /// Unit conversions and limits between ActuatorCommand and the DBC's signals.
 struct DbwSettings {
-  double steering_ratio = 15.0;  ///< steering-motor angle per road-wheel angle [-], 1..40 (VehicleParams steering.ratio)
-  double delta_max = 0.279;      ///< road-wheel angle limit [rad], 0.01..1 (VehicleParams steering.delta_max)
+  double steering_ratio = 15.0;  ///< steering-motor angle per road-wheel angle [-], VehicleParams steering.ratio's range
+  double delta_max = 0.279;      ///< road-wheel angle limit [rad], VehicleParams steering.delta_max's range
   double brake_max = 6.0e6;      ///< brake command limit [Pa], 1e5..8.191e6 (the DBC's 13-bit kPa field)
   int max_gear = 6;              ///< highest gear the car has [-], 1..10
   int veh_num = 0;               ///< car number sent in ct_report [-], 0..255
@@ -43,6 +44,8 @@ struct DbwSettings {
 
   /// Throws std::invalid_argument naming every field out of its range.
   void validate() const;
+  /// The range table, into rc (the steering ranges are the vehicle model's own).
+  void check(RangeCheck& rc) const;
 };
 
 /// The control state the car reports to race control in ct_report.
@@ -198,6 +201,7 @@ struct SupervisorSettings {
   double safe_stop_brake_rate = 4.0e6; ///< its ramp rate [Pa/s], 1e5..1e8 (assumed)
 
   void validate() const;
+  void check(RangeCheck& rc) const;  ///< the range table, into rc
 };
 
 enum class DbwMode : std::uint8_t { Nominal, SafeStop };
@@ -256,6 +260,7 @@ struct EmulatorSettings {
   double heartbeat_timeout = 0.5;  ///< ct_report counter unchanged for longer: the DBW stops the car [s], 0.05..5 (assumed)
   double stop_brake = 3.0e6;       ///< brake pressure of that stop [Pa], 1e5..8e6 (assumed)
   void validate() const;
+  void check(RangeCheck& rc) const;  ///< the range table, into rc
 };
 
 /// The car's state the emulated DBW reports.
