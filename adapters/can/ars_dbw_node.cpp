@@ -6,10 +6,12 @@
 //   ars-dbw-node run --dbc FILE (--can IFACE | --fd N) [--commands CSV] [options]
 //       sends the command frames at --rate with rolling counters, decodes the reports, and
 //       runs the watchdogs: a lost controller, a lost DBW or a lost base station starts the
-//       safe stop. Until the DDS adapter lands, the controller's commands come from a CSV
-//       (t,delta,throttle,brake,gear in s, rad, [0,1], Pa, -), replayed on the node's clock;
-//       when it ends, the controller is lost. On SIGINT/SIGTERM or at --duration the node sends
-//       a last safe-stop frame set and exits.
+//       safe stop. The controller's commands come from DDS (--dds [--domain N], when the DDS
+//       component is built: the raptor_dbw_interface command topics in, the reports and the
+//       mode out; adapters/dds/dbw_dds.hpp) or from a CSV (--commands: t,delta,throttle,brake,
+//       gear in s, rad, [0,1], Pa, -), replayed on the node's clock; when it ends, the
+//       controller is lost. On SIGINT/SIGTERM or at --duration the node sends a last safe-stop
+//       frame set and exits.
 #include <atomic>
 #include <chrono>
 #include <csignal>
@@ -17,6 +19,7 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <memory>
 #include <optional>
 #include <sstream>
 #include <string>
@@ -28,13 +31,16 @@
 #include "ars/can/frame.hpp"
 #include "ars/can/transport.hpp"
 #include "cli.hpp"
+#ifdef ARS_HAVE_DDS
+#include "dbw_dds.hpp"
+#endif
 
 using namespace ars::can;
 
 namespace {
 
 std::atomic<bool> g_stop{false};
-extern "C" void on_signal(int) { g_stop.store(true); }
+extern "C" void ars_dbw_node_on_signal(int) { g_stop.store(true); }
 
 [[noreturn]] void usage(const std::string& why) {
   std::cerr << "ars-dbw-node: " << why << "\n"
@@ -42,7 +48,7 @@ extern "C" void on_signal(int) { g_stop.store(true); }
             << "       ars-dbw-node run --dbc FILE (--can IFACE | --fd N) [--commands CSV] [--duration S] [--rate HZ]\n"
             << "                    [--cmd-timeout S] [--dbw-timeout S] [--base-timeout S] [--no-base-stop]\n"
             << "                    [--stop-brake-kpa P] [--stop-brake-rate KPA_PER_S] [--steering-ratio R]\n"
-            << "                    [--ct-state N] [--veh-num N] [--record CANDUMP]\n";
+            << "                    [--ct-state N] [--veh-num N] [--record CANDUMP] [--dds [--domain N]]\n";
   std::exit(2);
 }
 
@@ -157,7 +163,8 @@ std::vector<TimedCommand> read_commands(const std::string& path) {
 
 int run(ars::apps::Args& a) {
   std::string dbc, iface, commands, record;
-  int fd = -1;
+  int fd = -1, domain = -1;
+  bool dds = false;
   double duration = 0.0, rate = 100.0;
   DbwSettings ds;
   SupervisorSettings ss;
@@ -181,10 +188,25 @@ int run(ars::apps::Args& a) {
     else if (o == "--steering-ratio") ds.steering_ratio = field(a, o, ds_ranges, "steering_ratio");
     else if (o == "--ct-state") ct.ct_state = int(ranged(a, o, 0, 65535));
     else if (o == "--veh-num") ds.veh_num = int(field(a, o, ds_ranges, "veh_num"));
+    else if (o == "--dds") dds = true;
+    else if (o == "--domain") domain = int(ranged(a, o, 0, 232));  // the DDS domain ids ROS allows
     else throw std::invalid_argument("unknown option " + o + " for run");
   }
   if (dbc.empty()) usage("run needs --dbc");
   if (iface.empty() == (fd < 0)) usage("run needs exactly one of --can IFACE and --fd N");
+  if (dds && !commands.empty()) usage("--dds and --commands are two command sources: give one");
+  if (domain >= 0 && !dds) usage("--domain needs --dds");
+#ifdef ARS_HAVE_DDS
+  std::unique_ptr<ars::dds::DbwDdsSide> side;
+  if (dds) {
+    ars::dds::DbwDdsSettings dd;
+    dd.domain = domain >= 0 ? domain : 0;
+    dd.steering_ratio = ds.steering_ratio;
+    side = std::make_unique<ars::dds::DbwDdsSide>(dd);
+  }
+#else
+  if (dds) usage("--dds: this ars-dbw-node was built without the DDS component");
+#endif
   ds.cycle = 1.0 / rate;
   const Database db = load_dbc(dbc);
   DbwCommandEncoder enc(db, ds);
@@ -197,14 +219,15 @@ int run(ars::apps::Args& a) {
     rec.open(record);
     if (!rec) throw std::runtime_error("cannot write " + record);
   }
-  std::signal(SIGINT, on_signal);
-  std::signal(SIGTERM, on_signal);
+  std::signal(SIGINT, ars_dbw_node_on_signal);
+  std::signal(SIGTERM, ars_dbw_node_on_signal);
 
   using clock = std::chrono::steady_clock;
   const auto t0 = clock::now();
   auto now = [&] { return std::chrono::duration<double>(clock::now() - t0).count(); };
   const auto wall0 = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
   DbwSupervisor sup(ss, 0.0);
+  [[maybe_unused]] bool armed = false;
   std::size_t next_cmd = 0;
   std::uint64_t cycles = 0, tx = 0, rx = 0, tx_fail = 0, io_malformed = 0;
   double next_cycle = 0.0, next_log = 1.0;
@@ -238,11 +261,26 @@ int run(ars::apps::Args& a) {
       ++rx;
       const double t = now();
       if (rec.is_open()) rec << format_log_line({wall0 + t, name, f}) << '\n';
-      if (dec.decode(f, t) != ReportKind::None) sup.on_reports(dec.reports(), t);
+      const ReportKind kind = dec.decode(f, t);
+      if (kind == ReportKind::None) continue;
+      sup.on_reports(dec.reports(), t);
+#ifdef ARS_HAVE_DDS
+      if (side) side->publish(dec.reports(), kind, wall0 + t);
+#endif
     }
     if (bus_closed) break;
     const double t = now();
     while (next_cmd < cmds.size() && cmds[next_cmd].t <= t) sup.on_command(cmds[next_cmd++].c, t);
+#ifdef ARS_HAVE_DDS
+    if (side)
+      if (const auto c = side->take_command()) {
+        // The watchdogs arm at the controller's first command: the node starts before the
+        // stack does, and until then it holds the car in the safe stop (the stop latches).
+        if (!armed) sup.reset(t);
+        armed = true;
+        sup.on_command(*c, t);
+      }
+#endif
     const auto& base = dec.reports().base_summary;
     if (base.seen()) {
       ct.track_flag_ack = base.value.track_flag;
@@ -250,6 +288,9 @@ int run(ars::apps::Args& a) {
     }
     send_all(sup.step(t), t);
     ++cycles;
+#ifdef ARS_HAVE_DDS
+    if (side) side->publish_mode(sup.mode() == DbwMode::SafeStop, t);
+#endif
     if (sup.reasons() != last_reasons) {
       std::cerr << "ars-dbw-node: t=" << t << " s mode " << (sup.mode() == DbwMode::SafeStop ? "safe_stop" : "nominal") << " ("
                 << stop_reasons_string(sup.reasons()) << ")\n";

@@ -50,3 +50,13 @@ install(TARGETS ars-localization-node ars-perception-node ars-control-node ars-s
   RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY idl/ DESTINATION ${CMAKE_INSTALL_DATADIR}/ars/idl FILES_MATCHING PATTERN "*.idl")
 install(DIRECTORY config/ DESTINATION ${CMAKE_INSTALL_DATADIR}/ars/config)
+
+# ars-dbw-node's DDS side (dbw_dds.cpp): with DDS built, `ars-dbw-node run --dds` takes the
+# controller's commands from the raptor_dbw_interface topics and publishes the reports.
+if(TARGET ars-dbw-node)
+  target_sources(ars-dbw-node PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/dbw_dds.cpp)
+  target_include_directories(ars-dbw-node PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(ars-dbw-node PRIVATE ars_dds)
+  target_compile_definitions(ars-dbw-node PRIVATE ARS_HAVE_DDS=1)
+  ars_use_apps_code_at_o1(ars-dbw-node)
+endif()

@@ -1,0 +1,120 @@
+// The DDS side of ars-dbw-node (dbw_dds.hpp).
+#include "dbw_dds.hpp"
+
+#include <cmath>
+
+#include "convert.hpp"
+#include "dds.hpp"
+
+namespace ars::dds {
+
+struct DbwDdsSide::Impl {
+  explicit Impl(const DbwDdsSettings& s)
+      : st(s),
+        p(s.domain),
+        steer_r(p, s.prefix + "/steering_cmd", Qos::Reliable),
+        accel_r(p, s.prefix + "/accelerator_pedal_cmd", Qos::Reliable),
+        brake_r(p, s.prefix + "/brake_cmd", Qos::Reliable),
+        gear_r(p, s.prefix + "/gear_cmd", Qos::Reliable),
+        wheel_w(p, s.prefix + "/wheel_speed_report", Qos::SensorData),
+        steer_w(p, s.prefix + "/steering_report", Qos::SensorData),
+        pt_w(p, s.prefix + "/pt_report", Qos::SensorData),
+        rc_w(p, s.prefix + "/race_control_report", Qos::Reliable),
+        mode_w(p, s.mode_topic, Qos::Reliable) {}
+
+  DbwDdsSettings st;
+  Participant p;
+  Reader<SteeringCmdMsg> steer_r;
+  Reader<AcceleratorCmdMsg> accel_r;
+  Reader<BrakeCmdMsg> brake_r;
+  Reader<GearCmdMsg> gear_r;
+  Writer<WheelSpeedMsg> wheel_w;
+  Writer<SteeringReportMsg> steer_w;
+  Writer<PtReportMsg> pt_w;
+  Writer<RaceControlMsg> rc_w;
+  Writer<GearCmdMsg> mode_w;  // std_msgs/UInt8
+  DbwCommandMsgs msgs{};
+  bool heard[4] = {false, false, false, false};
+  std::uint64_t refused = 0, sent = 0;
+  int last_mode = -1;
+  double last_mode_t = -1e9;
+};
+
+DbwDdsSide::DbwDdsSide(const DbwDdsSettings& s) : impl_(std::make_unique<Impl>(s)) {}
+DbwDdsSide::~DbwDdsSide() = default;
+
+std::optional<can::ActuatorCommand> DbwDdsSide::take_command() {
+  Impl& m = *impl_;
+  int fresh = 0;
+  fresh += m.steer_r.take([&](const SteeringCmdMsg& x, const dds_sample_info_t&) { m.msgs.steering = x, m.heard[0] = true; });
+  fresh += m.accel_r.take([&](const AcceleratorCmdMsg& x, const dds_sample_info_t&) { m.msgs.accelerator = x, m.heard[1] = true; });
+  fresh += m.brake_r.take([&](const BrakeCmdMsg& x, const dds_sample_info_t&) { m.msgs.brake = x, m.heard[2] = true; });
+  fresh += m.gear_r.take([&](const GearCmdMsg& x, const dds_sample_info_t&) { m.msgs.gear = x, m.heard[3] = true; });
+  if (fresh == 0 || !(m.heard[0] && m.heard[1] && m.heard[2] && m.heard[3])) return std::nullopt;
+  const Converted<sim::Command> c = from_dbw(m.msgs, m.st.steering_ratio);
+  if (!c.ok()) {
+    ++m.refused;
+    return std::nullopt;
+  }
+  return can::ActuatorCommand{c.value.delta, c.value.throttle, c.value.brake, c.value.gear};
+}
+
+void DbwDdsSide::publish(const can::Reports& r, can::ReportKind k, double wall_s) {
+  Impl& m = *impl_;
+  static constexpr const char* kFrame = "base_link";
+  switch (k) {
+    case can::ReportKind::WheelSpeed: {
+      const auto& w = r.wheel_speed.value;
+      WheelSpeedMsg msg;
+      to_wheel_speed(wall_s, {w.fl, w.fr, w.rl, w.rr}, kFrame, msg);
+      m.wheel_w.write(msg);
+      break;
+    }
+    case can::ReportKind::Steering: {
+      SteeringReportMsg msg;
+      to_steering_report(wall_s, r.steering.value.delta, m.st.steering_ratio, kFrame, msg);
+      m.steer_w.write(msg);
+      break;
+    }
+    case can::ReportKind::Powertrain1: {
+      const auto& pt = r.powertrain.value;
+      PtReportMsg msg;
+      to_pt_report(wall_s, pt.engine_rpm, pt.gear, pt.speed, msg);
+      m.pt_w.write(msg);
+      break;
+    }
+    case can::ReportKind::BaseSummary: {
+      const auto& b = r.base_summary.value;
+      RaceControlMsg msg{};
+      msg.stamp = to_time(wall_s);
+      msg.base_to_car_heartbeat = static_cast<std::uint8_t>(b.heartbeat);
+      msg.track_flag = static_cast<std::uint8_t>(b.track_flag);
+      msg.veh_flag = static_cast<std::uint8_t>(b.veh_flag);
+      msg.veh_rank = static_cast<std::uint8_t>(b.veh_rank);
+      msg.lap_count = static_cast<std::uint8_t>(b.lap_count);
+      msg.lap_distance = static_cast<float>(b.lap_distance);
+      msg.round_target_speed = static_cast<float>(b.round_target_speed / 0.44704);  // [mph] on the wire
+      m.rc_w.write(msg);
+      break;
+    }
+    default:
+      return;  // the other reports feed the watchdogs only
+  }
+  ++m.sent;
+}
+
+void DbwDdsSide::publish_mode(bool safe_stop, double t) {
+  Impl& m = *impl_;
+  const int mode = safe_stop ? 1 : 0;
+  if (mode == m.last_mode && t - m.last_mode_t < 1.0) return;
+  GearCmdMsg msg{};
+  msg.data = static_cast<std::uint8_t>(mode);
+  m.mode_w.write(msg);
+  m.last_mode = mode;
+  m.last_mode_t = t;
+}
+
+std::uint64_t DbwDdsSide::refused_commands() const { return impl_->refused; }
+std::uint64_t DbwDdsSide::published() const { return impl_->sent; }
+
+}  // namespace ars::dds
