@@ -3,6 +3,12 @@
 # the three ars nodes as separate processes, lock-stepped, for N laps of a track.
 #
 #   scripts/sil.sh [--laps N] [--track NAME | --scenario NAME] [--acc] [--domain ID] [--bin-dir DIR] [--realtime]
+#                  [--can [--can-log FILE] [--dbc FILE]]
+#
+# --can puts the car's CAN bus in the loop, in real time: control node -> DDS -> ars-dbw-node ->
+# CAN (a socketpair) -> the bridge as the DBW (can::DbwEmulator) -> the plant, and the DBW's
+# reports back the same way. --can-log records every frame, both ways, in candump -L format.
+# The DBC defaults to ../shared/data/can/CAN1-INDY-V14.dbc beside the checkout.
 #
 # --scenario runs a built-in scenario or scenario file (its opponents included) instead of the
 # track's default; --acc lets the control node follow the radar-tracked leader (ACC).
@@ -20,6 +26,9 @@ bin=""
 mode=()
 scenario=""
 acc=false
+can=false
+can_log=""
+dbc="$root/../shared/data/can/CAN1-INDY-V14.dbc"
 while [ $# -gt 0 ]; do
   case "$1" in
     --laps) laps=${2:?--laps needs a value}; shift 2 ;;
@@ -29,7 +38,10 @@ while [ $# -gt 0 ]; do
     --scenario) scenario=${2:?--scenario needs a value}; shift 2 ;;
     --acc) acc=true; shift ;;
     --realtime) mode=(--realtime); shift ;;
-    *) echo "sil.sh: unknown option '$1' (--laps N --track NAME --scenario NAME --acc --domain ID --bin-dir DIR --realtime)" >&2; exit 2 ;;
+    --can) can=true; shift ;;
+    --can-log) can_log=${2:?--can-log needs a file}; shift 2 ;;
+    --dbc) dbc=${2:?--dbc needs a file}; shift 2 ;;
+    *) echo "sil.sh: unknown option '$1' (--laps N --track NAME --scenario NAME --acc --domain ID --bin-dir DIR --realtime --can --can-log FILE --dbc FILE)" >&2; exit 2 ;;
   esac
 done
 [[ "$laps" =~ ^[0-9]+$ ]] && [ "$laps" -ge 1 ] && [ "$laps" -le 100 ] || { echo "sil.sh: --laps must be an integer in [1, 100]" >&2; exit 2; }
@@ -37,17 +49,27 @@ done
 [[ "$track" =~ ^[A-Za-z0-9_./-]+$ ]] || { echo "sil.sh: --track '$track' has characters other than [A-Za-z0-9_./-]" >&2; exit 2; }
 [[ -z "$scenario" || "$scenario" =~ ^[A-Za-z0-9_./-]+$ ]] || { echo "sil.sh: --scenario '$scenario' has characters other than [A-Za-z0-9_./-]" >&2; exit 2; }
 
+[ -z "$can_log" ] || $can || { echo "sil.sh: --can-log needs --can" >&2; exit 2; }
 if [ -z "$bin" ]; then
   bin="$root/build/release/adapters/dds"
-  if [ ! -x "$bin/ars-sim-bridge" ]; then
+  if [ ! -x "$bin/ars-sim-bridge" ] || { $can && [ ! -x "$bin/../can/ars-dbw-node" ]; }; then
     "$root/scripts/install-deps.sh" >&2
     cmake --preset release -S "$root" >/dev/null
-    cmake --build "$root/build/release" --target ars-sim-bridge ars-localization-node ars-perception-node ars-control-node >&2
+    cmake --build "$root/build/release" --target ars-sim-bridge ars-localization-node ars-perception-node ars-control-node ars-dbw-node >&2
   fi
 fi
 for b in ars-sim-bridge ars-localization-node ars-perception-node ars-control-node; do
   [ -x "$bin/$b" ] || { echo "sil.sh: $bin/$b not found" >&2; exit 2; }
 done
+can_args=()
+if $can; then
+  dbw_node="$bin/../can/ars-dbw-node"
+  [ -x "$dbw_node" ] || { echo "sil.sh: $dbw_node not found" >&2; exit 2; }
+  [ -f "$dbc" ] || { echo "sil.sh: the DBC '$dbc' is not there (--dbc FILE)" >&2; exit 2; }
+  can_args=(--can "$dbw_node" --dbc "$dbc")
+  [ -z "$can_log" ] || can_args+=(--can-log "$can_log")
+  mode=(--realtime)  # the DBW's timeouts are wall-clock
+fi
 
 tmp=$(mktemp -d)
 pids=()
@@ -85,7 +107,7 @@ start perception "$bin/ars-perception-node" --domain "$domain" --config "$tmp/pe
 start control "$bin/ars-control-node" --domain "$domain" --config "$tmp/control.yaml"
 
 bridge_rc=0
-"$bin/ars-sim-bridge" --domain "$domain" --scenario "$scenario" --laps "$laps" "${mode[@]}" \
+"$bin/ars-sim-bridge" --domain "$domain" --scenario "$scenario" --laps "$laps" "${mode[@]}" "${can_args[@]}" \
   --summary "$tmp/bridge.json" >"$tmp/bridge.out" 2>"$tmp/bridge.err" || bridge_rc=$?
 
 # Stop the nodes (SIGINT, as a user would), then give each 10 s to exit cleanly.

@@ -48,7 +48,7 @@ extern "C" void ars_dbw_node_on_signal(int) { g_stop.store(true); }
             << "       ars-dbw-node run --dbc FILE (--can IFACE | --fd N) [--commands CSV] [--duration S] [--rate HZ]\n"
             << "                    [--cmd-timeout S] [--dbw-timeout S] [--base-timeout S] [--no-base-stop]\n"
             << "                    [--stop-brake-kpa P] [--stop-brake-rate KPA_PER_S] [--steering-ratio R]\n"
-            << "                    [--ct-state N] [--veh-num N] [--record CANDUMP] [--dds [--domain N]]\n";
+            << "                    [--ct-state N] [--veh-num N] [--record CANDUMP] [--dds [--domain N] [--sim-time]]\n";
   std::exit(2);
 }
 
@@ -164,7 +164,7 @@ std::vector<TimedCommand> read_commands(const std::string& path) {
 int run(ars::apps::Args& a) {
   std::string dbc, iface, commands, record;
   int fd = -1, domain = -1;
-  bool dds = false;
+  bool dds = false, sim_time = false;
   double duration = 0.0, rate = 100.0;
   DbwSettings ds;
   SupervisorSettings ss;
@@ -189,19 +189,21 @@ int run(ars::apps::Args& a) {
     else if (o == "--ct-state") ct.ct_state = int(ranged(a, o, 0, 65535));
     else if (o == "--veh-num") ds.veh_num = int(field(a, o, ds_ranges, "veh_num"));
     else if (o == "--dds") dds = true;
+    else if (o == "--sim-time") sim_time = true;
     else if (o == "--domain") domain = int(ranged(a, o, 0, 232));  // the DDS domain ids ROS allows
     else throw std::invalid_argument("unknown option " + o + " for run");
   }
   if (dbc.empty()) usage("run needs --dbc");
   if (iface.empty() == (fd < 0)) usage("run needs exactly one of --can IFACE and --fd N");
   if (dds && !commands.empty()) usage("--dds and --commands are two command sources: give one");
-  if (domain >= 0 && !dds) usage("--domain needs --dds");
+  if ((domain >= 0 || sim_time) && !dds) usage("--domain and --sim-time need --dds");
 #ifdef ARS_HAVE_DDS
   std::unique_ptr<ars::dds::DbwDdsSide> side;
   if (dds) {
     ars::dds::DbwDdsSettings dd;
     dd.domain = domain >= 0 ? domain : 0;
     dd.steering_ratio = ds.steering_ratio;
+    dd.sim_time = sim_time;
     side = std::make_unique<ars::dds::DbwDdsSide>(dd);
   }
 #else

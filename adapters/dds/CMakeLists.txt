@@ -51,6 +51,12 @@ install(TARGETS ars-localization-node ars-perception-node ars-control-node ars-s
 install(DIRECTORY idl/ DESTINATION ${CMAKE_INSTALL_DATADIR}/ars/idl FILES_MATCHING PATTERN "*.idl")
 install(DIRECTORY config/ DESTINATION ${CMAKE_INSTALL_DATADIR}/ars/config)
 
+# The bridge's CAN mode (--can): ars-dbw-node in the loop, the bridge as the DBW.
+if(TARGET ars_can)
+  target_link_libraries(ars-sim-bridge PRIVATE ars_can)
+  target_compile_definitions(ars-sim-bridge PRIVATE ARS_BRIDGE_CAN=1)
+endif()
+
 # ars-dbw-node's DDS side (dbw_dds.cpp): with DDS built, `ars-dbw-node run --dds` takes the
 # controller's commands from the raptor_dbw_interface topics and publishes the reports.
 if(TARGET ars-dbw-node)

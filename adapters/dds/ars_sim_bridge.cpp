@@ -11,6 +11,15 @@
 //
 // At the end it prints one JSON line: the race summary of the in-process runs (laps, CTE range,
 // ...), the localisation error of the received odometry against the truth, per-stream counts.
+//
+// Over CAN (--can DBW_NODE --dbc FILE [--can-log FILE], real time only): the commands take the
+// car's own path. The bridge starts ars-dbw-node on one end of a socketpair and is the DBW on
+// the other (can::DbwEmulator): the control node's DDS commands go through the node to CAN
+// frames, the emulator applies them to the plant, and the wheel-speed, steering and powertrain
+// reports and the base station's heartbeat go back as frames, which the node publishes on DDS.
+// The commands are applied once the node reports its watchdogs armed (/ars/dbw_mode nominal),
+// as autonomy is engaged on the car; the DBW node and the emulator keep wall-clock timeouts, as
+// the car's do, which is why this mode runs in real time.
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -34,6 +43,17 @@
 #include "convert.hpp"
 #include "node_common.hpp"
 #include "scenario_runner.hpp"
+#ifdef ARS_BRIDGE_CAN
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "ars/can/dbc.hpp"
+#include "ars/can/dbw.hpp"
+#include "ars/can/transport.hpp"
+extern char** environ;
+#endif
 
 namespace {
 
@@ -163,7 +183,14 @@ struct Publisher {
     ++counts[3 + k];
   }
   void tick(double t) { t_now = t; }
+  /// Set in CAN mode: the wheel speeds and the steering angle go out as the DBW's report frames.
+  std::function<void(const sim::WheelSpeedReading&)> wheels_over_can{};
   void wheels(const sim::WheelSpeedReading& w) {
+    if (wheels_over_can) {
+      wheels_over_can(w);
+      ++counts[5];
+      return;
+    }
     // The steering report first: the localizer pairs each wheel report with the latest angle.
     SteeringReportMsg s;
     to_steering_report(w.t, w.steer, cfg.steering_ratio, "base_link", s);
@@ -175,12 +202,92 @@ struct Publisher {
   }
 };
 
+#ifdef ARS_BRIDGE_CAN
+/// The CAN half of the loop: ars-dbw-node as a child on a socketpair, this end the DBW.
+struct CanLink {
+  can::Database db;
+  can::FdTransport bus{-1};
+  can::DbwEmulator emu;
+  pid_t node = -1;
+  std::string node_out;
+  std::uint64_t rx = 0, tx = 0, tx_failed = 0;
+  can::BaseToCarSummary base{};
+  can::VehicleFeedback fb{};
+
+  CanLink(const std::string& node_path, const std::string& dbc, const std::string& log, int domain, double steering_ratio)
+      : db(can::load_dbc(dbc)), emu(db, settings(steering_ratio), can::EmulatorSettings{}) {
+    auto [mine, theirs] = can::FdTransport::pair();
+    bus = std::move(mine);
+    node_out = "/tmp/ars_sim_bridge_dbw_" + std::to_string(::getpid()) + ".json";
+    // --sim-time: the reports carry the simulator's /clock, as the nodes' own stamps do.
+    std::vector<std::string> a{node_path, "run", "--dbc", dbc, "--fd", "3", "--dds", "--domain", std::to_string(domain),
+                               "--sim-time", "--steering-ratio", std::to_string(steering_ratio)};
+    if (!log.empty()) a.insert(a.end(), {"--record", log});
+    std::vector<char*> argv;
+    for (auto& s : a) argv.push_back(s.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_adddup2(&fa, theirs.fd(), 3);
+    posix_spawn_file_actions_addopen(&fa, 1, node_out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int rc = posix_spawn(&node, argv[0], &fa, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&fa);
+    if (rc != 0) throw DdsError("cannot start " + node_path + " (" + std::to_string(rc) + ")");
+  }
+  static can::DbwSettings settings(double ratio) {
+    can::DbwSettings s;
+    s.steering_ratio = ratio;
+    return s;
+  }
+  /// Every frame waiting, into the emulator.
+  void drain(double t) {
+    can::CanFrame f;
+    while (bus.receive(f, 0.0) == can::IoStatus::Ok) {
+      ++rx;
+      emu.receive(f, t);
+    }
+  }
+  /// One cycle of reports, with the base station's heartbeat moving on.
+  void report(const sim::WheelSpeedReading& w) {
+    fb.wheels = {w.speed[0], w.speed[1], w.speed[2], w.speed[3]};
+    fb.delta = w.steer;
+    base.heartbeat = (base.heartbeat + 1) % 16;
+    emu.set_base(base);
+    std::array<can::CanFrame, can::DbwEmulator::kReports> frames;
+    emu.reports(fb, frames);
+    for (const auto& fr : frames) (bus.send(fr) == can::IoStatus::Ok ? tx : tx_failed)++;
+  }
+  /// Stops the node (SIGTERM: its last act is a safe-stop frame set) and returns its summary.
+  std::string finish() {
+    if (node < 0) return "null";
+    ::kill(node, SIGTERM);
+    int st = 0;
+    (void)::waitpid(node, &st, 0);
+    node = -1;
+    std::FILE* f = std::fopen(node_out.c_str(), "r");
+    std::string line;
+    if (f) {
+      char buf[4096];
+      while (std::fgets(buf, sizeof buf, f)) line = buf;
+      std::fclose(f);
+      std::remove(node_out.c_str());
+    }
+    while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.pop_back();
+    return line.empty() || line[0] != '{' ? "null" : line;
+  }
+  ~CanLink() { (void)finish(); }
+  CanLink(const CanLink&) = delete;
+  CanLink& operator=(const CanLink&) = delete;
+};
+#endif
+
 int run(int argc, char** argv) {
   apps::Args args(argc, argv);
   std::string config_path, summary_path;
   std::optional<int> domain, laps;
   std::optional<std::string> scenario;
   bool realtime = false;
+  std::string can_node, dbc, can_log;
   while (!args.empty()) {
     const std::string a = args.next();
     if (a == "--config") config_path = args.value(a);
@@ -189,8 +296,17 @@ int run(int argc, char** argv) {
     else if (a == "--scenario") scenario = args.value(a);
     else if (a == "--summary") summary_path = args.value(a);
     else if (a == "--realtime") realtime = true;
-    else throw std::invalid_argument("unknown option '" + a + "' (ars-sim-bridge [--config FILE] [--domain ID] [--laps N] [--scenario NAME] [--realtime] [--summary FILE])");
+    else if (a == "--can") can_node = args.value(a);
+    else if (a == "--dbc") dbc = args.value(a);
+    else if (a == "--can-log") can_log = args.value(a);
+    else throw std::invalid_argument("unknown option '" + a + "' (ars-sim-bridge [--config FILE] [--domain ID] [--laps N] [--scenario NAME] [--realtime] [--summary FILE] [--can DBW_NODE --dbc FILE [--can-log FILE]])");
   }
+  if (can_node.empty() != dbc.empty()) throw std::invalid_argument("--can and --dbc go together");
+  if (!can_log.empty() && can_node.empty()) throw std::invalid_argument("--can-log needs --can");
+#ifndef ARS_BRIDGE_CAN
+  if (!can_node.empty()) throw std::invalid_argument("--can: this bridge was built without ars::can");
+#endif
+  if (!can_node.empty()) realtime = true;  // the DBW's timeouts are wall-clock (see the top of the file)
   Config cfg_file = config_path.empty() ? Config() : Config::load(config_path);
   BridgeConfig cfg = read_config(cfg_file);
   if (scenario) cfg.scenario = *scenario;
@@ -206,7 +322,15 @@ int run(int argc, char** argv) {
   const geo::LocalEnuFrame<double> frame(cfg.origin_lat_deg * kPi / 180.0, cfg.origin_lon_deg * kPi / 180.0, cfg.origin_height_m);
 
   install_stop_handlers();
-  const Participant pp(domain ? *domain : domain_from_env(0));
+  const int domain_id = domain ? *domain : domain_from_env(0);
+  const Participant pp(domain_id);
+#ifdef ARS_BRIDGE_CAN
+  std::unique_ptr<CanLink> can_link;
+  if (!can_node.empty()) can_link = std::make_unique<CanLink>(can_node, dbc, can_log, domain_id, cfg.steering_ratio);
+#endif
+  const bool over_can = !can_node.empty();
+  Reader<GearCmdMsg> dbw_mode_r(pp, "/ars/dbw_mode", Qos::Reliable);  // ars-dbw-node's mode (CAN mode)
+  [[maybe_unused]] bool dbw_armed = false, dbw_safe_stop = false;
   Publisher pub{cfg, frame, ctx->model.params(), {}, {}, {}, {}, {}, {}};
   for (int i = 0; i < 3; ++i) pub.imu_w.push_back(std::make_unique<Writer<ImuMsg>>(pp, cfg.topics.imu[i], Qos::SensorData));
   for (int i = 0; i < 2; ++i) {
@@ -269,10 +393,11 @@ int run(int argc, char** argv) {
   if (need("localization")) {
     for (int i = 0; i < 3; ++i) checks.push_back({cfg.topics.imu[i], [&, i] { return pub.imu_w[static_cast<std::size_t>(i)]->matched(); }, 1});
     for (int i = 0; i < 2; ++i) checks.push_back({cfg.topics.bestpos[i], [&, i] { return pub.bestpos[static_cast<std::size_t>(i)]->matched(); }, 1});
-    checks.push_back({cfg.topics.wheel_speed, [&] { return pub.wheel->matched(); }, 1});
+    if (!over_can) checks.push_back({cfg.topics.wheel_speed, [&] { return pub.wheel->matched(); }, 1});
     checks.push_back({cfg.topics.odometry, [&] { return odom_r.matched(); }, 1});
   }
-  if (need("control")) {
+  if (over_can) checks.push_back({"/ars/dbw_mode", [&] { return dbw_mode_r.matched(); }, 1});
+  if (need("control") && !over_can) {
     checks.push_back({cfg.topics.steering_cmd, [&] { return steer_r.matched(); }, 1});
     checks.push_back({cfg.topics.accelerator_cmd, [&] { return accel_r.matched(); }, 1});
     checks.push_back({cfg.topics.brake_cmd, [&] { return brake_r.matched(); }, 1});
@@ -362,6 +487,9 @@ int run(int argc, char** argv) {
   step_ws.attach(gear_r);
   step_ws.attach(odom_r);
   step_ws.attach(opp_r);
+#ifdef ARS_BRIDGE_CAN
+  if (can_link) pub.wheels_over_can = [&](const sim::WheelSpeedReading& w) { can_link->report(w); };
+#endif
   const auto t_wall0 = std::chrono::steady_clock::now();
   const sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) -> sim::Command {
     if (stop_requested()) throw DdsError("stopped by a signal");
@@ -380,9 +508,11 @@ int run(int argc, char** argv) {
     s.wheel_speed = pub.counts[5];
     s.radar = pub.counts[6];
     sync.write(s);
-    PtReportMsg ptm;
-    to_pt_report(o.t, o.out.engine_rpm, o.gear, o.x[model::DynState::vx], ptm);
-    pt.write(ptm);
+    if (!over_can) {  // over CAN the powertrain report is a DBW frame the node publishes
+      PtReportMsg ptm;
+      to_pt_report(o.t, o.out.engine_rpm, o.gear, o.x[model::DynState::vx], ptm);
+      pt.write(ptm);
+    }
     if (cfg.lockstep) {
       // Every node acknowledges this step, and what each says it sent has arrived.
       std::map<std::string, bool> done;
@@ -423,7 +553,26 @@ int run(int argc, char** argv) {
         (void)step_ws.wait(std::min<std::chrono::nanoseconds>(due - now, std::chrono::milliseconds(2)));
       } while (true);
     }
-    if (need("control") && n_steer > 0 && n_accel > 0 && n_brake > 0 && n_gear > 0) {
+#ifdef ARS_BRIDGE_CAN
+    if (can_link) {
+      (void)dbw_mode_r.take([&](const GearCmdMsg& m, const dds_sample_info_t&) {
+        if (m.data == 0) dbw_armed = true;
+        if (m.data == 1 && dbw_armed) dbw_safe_stop = true;
+      });
+      can_link->fb.speed = o.x[model::DynState::vx];
+      can_link->fb.engine_rpm = o.out.engine_rpm;
+      can_link->fb.gear = o.gear;
+      can_link->drain(o.t);
+      const can::ActuatorCommand a = can_link->emu.applied(o.t);
+      can_link->fb.throttle = a.throttle;
+      can_link->fb.brake_front = can_link->fb.brake_rear = a.brake;
+      if (dbw_armed && can_link->emu.applied_commands() > 0) {
+        cmd = sim::Command{a.delta, a.throttle, a.brake, a.gear};
+        have_cmd = true;
+      }
+    }
+#endif
+    if (!over_can && need("control") && n_steer > 0 && n_accel > 0 && n_brake > 0 && n_gear > 0) {
       const Converted<sim::Command> c = from_dbw(cmd_msgs, cfg.steering_ratio);
       if (c.ok()) {
         cmd = c.value;
@@ -479,6 +628,17 @@ int run(int argc, char** argv) {
     r.summary.set("radar_to_opponents_p99_us", pct(0.99));
   }
   r.summary.set_json("bridge", stats.totals_json());
+#ifdef ARS_BRIDGE_CAN
+  if (can_link) {
+    std::ostringstream c;
+    c << "{\"frames_rx\":" << can_link->rx << ",\"frames_tx\":" << can_link->tx << ",\"frames_tx_failed\":" << can_link->tx_failed
+      << ",\"applied_commands\":" << can_link->emu.applied_commands() << ",\"stale_commands\":" << can_link->emu.stale_commands()
+      << ",\"unknown_frames\":" << can_link->emu.unknown_frames() << ",\"heartbeat_lost\":" << (can_link->emu.heartbeat_lost() ? "true" : "false")
+      << ",\"armed\":" << (dbw_armed ? "true" : "false") << ",\"safe_stop\":" << (dbw_safe_stop ? "true" : "false")
+      << ",\"dbw_node\":" << can_link->finish() << "}";
+    r.summary.set_json("can", c.str());
+  }
+#endif
   const std::string json = apps::to_json(r.summary);
   std::cout << json << std::endl;
   if (!summary_path.empty()) {

@@ -1,7 +1,10 @@
 // The DDS side of ars-dbw-node (dbw_dds.hpp).
 #include "dbw_dds.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <memory>
+#include <optional>
 
 #include "convert.hpp"
 #include "dds.hpp"
@@ -20,7 +23,24 @@ struct DbwDdsSide::Impl {
         steer_w(p, s.prefix + "/steering_report", Qos::SensorData),
         pt_w(p, s.prefix + "/pt_report", Qos::SensorData),
         rc_w(p, s.prefix + "/race_control_report", Qos::Reliable),
-        mode_w(p, s.mode_topic, Qos::Reliable) {}
+        mode_w(p, s.mode_topic, Qos::Reliable) {
+    if (s.sim_time) clock_r = std::make_unique<Reader<ClockMsg>>(p, s.clock_topic, Qos::Reliable);
+  }
+  /// The stamp of a report of kind k: the system clock, or with sim_time the latest /clock
+  /// (nullopt before the first one), as a ROS node with use_sim_time stamps. /clock ticks at the
+  /// control rate and the reports come at their own, so two of a kind can fall in one tick: the
+  /// second is stamped 1 ms after the first, which the estimator would drop as a duplicate.
+  /// (Running ahead of the clock instead puts them after the latest IMU sample: "future".)
+  std::optional<double> stamp(double wall_s, std::size_t k) {
+    if (!clock_r) return wall_s;
+    (void)clock_r->take([&](const ClockMsg& c, const dds_sample_info_t&) {
+      const Converted<double> t = from_time(c.clock);
+      if (t.ok()) sim_now = t.value;
+    });
+    if (!sim_now) return std::nullopt;
+    last_stamp[k] = std::max(*sim_now, last_stamp[k] + 1e-3);
+    return last_stamp[k];
+  }
 
   DbwDdsSettings st;
   Participant p;
@@ -33,6 +53,9 @@ struct DbwDdsSide::Impl {
   Writer<PtReportMsg> pt_w;
   Writer<RaceControlMsg> rc_w;
   Writer<GearCmdMsg> mode_w;  // std_msgs/UInt8
+  std::unique_ptr<Reader<ClockMsg>> clock_r;
+  std::optional<double> sim_now;
+  double last_stamp[4] = {-1e9, -1e9, -1e9, -1e9};  // wheel, steering, powertrain, race control
   DbwCommandMsgs msgs{};
   bool heard[4] = {false, false, false, false};
   std::uint64_t refused = 0, sent = 0;
@@ -59,8 +82,17 @@ std::optional<can::ActuatorCommand> DbwDdsSide::take_command() {
   return can::ActuatorCommand{c.value.delta, c.value.throttle, c.value.brake, c.value.gear};
 }
 
-void DbwDdsSide::publish(const can::Reports& r, can::ReportKind k, double wall_s) {
+void DbwDdsSide::publish(const can::Reports& r, can::ReportKind k, double wall_now) {
   Impl& m = *impl_;
+  const std::size_t slot = k == can::ReportKind::WheelSpeed ? 0
+                           : k == can::ReportKind::Steering ? 1
+                           : k == can::ReportKind::Powertrain1 ? 2
+                           : k == can::ReportKind::BaseSummary ? 3
+                                                               : 4;
+  if (slot == 4) return;  // the other reports feed the watchdogs only
+  const std::optional<double> stamp = m.stamp(wall_now, slot);
+  if (!stamp) return;
+  const double wall_s = *stamp;
   static constexpr const char* kFrame = "base_link";
   switch (k) {
     case can::ReportKind::WheelSpeed: {

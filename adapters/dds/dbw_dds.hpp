@@ -22,6 +22,10 @@ struct DbwDdsSettings {
   double steering_ratio = 15.0;  ///< steering-wheel angle per road-wheel angle [-] (VehicleParams steering.ratio)
   std::string prefix = "/raptor_dbw_interface";
   std::string mode_topic = "/ars/dbw_mode";
+  /// ROS's use_sim_time: stamp the reports with the latest /clock (a simulator's time) instead
+  /// of the system clock; until the first /clock arrives the reports are not published.
+  bool sim_time = false;
+  std::string clock_topic = "/clock";
 };
 
 class DbwDdsSide {

@@ -1,15 +1,24 @@
 #!/usr/bin/env bash
 # The SIL test: scripts/sil.sh (the bridge and the three nodes as processes over Cyclone DDS on
 # loopback) against the in-process run of the same scenario, demo_lvms_estimated (ars-sim).
-#   sil_compare.sh BIN_DIR ARS_SIM DOMAIN
+#   sil_compare.sh BIN_DIR ARS_SIM DOMAIN [--can LAPS]
 # Passes when every process exits cleanly and reports, both runs complete with no track-limit
 # violation, each lap time and the CTE minimum and maximum are within 10 % of the in-process
 # figures, and the localisation RMSE is no worse than 10 % above the in-process one.
+# --can LAPS: the same bounds with the CAN bus in the loop (sil.sh --can, real time) for LAPS
+# laps, compared with the in-process run's first LAPS laps; and the CAN link clean: the DBW
+# node armed and never in the safe stop, no lost heartbeat, no stale command, no bad frame.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 bin=$1 sim=$2 domain=$3
+nlaps=2
+sil_args=()
+if [ "${4:-}" = --can ]; then
+  nlaps=${5:?--can needs the lap count}
+  sil_args=(--can)
+fi
 ref=$("$sim" run demo_lvms_estimated --json)
-sil=$("$here/../../scripts/sil.sh" --laps 2 --domain "$domain" --bin-dir "$bin")
+sil=$("$here/../../scripts/sil.sh" --laps "$nlaps" --domain "$domain" --bin-dir "$bin" "${sil_args[@]}")
 echo "in-process: $ref"
 echo "sil: $sil"
 field() { echo "$1" | grep -o "\"$2\":[^,}]*" | head -n 1 | cut -d: -f2; }
@@ -28,9 +37,14 @@ for run in "$ref" "$sil"; do
 done
 read -r -a lr <<<"$(laps "$ref")"
 read -r -a ls <<<"$(laps "$sil")"
-[ ${#ls[@]} -eq 2 ] && [ ${#lr[@]} -eq 2 ] || { echo "FAIL: need 2 laps each (sil ${#ls[@]}, in-process ${#lr[@]})"; exit 1; }
-check "lap 1 [s]" "${ls[0]}" "${lr[0]}" 0.10
-check "lap 2 [s]" "${ls[1]}" "${lr[1]}" 0.10
+[ ${#ls[@]} -eq "$nlaps" ] && [ ${#lr[@]} -ge "$nlaps" ] || { echo "FAIL: need $nlaps laps (sil ${#ls[@]}, in-process ${#lr[@]})"; exit 1; }
+for ((k = 0; k < nlaps; ++k)); do check "lap $((k + 1)) [s]" "${ls[$k]}" "${lr[$k]}" 0.10; done
+if [ ${#sil_args[@]} -gt 0 ]; then
+  for kv in '"armed":true' '"safe_stop":false' '"heartbeat_lost":false' '"stale_commands":0' '"unknown_frames":0' \
+            '"frames_tx_failed":0' '"unknown_id":0' '"wrong_length":0' '"counter_gap":0' '"malformed":0' '"rejected_commands":0'; do
+    if echo "$sil" | grep -q "$kv"; then echo "ok   can $kv"; else echo "FAIL can: not $kv"; fail=1; fi
+  done
+fi
 check "cte_min_m" "$(field "$sil" cte_min_m)" "$(field "$ref" cte_min_m)" 0.10
 check "cte_max_m" "$(field "$sil" cte_max_m)" "$(field "$ref" cte_max_m)" 0.10
 rmse_s=$(field "$sil" pos_rmse_m) rmse_r=$(field "$ref" pos_rmse_m)
