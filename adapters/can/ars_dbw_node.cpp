@@ -282,6 +282,8 @@ int run(ars::apps::Args& a) {
         armed = true;
         sup.on_command(*c, t);
       }
+    if (side)
+      if (const auto s = side->ct_state()) ct.ct_state = *s;  // the stack's state, over --ct-state
 #endif
     const auto& base = dec.reports().base_summary;
     if (base.seen()) {

@@ -69,6 +69,12 @@ int run(int argc, char** argv) {
   acc_s.tau_des = c.number("acc.tau_s", acc_s.tau_des, find_range(acc_ranges, "tau_des"));
   const std::vector<std::string> loop = lockstep_nodes(c);
   const double discovery_s = c.number("discovery_timeout_s", 20.0, 0.1, 600.0);
+  // The car team's state codes in ct_report (the series defines them; configuration).
+  const auto ct_nominal = static_cast<int>(c.integer("ct_report.state_driving", 1, 0, 255));
+  const auto ct_waiting = static_cast<int>(c.integer("ct_report.state_waiting", 0, 0, 255));
+  const auto ct_stopping = static_cast<int>(c.integer("ct_report.state_safe_stop", 2, 0, 255));
+  const auto veh_num = static_cast<int>(c.integer("ct_report.veh_num", 0, 0, 255));
+  const std::string t_ct = c.topic("topics.ct_report", "/raptor_dbw_interface/ct_report");
   const std::uint32_t P = has_node(loop, "perception") ? 1 : 0, C = has_node(loop, "control") ? 1 : 0;
   (void)C;
   const bool wait_perception = P == 1;
@@ -96,6 +102,8 @@ int run(int argc, char** argv) {
   Writer<AcceleratorCmdMsg> accel_w(pp, t_accel, Qos::Reliable);
   Writer<BrakeCmdMsg> brake_w(pp, t_brake, Qos::Reliable);
   Writer<GearCmdMsg> gear_w(pp, t_gear, Qos::Reliable);
+  Writer<CtReportMsg> ct_w(pp, t_ct, Qos::Reliable);
+  int rc_track_raw = 0, rc_veh_raw = 0;  // the flags as received, looped back in ct_report
   Writer<ControllerStatusMsg> status_w(pp, t_status, Qos::Reliable);
   Writer<BehaviourStatusMsg> behaviour_w(pp, c_behaviour_topic, Qos::Reliable);
   Writer<StepAckMsg> ack_w(pp, t_ack, Qos::LockStep);
@@ -188,6 +196,8 @@ int run(int argc, char** argv) {
                 : m.track_flag == rc_yellow ? planning::TrackFlag::Yellow
                                             : planning::TrackFlag::Green;
       rc.attack_allowed = rc_attack >= 0 && m.veh_flag == rc_attack;
+      rc_track_raw = m.track_flag;
+      rc_veh_raw = m.veh_flag;
       // round_target_speed is mph (the DBC); 0 means no target.
       rc.speed_cap = m.round_target_speed > 0.0f ? static_cast<double>(m.round_target_speed) * 0.44704
                                                  : std::numeric_limits<double>::infinity();
@@ -313,6 +323,11 @@ int run(int argc, char** argv) {
     st.cte_m = 0.0;
     st.switches = 0;
     status_w.write(st);
+    CtReportMsg ct;
+    to_ct_report({t, safe_stop ? ct_stopping : (driving ? ct_nominal : ct_waiting), rc_track_raw, rc_veh_raw, veh_num,
+                  static_cast<int>(counter % 256)},
+                 ct);
+    ct_w.write(ct);
     stats.sent("commands");
     ++cycles;
   };

@@ -19,6 +19,7 @@ struct DbwDdsSide::Impl {
         accel_r(p, s.prefix + "/accelerator_pedal_cmd", Qos::Reliable),
         brake_r(p, s.prefix + "/brake_cmd", Qos::Reliable),
         gear_r(p, s.prefix + "/gear_cmd", Qos::Reliable),
+        ct_r(p, s.prefix + "/ct_report", Qos::Reliable),
         wheel_w(p, s.prefix + "/wheel_speed_report", Qos::SensorData),
         steer_w(p, s.prefix + "/steering_report", Qos::SensorData),
         pt_w(p, s.prefix + "/pt_report", Qos::SensorData),
@@ -48,6 +49,8 @@ struct DbwDdsSide::Impl {
   Reader<AcceleratorCmdMsg> accel_r;
   Reader<BrakeCmdMsg> brake_r;
   Reader<GearCmdMsg> gear_r;
+  Reader<CtReportMsg> ct_r;
+  std::optional<int> ct_state;
   Writer<WheelSpeedMsg> wheel_w;
   Writer<SteeringReportMsg> steer_w;
   Writer<PtReportMsg> pt_w;
@@ -144,6 +147,16 @@ void DbwDdsSide::publish_mode(bool safe_stop, double t) {
   m.mode_w.write(msg);
   m.last_mode = mode;
   m.last_mode_t = t;
+}
+
+std::optional<int> DbwDdsSide::ct_state() {
+  Impl& m = *impl_;
+  (void)m.ct_r.take([&](const CtReportMsg& x, const dds_sample_info_t&) {
+    const Converted<CtReportIn> c = from_ct_report(x);
+    if (c.ok()) m.ct_state = c.value.ct_state;
+    else ++m.refused;
+  });
+  return m.ct_state;
 }
 
 std::uint64_t DbwDdsSide::refused_commands() const { return impl_->refused; }

@@ -4,7 +4,8 @@
 /// controller's commands in from the raptor_dbw_interface topics, the DBW's and the base
 /// station's reports out as their ROS messages, and the node's mode.
 ///   in:  steering_cmd (SteeringCmd, steering-wheel deg), accelerator_pedal_cmd (pedal %),
-///        brake_cmd (kPa), gear_cmd (std_msgs/UInt8)
+///        brake_cmd (kPa), gear_cmd (std_msgs/UInt8), ct_report (deep_orange_msgs/CtReport: the
+///        stack's state code, which goes into the CAN ct_report frame)
 ///   out: wheel_speed_report (km/h), steering_report (steering-wheel deg), pt_report (engine
 ///        speed, gear, vehicle speed), race_control_report (flags, round target speed in mph),
 ///        /ars/dbw_mode (std_msgs/UInt8: 0 nominal, 1 safe stop; on change and once a second)
@@ -39,6 +40,9 @@ class DbwDdsSide {
   /// the command they make up whenever one of them brought something new; nullopt otherwise.
   /// A message the conversion refuses (a NaN, a pedal over 100 %) is counted, never returned.
   [[nodiscard]] std::optional<can::ActuatorCommand> take_command();
+  /// The stack's latest ct_report state code, once one has come (it goes into the CAN
+  /// ct_report frame; the flags' acknowledgements come from the base station's own frames).
+  [[nodiscard]] std::optional<int> ct_state();
   /// Publishes the report a decoded frame of kind `k` updated; wall_s stamps it (system clock).
   void publish(const can::Reports& r, can::ReportKind k, double wall_s);
   /// Publishes the mode when it changed or a second has passed since the last time.

@@ -204,6 +204,28 @@ TEST_CASE("dds convert: Imu is 320 bytes of XCDR1, as sensor_msgs/Imu.msg lays i
   }
 }
 
+TEST_CASE("dds convert: CtReport round trip, 13 bytes of XCDR1, uint8 fields range-checked", "[dds]") {
+  const CtReportIn in{12.5, 7, 1, 4, 9, 255};
+  CtReportMsg m{};
+  to_ct_report(in, m);
+  const Converted<CtReportIn> back = from_ct_report(m);
+  REQUIRE(back.ok());
+  CHECK(back.value.t == Approx(12.5).margin(1e-9));
+  CHECK(back.value.ct_state == 7);
+  CHECK(back.value.track_flag_ack == 1);
+  CHECK(back.value.veh_flag_ack == 4);
+  CHECK(back.value.veh_num == 9);
+  CHECK(back.value.rolling_counter == 255);
+  // Time (two 4-byte fields) then five uint8: 8 + 5 = 13 bytes, no padding at the end in XCDR1.
+  dds_ostream_t os;
+  dds_ostream_init(&os, 0, 1u);
+  REQUIRE(dds_stream_write(&os, reinterpret_cast<const char*>(&m), TypeSupport<CtReportMsg>::descriptor()->m_ops) != nullptr);
+  CHECK(os.m_index == 13u);
+  dds_ostream_fini(&os);
+  for (const CtReportIn bad : {CtReportIn{0, 256, 0, 0, 0, 0}, CtReportIn{0, 0, -1, 0, 0, 0}, CtReportIn{0, 0, 0, 0, 300, 0}})
+    CHECK_THROWS_AS(to_ct_report(bad, m), ars::InputError);
+}
+
 // --- Odometry --------------------------------------------------------------------------------
 
 TEST_CASE("dds convert: odometry round trip on a banked, pitched car", "[dds]") {

@@ -462,6 +462,26 @@ void to_pt_report(double t, double engine_rpm, int gear, double speed_mps, PtRep
   m.vehicle_speed_kmph = static_cast<float>(speed_mps / kKph);
 }
 
+void to_ct_report(const CtReportIn& s, CtReportMsg& m) {
+  for (int v : {s.ct_state, s.track_flag_ack, s.veh_flag_ack, s.veh_num, s.rolling_counter})
+    if (v < 0 || v > 255) throw InputError("to_ct_report: a field outside [0, 255]");
+  m = CtReportMsg{};
+  m.stamp = to_time(s.t);
+  m.track_cond_ack = static_cast<std::uint8_t>(s.track_flag_ack);
+  m.veh_sig_ack = static_cast<std::uint8_t>(s.veh_flag_ack);
+  m.ct_state = static_cast<std::uint8_t>(s.ct_state);
+  m.rolling_counter = static_cast<std::uint8_t>(s.rolling_counter);
+  m.veh_num = static_cast<std::uint8_t>(s.veh_num);
+}
+
+Converted<CtReportIn> from_ct_report(const CtReportMsg& m) {
+  const Converted<double> t = from_time(m.stamp);
+  if (!t.ok()) return {{}, t.refusal};
+  Converted<CtReportIn> out;
+  out.value = {t.value, m.ct_state, m.track_cond_ack, m.veh_sig_ack, m.veh_num, m.rolling_counter};
+  return out;
+}
+
 // --- Radar -----------------------------------------------------------------------------------
 
 Refusal to_detection_list(const perception::RadarFrame& f, const perception::RadarMount& mount, const char* frame_id,

@@ -35,6 +35,7 @@
 #include "ars_msgs/msg/OpponentList.h"
 #include "ars_msgs/msg/SimSync.h"
 #include "ars_msgs/msg/StepAck.h"
+#include "deep_orange_msgs/msg/CtReport.h"
 #include "deep_orange_msgs/msg/PtReport.h"
 #include "deep_orange_msgs/msg/RaceControlReport.h"
 #include "nav_msgs/msg/Odometry.h"
@@ -65,6 +66,7 @@ ARS_DDS_TYPE(raptor_dbw_msgs_msg_dds__WheelSpeedReport_);
 ARS_DDS_TYPE(raptor_dbw_msgs_msg_dds__SteeringReport_);
 ARS_DDS_TYPE(std_msgs_msg_dds__UInt8_);
 ARS_DDS_TYPE(deep_orange_msgs_msg_dds__PtReport_);
+ARS_DDS_TYPE(deep_orange_msgs_msg_dds__CtReport_);
 ARS_DDS_TYPE(deep_orange_msgs_msg_dds__RaceControlReport_);
 ARS_DDS_TYPE(rosgraph_msgs_msg_dds__Clock_);
 ARS_DDS_TYPE(ars_msgs_msg_dds__OpponentList_);
@@ -88,6 +90,7 @@ using GearCmdMsg = std_msgs_msg_dds__UInt8_;
 using WheelSpeedMsg = raptor_dbw_msgs_msg_dds__WheelSpeedReport_;
 using SteeringReportMsg = raptor_dbw_msgs_msg_dds__SteeringReport_;
 using PtReportMsg = deep_orange_msgs_msg_dds__PtReport_;
+using CtReportMsg = deep_orange_msgs_msg_dds__CtReport_;
 using RaceControlMsg = deep_orange_msgs_msg_dds__RaceControlReport_;
 using ClockMsg = rosgraph_msgs_msg_dds__Clock_;
 using OpponentListMsg = ars_msgs_msg_dds__OpponentList_;
@@ -262,6 +265,21 @@ void to_dbw(const sim::Command& c, double steering_ratio, std::uint8_t counter, 
 
 /// The powertrain report: engine speed, gear and vehicle speed.
 void to_pt_report(double t, double engine_rpm, int gear, double speed_mps, PtReportMsg& m);
+
+/// The car team's state, as the stack tells the DBW node (deep_orange_msgs/CtReport on
+/// /raptor_dbw_interface/ct_report): the node puts it in the CAN ct_report frame, whose
+/// rolling counter is the autonomy heartbeat.
+struct CtReportIn {
+  double t = 0.0;
+  int ct_state = 0;        ///< the team's state-machine code, 0..255 on this message
+  int track_flag_ack = 0;  ///< the track flag the stack acts on, looped back
+  int veh_flag_ack = 0;    ///< the vehicle flag, looped back
+  int veh_num = 0;
+  int rolling_counter = 0;
+};
+/// Throws InputError for a field outside 0..255 (the wire's uint8).
+void to_ct_report(const CtReportIn& s, CtReportMsg& m);
+[[nodiscard]] Converted<CtReportIn> from_ct_report(const CtReportMsg& m);
 
 // --- Radar (Continental ARS548) --------------------------------------------------------------
 
