@@ -316,29 +316,30 @@ TEST_CASE("MPPI settings are validated and the message names the setting", "[con
   const auto make = [](MppiSettings s) { return LqMppi(DoubleIntegrator{}, Quadratic{}, s); };
   MppiSettings s = lq_settings();
   s.rollouts = 0;
-  CHECK_THROWS_WITH(make(s), Catch::Contains("MppiSettings.rollouts"));
+  CHECK_THROWS_WITH(make(s), Catch::StartsWith("MppiSettings: ") && Catch::Contains("rollouts = 0.000000"));
   s = lq_settings();
   s.lambda = 0.0;
-  CHECK_THROWS_WITH(make(s), Catch::Contains("MppiSettings.lambda"));
+  CHECK_THROWS_WITH(make(s), Catch::StartsWith("MppiSettings: ") && Catch::Contains("lambda = 0.000000"));
   s = lq_settings();
   s.sigma[0] = -1.0;
-  CHECK_THROWS_WITH(make(s), Catch::Contains("MppiSettings.sigma[0]"));
+  CHECK_THROWS_WITH(make(s), Catch::StartsWith("MppiSettings: ") && Catch::Contains("sigma.0 = -1.000000"));
   s = lq_settings();
   s.sg_half_window = 2;
   s.sg_order = 5;
-  CHECK_THROWS_WITH(make(s), Catch::Contains("MppiSettings.sg_order"));
+  CHECK_THROWS_WITH(make(s), Catch::StartsWith("MppiSettings: ") && Catch::Contains("sg_order = 5"));
   s = lq_settings();
   s.threads = 0;
   s.dt = std::numeric_limits<double>::quiet_NaN();
-  CHECK_THROWS_WITH(make(s), Catch::Contains("MppiSettings.threads") && Catch::Contains("MppiSettings.dt"));
+  CHECK_THROWS_WITH(make(s), Catch::StartsWith("MppiSettings: ") && Catch::Contains("threads = 0.000000") &&
+                                 Catch::Contains("dt = nan"));
   // The dynamic model's explicit lags bound the step.
   MppiSettings d = dynamic_settings(1);
   d.dt = 0.1;
   CHECK_THROWS_WITH(control::DynamicMppi(control::DynamicMppiModel(), control::RaceCost(), d),
-                    Catch::Contains("MppiSettings.dt"));
+                    Catch::StartsWith("MppiSettings: ") && Catch::Contains("dt = 0.100000"));
   control::RaceCostSettings rc;
   rc.w_cte = -1.0;
-  CHECK_THROWS_WITH(control::RaceCost(rc), Catch::Contains("RaceCostSettings.w_cte"));
+  CHECK_THROWS_WITH(control::RaceCost(rc), Catch::StartsWith("RaceCostSettings: ") && Catch::Contains("w_cte = -1.000000"));
   CHECK_NOTHROW(make(lq_settings()));
 }
 

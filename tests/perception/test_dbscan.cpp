@@ -403,10 +403,10 @@ TEST_CASE("dbscan rejects bad settings, naming the field", "[perception][dbscan]
   CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.eps = -1.0; })), Contains("eps"));
   CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.eps = std::nan(""); })), Contains("eps"));
   CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.min_points = 0; })), Contains("min_points"));
-  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[3] = 0.0; })), Contains("scale[3]"));
-  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[1] = -2.0; })), Contains("scale[1]"));
-  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[0] = std::nan(""); })), Contains("scale[0]"));
-  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[2] = 1e-310; })), Contains("scale[2]"));
+  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[3] = 0.0; })), Contains("scale.3 = 0.000000"));
+  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[1] = -2.0; })), Contains("scale.1 = -2.000000"));
+  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[0] = std::nan(""); })), Contains("scale.0 = nan"));
+  CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.scale[2] = 1e-310; })), Contains("scale.2 = 1e-310"));
   CHECK_THROWS_WITH(Dbscan(bad([](DbscanSettings& s) { s.min_cluster_size = 0; })),
                     Contains("min_cluster_size"));
   CHECK_THROWS_AS(Dbscan(bad([](DbscanSettings& s) { s.eps = 0.0; })), ars::InputError);
@@ -439,11 +439,10 @@ TEST_CASE("dbscan rejects an eps whose square underflows or overflows", "[percep
     INFO("eps " << eps);
     CHECK_THROWS_AS(Dbscan(with_eps(eps)), ars::InputError);
   }
-  // The message names the value (in full: 1e-160 must not print as 0.000000) and the range.
+  // The message names the value (1e-160 must not print as 0.000000) and the range.
   CHECK_THROWS_WITH(Dbscan(with_eps(1e-160)),
-                    Contains("eps") && Contains("got 1e-160") && Contains("1.4916681462400413e-154") &&
-                        Contains("1.3407807929942596e+154"));
-  CHECK_THROWS_WITH(Dbscan(with_eps(3e154)), Contains("got 3e+154"));
+                    Catch::StartsWith("DbscanSettings: ") && Contains("eps = 1e-160 is outside [1.49167e-154, 1.34078e+154]"));
+  CHECK_THROWS_WITH(Dbscan(with_eps(3e154)), Contains("eps = 3e+154"));
   // At the ends of the range the answers are still exact: two points eps apart are neighbours.
   for (double eps : {lo, hi}) {
     const Cloud pts{Eigen::Vector4d(0, 0, 0, 0), Eigen::Vector4d(eps, 0, 0, 0),

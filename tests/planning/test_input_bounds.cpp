@@ -144,7 +144,7 @@ TEST_CASE("speed caps and raceline steps are bounded before the tables and the Q
          s.v_max = INFINITY;
          (void)planning::to_ggv(s);
        },
-       "speed profile: v_max = inf m/s"},
+       "SpeedProfileSettings: v_max = inf is outside"},
       {"--step 1e-4", raceline([](M& st) { st.step_opt = 1e-4; }), "min curvature (step_opt): 4.02e+03 m at 0.0001 m needs 4.02e+07 stations; the limit is 1e+05"},
       {"--step-out 1e-6", raceline([](M& st) { st.step_out = 1e-6; }), "4.02e+03 m at 1e-06 m needs 4.02e+09 output samples; the limit is 1e+06"},
       {"--smooth 10 --step-prep 1e-5",

@@ -18,6 +18,7 @@
 
 #include "ars/control/longitudinal.hpp"
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/model/params.hpp"
 #include "ars/model/tyre.hpp"
@@ -35,6 +36,30 @@ struct AbsSettings {
   double v_min = 3.0;            ///< below this speed the ABS passes the request through [m/s]
   double request_min = 1.0e4;    ///< requests below this pass through [Pa]
   bool feed_forward = true;
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// The controller enforced only signs and the slip ordering; the bounds beyond those are
+  /// assumed, each wide of every tuning in use: kp_per_speed 0..1e7 Pa/(m/s) (1e5 default,
+  /// 2e4 in the scenarios), ti 1e-3..100 s, td 0..10 s, i_limit and request_min 0..5e7 Pa (the
+  /// vehicle table's largest line pressure), v_min 0.1..50 m/s. lambda_target -1..0.99 takes
+  /// the default -1 (any negative: the tyre's peak, resolved by AbsController before it checks).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("lambda_target").c_str(), lambda_target, -1.0, 0.99)(
+        n("kp_per_speed").c_str(), kp_per_speed, 0.0, 1e7, "Pa/(m/s)")(n("ti").c_str(), ti, 1e-3, 100.0, "s")(
+        n("td").c_str(), td, 0.0, 10.0, "s")(n("i_limit").c_str(), i_limit, 0.0, 5e7, "Pa")(
+        n("lambda_runaway").c_str(), lambda_runaway, 0.01, 0.99)(n("release_fraction").c_str(), release_fraction, 0.0, 1.0)(
+        n("v_min").c_str(), v_min, 0.1, 50.0, "m/s")(n("request_min").c_str(), request_min, 0.0, 5e7, "Pa");
+    if (lambda_target >= 0.0 && !(lambda_target > 0.0 && lambda_target < lambda_runaway))
+      rc.fail(n("lambda_target") + " = " + std::to_string(lambda_target) + " must be in (0, " + n("lambda_runaway") +
+              " = " + std::to_string(lambda_runaway) + ")");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("AbsSettings: " + rc.errors());
+  }
 };
 
 struct AbsInput {
@@ -57,12 +82,9 @@ class AbsController {
  public:
   explicit AbsController(const model::VehicleParams& p, const AbsSettings& s = {}) : p_(p), s_(s) {
     p_.validate();
+    // Resolved first, so the table checks the slip actually tracked against lambda_runaway.
     if (s_.lambda_target < 0) s_.lambda_target = model::magic_formula_peak_slip(p_.tyre_lon_front);
-    if (!(s_.lambda_target > 0 && s_.lambda_target < s_.lambda_runaway && s_.lambda_runaway < 1) ||
-        !(s_.kp_per_speed >= 0) || !(s_.ti > 0) || !(s_.td >= 0) || !(s_.i_limit >= 0) ||
-        !(s_.release_fraction >= 0 && s_.release_fraction <= 1) || !(s_.v_min > 0))
-      throw InputError("AbsSettings: need 0 < lambda_target < lambda_runaway < 1, gains and ti > 0, "
-                       "release_fraction in [0, 1], v_min > 0");
+    s_.validate();
     mu_f_ = p_.tyre_lon_front.D0 / p_.tyre_lon_front.Fz0;
     mu_r_ = p_.tyre_lon_rear.D0 / p_.tyre_lon_rear.Fz0;
   }

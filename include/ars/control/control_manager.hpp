@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 
 namespace ars::control {
 
@@ -74,6 +75,24 @@ struct ControlManagerSettings {
   double blend_time = 0.5;         ///< backup -> primary blend [s]
   double takeover_blend = 0.05;    ///< last output -> backup blend when the primary fails [s]
   std::size_t event_capacity = 256;  ///< events stored; later ones are only counted
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// The manager enforced signs only; the bounds are assumed, wide of any cycle it could run
+  /// at: a deadline of 10 us .. 1 s, a jump of 1e-4 .. 1.2 rad (the vehicle table's largest
+  /// steering angle), hold and blend times up to 60 s and 10 s, up to 1e6 events (reserved).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("deadline").c_str(), deadline, 1e-5, 1.0, "s")(n("max_steer_jump").c_str(), max_steer_jump, 1e-4, 1.2, "rad")(
+        n("healthy_time").c_str(), healthy_time, 0.0, 60.0, "s")(n("blend_time").c_str(), blend_time, 0.0, 10.0, "s")(
+        n("takeover_blend").c_str(), takeover_blend, 0.0, 10.0, "s")(
+        n("event_capacity").c_str(), static_cast<double>(event_capacity), 0.0, 1e6);
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("ControlManagerSettings: " + rc.errors());
+  }
 };
 
 /// What the primary delivered this cycle.
@@ -93,9 +112,7 @@ struct ManagerOutput {
 class ControlManager {
  public:
   explicit ControlManager(const ControlManagerSettings& s = {}) : s_(s) {
-    if (!(s.deadline > 0) || !(s.max_steer_jump > 0) || !(s.healthy_time >= 0) || !(s.blend_time >= 0) ||
-        !(s.takeover_blend >= 0))
-      throw InputError("ControlManagerSettings: deadline, max_steer_jump > 0; healthy_time, blend times >= 0");
+    s.validate();
     events_.reserve(s.event_capacity);
   }
 

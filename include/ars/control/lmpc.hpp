@@ -48,6 +48,7 @@
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/model/params.hpp"
 #include "ars/model/tyre.hpp"
@@ -88,6 +89,35 @@ struct LmpcSettings {
   /// the plain model of the paper's ARS2 LMPC, kept to reproduce its LVRC behaviour.
   bool tyre_linearisation = true;
   optim::QpSettings qp{};
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// The signs and grip_use_max in (0, 1) were checked before; the bounds beyond them are
+  /// assumed, wide of every tuning in use: horizon 2 .. 200 steps of 1 ms .. 1 s; a delay up to
+  /// 2 s (the simulator's latency, up to 1 s, plus the steering dead time, up to 0.5 s);
+  /// weights up to 1e6 (r_du 1e8; the scenario knobs reach 1e4, 1e5 and 1e6); the steering
+  /// bounds up to 10 rad and 1e4 rad/s (the tests stand for "unbounded" with 5 rad and 1e3
+  /// rad/s) and the lag within the vehicle table's 1e-4 .. 1 s; a corridor up to 100 m, a
+  /// speed floor of 0.1 .. 50 m/s, |dv/dt| up to 100 m/s^2, a friction scale of 0.05 .. 2.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("horizon").c_str(), horizon, 2, 200)(n("dt").c_str(), dt, 1e-3, 1.0, "s")(
+        n("control_dt").c_str(), control_dt, 1e-4, 1.0, "s")(n("delay").c_str(), delay, 0.0, 2.0, "s")(
+        n("q_ey").c_str(), q_ey, 0.0, 1e6, "1/m^2")(n("q_ey_dot").c_str(), q_ey_dot, 0.0, 1e6, "s^2/m^2")(
+        n("q_epsi").c_str(), q_epsi, 0.0, 1e6, "1/rad^2")(n("q_epsi_dot").c_str(), q_epsi_dot, 0.0, 1e6, "s^2/rad^2")(
+        n("terminal_scale").c_str(), terminal_scale, 0.0, 1e4)(n("r_u").c_str(), r_u, 1e-6, 1e6, "1/rad^2")(
+        n("r_du").c_str(), r_du, 0.0, 1e8, "1/rad^2")(n("delta_max").c_str(), delta_max, 1e-3, 10.0, "rad")(
+        n("rate_max").c_str(), rate_max, 1e-3, 1e4, "rad/s")(n("steer_tau").c_str(), steer_tau, 1e-4, 1.0, "s")(
+        n("ey_limit").c_str(), ey_limit, 0.0, 100.0, "m")(n("v_min").c_str(), v_min, 0.1, 50.0, "m/s")(
+        n("a_long_max").c_str(), a_long_max, 0.0, 100.0, "m/s^2")(n("mu_scale").c_str(), mu_scale, 0.05, 2.0)(
+        n("grip_use_max").c_str(), grip_use_max, 1e-3, 0.999);
+    qp.check(rc, n("qp."));
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("LmpcSettings: " + rc.errors());
+  }
 };
 
 /// The error state the LMPC starts from (the caller's projection onto the path).
@@ -148,13 +178,7 @@ class LateralMpc {
 
   explicit LateralMpc(const model::VehicleParams& p, const LmpcSettings& s = {}) : p_(p), s_(s) {
     p_.validate();
-    if (s_.horizon < 2 || !(s_.dt > 0) || !(s_.control_dt > 0) || !(s_.delay >= 0) || !(s_.delta_max > 0) ||
-        !(s_.rate_max > 0) || !(s_.steer_tau > 0) || !(s_.r_u > 0) || !(s_.r_du >= 0) || !(s_.q_ey >= 0) ||
-        !(s_.q_epsi >= 0) || !(s_.q_ey_dot >= 0) || !(s_.q_epsi_dot >= 0) || !(s_.terminal_scale >= 0) ||
-        !(s_.v_min > 0) || !(s_.ey_limit >= 0) || !(s_.grip_use_max > 0 && s_.grip_use_max < 1))
-      throw InputError(
-          "LmpcSettings: need horizon >= 2; dt, control_dt, delta_max, rate_max, steer_tau, r_u, v_min > 0; "
-          "delay, weights, ey_limit >= 0; grip_use_max in (0, 1)");
+    s_.validate();
     const auto N = static_cast<Eigen::Index>(s_.horizon);
     n_delay_ = static_cast<int>(std::lround(s_.delay / s_.control_dt));
     history_.assign(static_cast<std::size_t>(std::max(n_delay_, 1)), 0.0);

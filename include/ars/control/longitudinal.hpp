@@ -16,6 +16,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "ars/core/range_check.hpp"
 #include "ars/model/params.hpp"
 
 namespace ars::control {
@@ -34,6 +35,27 @@ struct LongitudinalSettings {
   /// Brake PID on both signs of e_v wherever the profile decelerates (see the file comment);
   /// false is the paper's selection by e_v alone.
   bool brake_on_profile = true;
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// Nothing was checked before; the bounds are assumed, wide of every tuning in use: gains
+  /// >= 0 up to 100 pedal per (m/s) (per m, per m/s^2) for the throttle and 1e8 Pa per (m/s)
+  /// for the brake, the integral caps up to the whole pedal and 5e7 Pa (the vehicle table's
+  /// largest line pressure), a deadband of 0 .. 1 of the target, and a cap of 0 .. inf m/s
+  /// (1e9, the default, and inf both mean none).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("throttle.kp").c_str(), throttle.kp, 0.0, 100.0, "1/(m/s)")(n("throttle.ki").c_str(), throttle.ki, 0.0, 100.0, "1/m")(
+        n("throttle.kd").c_str(), throttle.kd, 0.0, 100.0, "s/m")(n("throttle.i_limit").c_str(), throttle.i_limit, 0.0, 1.0)(
+        n("brake.kp").c_str(), brake.kp, 0.0, 1e8, "Pa/(m/s)")(n("brake.ki").c_str(), brake.ki, 0.0, 1e8, "Pa/m")(
+        n("brake.kd").c_str(), brake.kd, 0.0, 1e8, "Pa s/m")(n("brake.i_limit").c_str(), brake.i_limit, 0.0, 5e7, "Pa")(
+        n("deadband").c_str(), deadband, 0.0, 1.0)(n("v_max").c_str(), v_max, 0.0, INFINITY, "m/s");
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("LongitudinalSettings");
+  }
 };
 
 struct LongitudinalCommand {
@@ -44,7 +66,9 @@ struct LongitudinalCommand {
 
 class LongitudinalController {
  public:
-  LongitudinalController(const model::VehicleParams& p, const LongitudinalSettings& s = {}) : p_(p), s_(s) {}
+  LongitudinalController(const model::VehicleParams& p, const LongitudinalSettings& s = {}) : p_(p), s_(s) {
+    s_.validate();
+  }
 
   void set_speed_cap(double v_max) { s_.v_max = v_max; }
   void reset() { i_thr_ = i_brk_ = 0.0; }
@@ -109,6 +133,29 @@ struct GearSettings {
   double max_slip_angle = 0.06;   ///< |alpha_f| or |alpha_r| [rad]
   double max_lat_acc = 12.0;      ///< |a_y| [m/s^2]
   double max_rear_slip = 0.05;    ///< |rear slip ratio| [-]
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// Nothing was checked before; the bounds are assumed: shift points within the vehicle
+  /// table's engine speeds (0 .. 3e4 rpm), the downshift point below the upshift one (else a
+  /// shift down would call for the next shift up), an interval up to 10 s, and guards up to a
+  /// slip angle of 1.5 rad, 100 m/s^2 and a slip ratio of 1.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("upshift_rpm").c_str(), upshift_rpm, 500.0, 3e4, "rpm")(n("downshift_rpm").c_str(), downshift_rpm, 0.0, 3e4, "rpm")(
+        n("min_shift_interval").c_str(), min_shift_interval, 0.0, 10.0, "s")(
+        n("max_slip_angle").c_str(), max_slip_angle, 0.0, 1.5, "rad")(
+        n("max_lat_acc").c_str(), max_lat_acc, 0.0, 100.0, "m/s^2")(
+        n("max_rear_slip").c_str(), max_rear_slip, 0.0, 1.0);
+    if (!(downshift_rpm < upshift_rpm))
+      rc.fail(n("downshift_rpm") + " = " + std::to_string(downshift_rpm) + " must be below " + n("upshift_rpm") + " = " +
+              std::to_string(upshift_rpm));
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("GearSettings");
+  }
 };
 
 /// What the downshift protections look at (the simulator's outputs or the estimator's).
@@ -123,7 +170,7 @@ struct GearGuardInput {
 /// regulated based on engine RPM").
 class GearSelector {
  public:
-  explicit GearSelector(const model::VehicleParams& p, const GearSettings& s = {}) : p_(p), s_(s) {}
+  explicit GearSelector(const model::VehicleParams& p, const GearSettings& s = {}) : p_(p), s_(s) { s_.validate(); }
 
   /// omega_rear: rear wheel speed [rad/s]. Returns the gear to use from now on.
   [[nodiscard]] int step(int gear, double omega_rear, double dt) {

@@ -71,6 +71,32 @@ struct MppiSettings {
   /// Keep every applied sample eps_t^k of the last iteration (K T nu values, allocated at
   /// construction) for diagnostics and tests.
   bool record_samples = false;
+
+  /// The range table, into rc; sigma is checked for the first n_inputs entries (the rest are
+  /// ignored by a model with fewer inputs). The ranges are the controller's own since it had
+  /// them; control_dt was bounded by dt (horizon - 1) only, and is now also at most 1 s (assumed:
+  /// a control period, not a prediction length).
+  void check(RangeCheck& rc, int n_inputs = kMppiMaxInputs) const {
+    rc("rollouts", rollouts, 1, 1 << 20)("horizon", horizon, 2, 1000)("dt", dt, 1e-4, 1.0, "s")(
+        "control_dt", control_dt, 1e-4, 1.0, "s")("lambda", lambda, 1e-12, 1e12)(
+        "control_cost_scale", control_cost_scale, 0.0, 1.0)("iterations", iterations, 1, 100)(
+        "sg_half_window", sg_half_window, 0, 50)("sg_order", sg_order, 0, 10)("threads", threads, 1, 64)(
+        "deadline", deadline, 0.0, 10.0, "s");
+    for (int i = 0; i < std::min(n_inputs, kMppiMaxInputs); ++i)
+      rc(("sigma." + std::to_string(i)).c_str(), sigma[static_cast<std::size_t>(i)], 1e-12, 1e12);
+    if (!(control_dt <= dt * (horizon - 1)))
+      rc.fail("control_dt = " + std::to_string(control_dt) + " s must be at most dt * (horizon - 1) = " +
+              std::to_string(dt * (horizon - 1)) + " s (the warm start's shift)");
+    if (sg_half_window > 0 && sg_order >= 2 * sg_half_window + 1)
+      rc.fail("sg_order = " + std::to_string(sg_order) + " must be < the window 2 sg_half_window + 1 = " +
+              std::to_string(2 * sg_half_window + 1));
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate(int n_inputs = kMppiMaxInputs) const {
+    RangeCheck rc;
+    check(rc, n_inputs);
+    rc.throw_if_any("MppiSettings");
+  }
 };
 
 enum class MppiStatus : std::uint8_t {
@@ -152,6 +178,25 @@ struct RaceCostSettings {
   double terminal_scale = 5.0;    ///< the last state's raceline and speed terms weigh this many steps [-]
   int max_points = 1024;          ///< capacity of the raceline window [-]
   int max_horizon = 200;          ///< capacity of the opponents' predictions, steps [-]
+
+  /// The range table (RaceCost's own ranges since it had them), into rc.
+  void check(RangeCheck& rc) const {
+    rc("w_cte", w_cte, 0.0, 1e9, "1/m^2")("w_speed", w_speed, 0.0, 1e9, "s^2/m^2")("w_bound", w_bound, 0.0, 1e9, "1/m^2")(
+        "bound_margin", bound_margin, 0.0, 50.0, "m")("car_half_width", car_half_width, 0.0, 5.0, "m")(
+        "hard_penalty", hard_penalty, 0.0, 1e12)("w_slip_angle", w_slip_angle, 0.0, 1e12, "1/rad^2")(
+        "slip_angle_max", slip_angle_max, 0.0, 1.5, "rad")("w_slip_ratio", w_slip_ratio, 0.0, 1e12)(
+        "slip_ratio_max", slip_ratio_max, 0.0, 1.0)("w_opponent", w_opponent, 0.0, 1e12)(
+        "opponent_safe_radius", opponent_safe_radius, 0.0, 1e3, "m")(
+        "opponent_collision_radius", opponent_collision_radius, 0.0, 1e3, "m")("terminal_scale", terminal_scale, 0.0, 1e6)(
+        "max_points", max_points, 2, 1 << 20)("max_horizon", max_horizon, 1, 100000);
+    for (std::size_t i = 0; i < w_rate.size(); ++i) rc(("w_rate." + std::to_string(i)).c_str(), w_rate[i], 0.0, 1e12);
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("RaceCostSettings");
+  }
 };
 
 /// The race cost policy: distance to the raceline, speed against its profile, track bounds (soft
@@ -180,24 +225,7 @@ class RaceCost {
   };
 
   explicit RaceCost(const RaceCostSettings& s = {}) : s_(s) {
-    RangeCheck rc;
-    rc("RaceCostSettings.w_cte", s.w_cte, 0.0, 1e9, "1/m^2")("RaceCostSettings.w_speed", s.w_speed, 0.0, 1e9, "s^2/m^2")
-        ("RaceCostSettings.w_bound", s.w_bound, 0.0, 1e9, "1/m^2")("RaceCostSettings.bound_margin", s.bound_margin, 0.0, 50.0, "m")
-        ("RaceCostSettings.car_half_width", s.car_half_width, 0.0, 5.0, "m")
-        ("RaceCostSettings.hard_penalty", s.hard_penalty, 0.0, 1e12)
-        ("RaceCostSettings.w_slip_angle", s.w_slip_angle, 0.0, 1e12, "1/rad^2")
-        ("RaceCostSettings.slip_angle_max", s.slip_angle_max, 0.0, 1.5, "rad")
-        ("RaceCostSettings.w_slip_ratio", s.w_slip_ratio, 0.0, 1e12)("RaceCostSettings.slip_ratio_max", s.slip_ratio_max, 0.0, 1.0)
-        ("RaceCostSettings.w_opponent", s.w_opponent, 0.0, 1e12)
-        ("RaceCostSettings.opponent_safe_radius", s.opponent_safe_radius, 0.0, 1e3, "m")
-        ("RaceCostSettings.opponent_collision_radius", s.opponent_collision_radius, 0.0, 1e3, "m")
-        ("RaceCostSettings.terminal_scale", s.terminal_scale, 0.0, 1e6)
-        ("RaceCostSettings.max_points", s.max_points, 2, 1 << 20)("RaceCostSettings.max_horizon", s.max_horizon, 1, 100000);
-    for (std::size_t i = 0; i < s.w_rate.size(); ++i) {
-      const std::string name = "RaceCostSettings.w_rate[" + std::to_string(i) + "]";
-      rc(name.c_str(), s.w_rate[i], 0.0, 1e12);
-    }
-    rc.throw_if_any("RaceCost");
+    s.validate();
     const auto n = static_cast<std::size_t>(s.max_points);
     for (auto* v : {&px_, &py_, &cx_, &sy_, &v_, &wl_, &wr_}) v->assign(n, 0.0);
     st_f_.assign(n, Station<float>{});
@@ -522,30 +550,15 @@ class Mppi {
   }
   [[nodiscard]] std::size_t idx(int t, int i) const { return static_cast<std::size_t>(t) * kNu + i; }
 
+  /// The settings' table (sigma for this model's inputs) and what this controller and its
+  /// dynamics add: the generator's counter space and the dynamics' stability limit on dt.
   void validate() const {
     RangeCheck rc;
-    rc("MppiSettings.rollouts", s_.rollouts, 1, 1 << 20)
-        ("MppiSettings.horizon", s_.horizon, 2, 1000)
-        ("MppiSettings.dt", s_.dt, 1e-4, 1.0, "s")
-        ("MppiSettings.lambda", s_.lambda, 1e-12, 1e12)
-        ("MppiSettings.control_cost_scale", s_.control_cost_scale, 0.0, 1.0)
-        ("MppiSettings.iterations", s_.iterations, 1, 100)
-        ("MppiSettings.sg_half_window", s_.sg_half_window, 0, 50)
-        ("MppiSettings.sg_order", s_.sg_order, 0, 10)
-        ("MppiSettings.threads", s_.threads, 1, 64)
-        ("MppiSettings.deadline", s_.deadline, 0.0, 10.0, "s");
-    rc("MppiSettings.control_dt", s_.control_dt, 1e-4, s_.dt * (s_.horizon - 1), "s");
-    for (int i = 0; i < kNu; ++i) {
-      const std::string name = "MppiSettings.sigma[" + std::to_string(i) + "]";
-      rc(name.c_str(), s_.sigma[static_cast<std::size_t>(i)], 1e-12, 1e12);
-    }
-    if (s_.sg_half_window > 0 && s_.sg_order >= 2 * s_.sg_half_window + 1)
-      rc.fail("MppiSettings.sg_order = " + std::to_string(s_.sg_order) + " must be < the window 2 sg_half_window + 1 = " +
-              std::to_string(2 * s_.sg_half_window + 1));
+    s_.check(rc, kNu);
     const double draws = static_cast<double>(s_.rollouts + kChunk) * s_.horizon * ((kNu + 1) / 2);
-    if (draws >= 4294967296.0) rc.fail("MppiSettings: rollouts x horizon is over the generator's 2^32 counters");
+    if (draws >= 4294967296.0) rc.fail("rollouts x horizon is over the generator's 2^32 counters");
     dyn_.check(s_.dt, rc);
-    rc.throw_if_any("Mppi");
+    rc.throw_if_any("MppiSettings");
   }
 
   /// u_t <- u(t + control_dt / dt), linear interpolation, the last input held past the end.

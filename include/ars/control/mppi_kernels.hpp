@@ -470,6 +470,19 @@ struct KinematicMppiModelSettings {
   double delta_max = 0.279;  ///< road-wheel angle bound [rad]
   double accel_min = -15.0;  ///< deceleration bound [m/s^2]
   double accel_max = 8.0;    ///< acceleration bound [m/s^2]
+
+  /// The range table, into rc: the policy's own bounds since it had them; lf and lr, which
+  /// only had to be > 0 (KinematicSingleTrack), take the vehicle table's 0.05 .. 5 m.
+  void check(RangeCheck& rc) const {
+    rc("lf", lf, 0.05, 5.0, "m")("lr", lr, 0.05, 5.0, "m")("delta_max", delta_max, 1e-3, 1.5, "rad")(
+        "accel_min", accel_min, -100.0, 0.0, "m/s^2")("accel_max", accel_max, 0.0, 100.0, "m/s^2");
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("KinematicMppiModelSettings");
+  }
 };
 
 /// Kinematic single-track dynamics policy (ars::model::KinematicSingleTrack, Rajamani eq. 2.12-2.14)
@@ -480,13 +493,7 @@ class KinematicMppiModel {
   static constexpr int kNu = model::KinInput::size;
   template <typename P> using Outputs = VehicleLanes<P>;
 
-  explicit KinematicMppiModel(const KinematicMppiModelSettings& s = {}) : s_(s), model_(s.lf, s.lr) {
-    RangeCheck rc;
-    rc("KinematicMppiModelSettings.delta_max", s.delta_max, 1e-3, 1.5, "rad")
-        ("KinematicMppiModelSettings.accel_min", s.accel_min, -100.0, 0.0, "m/s^2")
-        ("KinematicMppiModelSettings.accel_max", s.accel_max, 0.0, 100.0, "m/s^2");
-    rc.throw_if_any("KinematicMppiModel");
-  }
+  explicit KinematicMppiModel(const KinematicMppiModelSettings& s = {}) : s_((s.validate(), s)), model_(s.lf, s.lr) {}
   [[nodiscard]] const KinematicMppiModelSettings& settings() const { return s_; }
   void input_bounds(double* lo, double* hi) const {
     lo[0] = -s_.delta_max; hi[0] = s_.delta_max;
@@ -520,6 +527,18 @@ class KinematicMppiModel {
 struct DynamicMppiModelSettings {
   double throttle_max = 1.0;   ///< pedal bound [0, 1]
   double brake_max = 6.0e6;    ///< line pressure bound [Pa]
+
+  /// The range table, into rc. brake_max is also held to the vehicle's own line pressure when
+  /// the policy is built; here it has the vehicle table's widest, 5e7 Pa.
+  void check(RangeCheck& rc) const {
+    rc("throttle_max", throttle_max, 0.0, 1.0)("brake_max", brake_max, 0.0, 5e7, "Pa");
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("DynamicMppiModelSettings");
+  }
 };
 
 /// Dynamic single-track policy (ars::model::DynamicSingleTrack: combined-slip Magic Formula tyres,
@@ -542,9 +561,11 @@ class DynamicMppiModel {
   explicit DynamicMppiModel(const model::VehicleParams& p = model::av24(), const DynamicMppiModelSettings& s = {})
       : s_(s), model_(p) {
     RangeCheck rc;
-    rc("DynamicMppiModelSettings.throttle_max", s.throttle_max, 0.0, 1.0)
-        ("DynamicMppiModelSettings.brake_max", s.brake_max, 0.0, p.brakes.pressure_max, "Pa");
-    rc.throw_if_any("DynamicMppiModel");
+    s.check(rc);
+    if (!(s.brake_max <= p.brakes.pressure_max))
+      rc.fail("brake_max = " + std::to_string(s.brake_max) + " Pa is above the vehicle's brakes.pressure_max = " +
+              std::to_string(p.brakes.pressure_max) + " Pa");
+    rc.throw_if_any("DynamicMppiModelSettings");
     const auto stiff = [](const model::MagicFormula& mf) { return mf.B * mf.C * mf.D0 / mf.Fz0; };
     ck_f_ = stiff(p.tyre_lon_front);
     ck_r_ = stiff(p.tyre_lon_rear);
@@ -570,7 +591,7 @@ class DynamicMppiModel {
     const auto& p = model_.params();
     const double tau = std::min(p.steering.tau, p.tau_load_transfer);
     if (!(dt < 2.0 * tau))
-      rc.fail("MppiSettings.dt = " + std::to_string(dt) + " s must be < 2 x the shortest explicit lag (" +
+      rc.fail("dt = " + std::to_string(dt) + " s must be < 2 x the shortest explicit lag (" +
               std::to_string(tau) + " s) for the dynamic model");
   }
 

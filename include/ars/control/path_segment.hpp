@@ -15,6 +15,7 @@
 
 #include "ars/control/pure_pursuit.hpp"
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 
 namespace ars::control {
@@ -22,6 +23,17 @@ namespace ars::control {
 struct PathSegmentSettings {
   double step = 2.0;          ///< [m] arc-length spacing of the samples
   double behind = 0.0;        ///< [m] how far behind the foot point the segment starts
+
+  /// The range table, into rc. Only step > 0 and behind >= 0 (finite) were checked; the upper
+  /// bounds are assumed: a 100 m spacing and 1 km behind are beyond any segment a controller
+  /// reads, and step at least 1 mm keeps the samples apart at double precision on a 100 km loop.
+  void check(RangeCheck& rc) const { rc("step", step, 1e-3, 100.0, "m")("behind", behind, 0.0, 1000.0, "m"); }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("PathSegmentSettings: " + rc.errors());
+  }
 };
 
 template <int N>
@@ -37,10 +49,7 @@ struct PathSegment {
 
 class PathSegmenter {
  public:
-  explicit PathSegmenter(PathSegmentSettings s = {}) : s_(s) {
-    if (!(s.step > 0) || !std::isfinite(s.step)) throw InputError("PathSegmentSettings: step must be > 0");
-    if (!(s.behind >= 0) || !std::isfinite(s.behind)) throw InputError("PathSegmentSettings: behind must be >= 0");
-  }
+  explicit PathSegmenter(PathSegmentSettings s = {}) : s_(s) { s.validate(); }
 
   /// The segment for a car at p_map with yaw psi [rad] (map frame, ENU). s_hint: the previous
   /// foot point (kept internally after the first call when not given).

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <optional>
 
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 
 namespace ars::control {
@@ -28,6 +29,30 @@ struct PurePursuitSettings {
   double lookahead_max = 80.0;     ///< [m]
   double lateral_offset = 0.0;     ///< follow the path shifted left by this [m]
   double delta_max = 0.279;        ///< road-wheel angle limit [rad]
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// Nothing was checked before; the bounds are assumed: a wheelbase within the vehicle
+  /// table's (0.1 .. 10 m: two axle distances of 0.05 .. 5 m), look-aheads of 0.1 .. 1000 m
+  /// (the scenario knob spans 1 .. 100 m) with the maximum not below the minimum, a gain of
+  /// 0 .. 10 s (knob: 0 .. 3 s), an offset within 100 m (the track table's widest side) and a
+  /// steering limit of 1e-3 .. 1.5 rad (the tests' 1 rad is "unlimited").
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("wheelbase").c_str(), wheelbase, 0.1, 10.0, "m")(n("lookahead_min").c_str(), lookahead_min, 0.1, 1000.0, "m")(
+        n("lookahead_gain").c_str(), lookahead_gain, 0.0, 10.0, "s")(
+        n("lookahead_max").c_str(), lookahead_max, 0.1, 1000.0, "m")(
+        n("lateral_offset").c_str(), lateral_offset, -100.0, 100.0, "m")(n("delta_max").c_str(), delta_max, 1e-3, 1.5, "rad");
+    // std::clamp(x, min, max) needs min <= max.
+    if (!(lookahead_min <= lookahead_max))
+      rc.fail(n("lookahead_min") + " = " + std::to_string(lookahead_min) + " m is above " + n("lookahead_max") + " = " +
+              std::to_string(lookahead_max) + " m");
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("PurePursuitSettings");
+  }
 };
 
 struct PurePursuitResult {
@@ -39,7 +64,7 @@ struct PurePursuitResult {
 
 class PurePursuit {
  public:
-  explicit PurePursuit(const PurePursuitSettings& s = {}) : s_(s) {}
+  explicit PurePursuit(const PurePursuitSettings& s = {}) : s_(s) { s_.validate(); }
   [[nodiscard]] const PurePursuitSettings& settings() const { return s_; }
 
   /// p_rear: rear-axle position in the map frame; psi: heading [rad]; v: speed [m/s]; s_rear:

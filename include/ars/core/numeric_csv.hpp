@@ -16,6 +16,7 @@
 
 #include "ars/core/bounded_io.hpp"
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 
 namespace ars {
 
@@ -23,6 +24,17 @@ namespace ars {
 struct NumericCsvSettings {
   std::size_t max_rows = 10'000'000;  ///< data lines at most (1 .. 1e9); more is an error, not a cut
   std::size_t max_line_length = 4096;  ///< characters per line at most (16 .. 1e6)
+
+  /// The range table (the ranges above), into rc.
+  void check(RangeCheck& rc) const {
+    rc("max_rows", static_cast<double>(max_rows), 1.0, 1e9)("max_line_length", static_cast<double>(max_line_length), 16.0, 1e6);
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("NumericCsvSettings: " + rc.errors());
+  }
 };
 
 /// The rows of a numeric CSV file, row-major: value(r, c) is column c of data line r.
@@ -40,10 +52,7 @@ struct NumericCsv {
 /// ignored, so Windows line ends read too); its comma count fixes the number of columns.
 [[nodiscard]] inline NumericCsv read_numeric_csv(std::istream& in, const std::string& source,
                                                  const std::string& header, const NumericCsvSettings& s = {}) {
-  if (s.max_rows < 1 || s.max_rows > 1'000'000'000)
-    throw InputError("read_numeric_csv: max_rows must be in 1..1e9, got " + std::to_string(s.max_rows));
-  if (s.max_line_length < 16 || s.max_line_length > 1'000'000)
-    throw InputError("read_numeric_csv: max_line_length must be in 16..1e6, got " + std::to_string(s.max_line_length));
+  s.validate();
   if (header.empty()) throw InputError("read_numeric_csv: the header must name at least one column");
   NumericCsv out;
   out.columns = 1;

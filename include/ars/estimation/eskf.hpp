@@ -28,6 +28,7 @@
 #include <cstdint>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/estimation/imq.hpp"
 #include "ars/estimation/rotation.hpp"
@@ -130,6 +131,19 @@ struct ImqSettings {
   ImqNorm norm = ImqNorm::Euclidean;
   T c = T(1);               ///< soft threshold (measurement units, or std devs for Mahalanobis)
   bool speed_based = false; ///< use the paper's speed-based threshold instead of c (Euclidean)
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// c had to be > 0; 1e-6 .. 1e3 is assumed: a threshold in metres, radians, m/s or std devs
+  /// (the scenario knob imq_sigma spans 0.5 .. 20).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    rc((prefix + "c").c_str(), static_cast<double>(c), 1e-6, 1e3);
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("ImqSettings: " + rc.errors());
+  }
 };
 
 template <typename T>
@@ -159,6 +173,39 @@ struct EskfSettings {
   ImqSettings<T> imq_velocity{ImqNorm::Euclidean, T(1.0), false};
   ImqSettings<T> imq_heading{ImqNorm::Euclidean, T(kPi / 36.0), true};
   ImqSettings<T> imq_wheel{ImqNorm::Euclidean, T(0.5), false};
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// The filter checked signs and min_weight in [0, 1); the bounds beyond are assumed, decades
+  /// wide of automotive MEMS to tactical-grade units: accelerometer noise 1e-6 .. 10
+  /// m/s^2/sqrt(Hz), gyro noise 1e-8 .. 1 rad/s/sqrt(Hz), random walks up to 1 m/s^3/sqrt(Hz) and
+  /// 0.1 rad/s^2/sqrt(Hz); a GNSS error of 1 um .. 100 m correlated over 1 ms .. 1e5 s; IMU steps
+  /// of 0.1 ms .. 1 s and gaps up to 60 s; min_weight 0 .. 0.999; std devs capped at 1e-3 .. 1e9
+  /// (float squares 1e18 without overflow); a history of 1 ms .. 10 s and a future tolerance
+  /// of 0 .. 1 s.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    const auto d = [](T v) { return static_cast<double>(v); };
+    rc(n("accel_noise").c_str(), d(accel_noise), 1e-6, 10.0, "m/s^2/sqrt(Hz)")(
+        n("gyro_noise").c_str(), d(gyro_noise), 1e-8, 1.0, "rad/s/sqrt(Hz)")(
+        n("accel_bias_rw").c_str(), d(accel_bias_rw), 0.0, 1.0, "m/s^3/sqrt(Hz)")(
+        n("gyro_bias_rw").c_str(), d(gyro_bias_rw), 0.0, 0.1, "rad/s^2/sqrt(Hz)");
+    for (int i = 0; i < 3; ++i)
+      rc((n("gnss_bias_sigma.") + std::to_string(i)).c_str(), d(gnss_bias_sigma[i]), 1e-6, 100.0, "m");
+    rc(n("gnss_bias_tau").c_str(), d(gnss_bias_tau), 1e-3, 1e5, "s")(n("max_imu_dt").c_str(), d(max_imu_dt), 1e-4, 1.0, "s")(
+        n("max_imu_gap").c_str(), max_imu_gap, 1e-3, 60.0, "s")(n("min_weight").c_str(), d(min_weight), 0.0, 0.999)(
+        n("max_stddev").c_str(), d(max_stddev), 1e-3, 1e9)(n("history").c_str(), history, 1e-3, 10.0, "s")(
+        n("future_tolerance").c_str(), future_tolerance, 0.0, 1.0, "s");
+    imq_position.check(rc, n("imq_position."));
+    imq_velocity.check(rc, n("imq_velocity."));
+    imq_heading.check(rc, n("imq_heading."));
+    imq_wheel.check(rc, n("imq_wheel."));
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("EskfSettings: " + rc.errors());
+  }
 };
 
 /// Nominal state.
@@ -193,16 +240,7 @@ class Eskf {
   using Cov = Eigen::Matrix<T, kN, kN>;
   using ErrorVec = Eigen::Matrix<T, kN, 1>;
 
-  explicit Eskf(const EskfSettings<T>& s = {}) : s_(s) {
-    if (!(s.accel_noise > T(0)) || !(s.gyro_noise > T(0)) || !(s.accel_bias_rw >= T(0)) ||
-        !(s.gyro_bias_rw >= T(0)) || !(s.max_imu_dt > T(0)) || !(s.history > 0.0) ||
-        !(s.gnss_bias_sigma.array() > T(0)).all() || !(s.gnss_bias_tau > T(0)) || !(s.max_imu_gap > 0.0) ||
-        !(s.min_weight >= T(0) && s.min_weight < T(1)) || !(s.max_stddev > T(0)))
-      throw InputError("EskfSettings: noise densities, max_imu_dt, max_imu_gap, max_stddev, GNSS error sigma and tau "
-                       "must be > 0, bias random walks >= 0, history > 0, min_weight in [0, 1)");
-    for (const ImqSettings<T>* m : {&s.imq_position, &s.imq_velocity, &s.imq_heading, &s.imq_wheel})
-      if (!(m->c > T(0))) throw InputError("EskfSettings: every IMQ threshold c must be > 0");
-  }
+  explicit Eskf(const EskfSettings<T>& s = {}) : s_(s) { s.validate(); }
 
   /// Starts the filter at time t with a nominal state and its error covariance.
   void init(double t, const NominalState<T>& x0, const Cov& P0) {

@@ -11,6 +11,7 @@
 #include <cstddef>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 
 namespace ars::estimation {
 
@@ -30,6 +31,21 @@ struct FailoverSettings {
   double return_hold = 1.0;     ///< the primary must be valid this long before it returns [s]
   double blend_time = 1.5;      ///< std-dev inflation ramps back to 1 over this [s]
   double inflation = 10.0;      ///< std-dev factor right after a switch [-]
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// The state machine checked the lower bounds; the upper ones are assumed: a takeover after
+  /// 1 ms .. 60 s of silence, hold and blend times up to 600 s, an inflation up to 1000.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("takeover_after").c_str(), takeover_after, 1e-3, 60.0, "s")(n("return_hold").c_str(), return_hold, 0.0, 600.0, "s")(
+        n("blend_time").c_str(), blend_time, 0.0, 600.0, "s")(n("inflation").c_str(), inflation, 1.0, 1e3);
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("FailoverSettings: " + rc.errors());
+  }
 };
 
 struct FailoverEvent {
@@ -42,10 +58,7 @@ class GnssFailover {
  public:
   static constexpr std::size_t kMaxEvents = 64;
 
-  explicit GnssFailover(const FailoverSettings& s = {}) : s_(s) {
-    if (!(s.takeover_after > 0) || !(s.return_hold >= 0) || !(s.blend_time >= 0) || !(s.inflation >= 1))
-      throw InputError("FailoverSettings: takeover_after > 0, return_hold >= 0, blend_time >= 0, inflation >= 1");
-  }
+  explicit GnssFailover(const FailoverSettings& s = {}) : s_(s) { s.validate(); }
 
   /// Reports a fix of a receiver (valid: a usable solution with finite values).
   void report(GnssSource rx, double t, bool valid) {

@@ -21,6 +21,7 @@
 #include <cmath>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/model/params.hpp"
 #include "ars/model/tyre.hpp"
 
@@ -31,6 +32,20 @@ struct GripEstimatorSettings {
   double min_force_share = 0.25; ///< and a nominal force of at least this share of m g [-] (0 .. 2)
   double time_constant = 1.0;    ///< low-pass over the excited samples [s] (0.01 .. 10)
   double floor = 0.6;            ///< the estimate never goes below this [-] (0.1 .. 1)
+
+  /// The range table (the ranges above), into rc (names prefixed by `prefix` where a larger
+  /// struct holds this one).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("min_excitation").c_str(), min_excitation, 0.05, 1.0)(n("min_force_share").c_str(), min_force_share, 0.0, 2.0)(
+        n("time_constant").c_str(), time_constant, 0.01, 10.0, "s")(n("floor").c_str(), floor, 0.1, 1.0);
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("GripEstimatorSettings: " + rc.errors());
+  }
 };
 
 /// What one control cycle shows the estimator (SI units; body frame x forward, y left).
@@ -50,11 +65,7 @@ class GripEstimator {
  public:
   explicit GripEstimator(const model::VehicleParams& p, const GripEstimatorSettings& s = {})
       : p_(p), s_(s), front_(p.tyre_lon_front, p.tyre_lat_front), rear_(p.tyre_lon_rear, p.tyre_lat_rear) {
-    const auto in = [](double v, double lo, double hi) { return v >= lo && v <= hi; };
-    if (!in(s.min_excitation, 0.05, 1.0)) throw InputError("GripEstimatorSettings: min_excitation must be in [0.05, 1]");
-    if (!in(s.min_force_share, 0.0, 2.0)) throw InputError("GripEstimatorSettings: min_force_share must be in [0, 2]");
-    if (!in(s.time_constant, 0.01, 10.0)) throw InputError("GripEstimatorSettings: time_constant must be in [0.01, 10] s");
-    if (!in(s.floor, 0.1, 1.0)) throw InputError("GripEstimatorSettings: floor must be in [0.1, 1]");
+    s.validate();
   }
 
   /// One cycle of dt seconds. Non-finite samples are ignored (and counted).

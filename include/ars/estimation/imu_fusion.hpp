@@ -10,6 +10,7 @@
 #include <optional>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/estimation/eskf.hpp"
 
 namespace ars::estimation {
@@ -26,13 +27,23 @@ class ImuFusion {
  public:
   struct Settings {
     double max_age = 0.012;  ///< a unit's sample older than this is left out of the average [s]
+
+    /// The range table, into rc. It had to be > 0; 0.1 ms .. 1 s is assumed (IMUs sample at
+    /// 100 Hz .. 1 kHz; a sample a second old is not fresh).
+    void check(RangeCheck& rc) const { rc("max_age", max_age, 1e-4, 1.0, "s"); }
+    /// Throws InputError naming every field outside its range.
+    void validate() const {
+      RangeCheck rc;
+      check(rc);
+      if (!rc.ok()) throw InputError("ImuFusion::Settings: " + rc.errors());
+    }
   };
 
   explicit ImuFusion(const std::array<ImuMount<T>, N>& mounts, const Settings& s = {}) : m_(mounts), s_(s) {
     for (const auto& m : mounts)
       if (!(m.weight > T(0)) || !m.R_body_imu.allFinite() || !m.lever_arm.allFinite())
         throw InputError("ImuFusion: every mount needs a finite rotation and lever arm and a weight > 0");
-    if (!(s.max_age > 0.0)) throw InputError("ImuFusion: max_age must be > 0");
+    s.validate();
   }
 
   /// Adds a raw sample of unit i (its own frame). Returns the fused body sample stamped t, or

@@ -20,6 +20,7 @@
 #include <string>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/estimation/eskf.hpp"
 #include "ars/estimation/failover.hpp"
@@ -64,6 +65,32 @@ struct LocalizerSettings {
   bool smooth_output = true;      ///< rate-limit corrections in the consumer's view
   bool wheel_scale = true;        ///< calibrate the wheel-speed scale online while GNSS is good
   bool wheel_slip_model = true;   ///< front spin-up slip correction and braking std dev
+
+  /// The range table, into rc: the parts' tables under their field names, then the mounts and
+  /// lever arms. The GNSS lever arms kept their 10 m bound (on the length); the IMU mounts had
+  /// to be finite with a weight > 0, and 1e-9 .. 1e9 for the weight and 10 m per lever-arm axis
+  /// are assumed (a car's IMUs sit within metres of its CoG).
+  void check(RangeCheck& rc) const {
+    eskf.check(rc, "eskf.");
+    failover.check(rc, "failover.");
+    smoother.check(rc, "smoother.");
+    wheel_scale_settings.check(rc, "wheel_scale_settings.");
+    for (std::size_t k = 0; k < imu_mounts.size(); ++k) {
+      const std::string m = "imu_mounts." + std::to_string(k) + ".";
+      rc((m + "weight").c_str(), imu_mounts[k].weight, 1e-9, 1e9);
+      for (int i = 0; i < 3; ++i)
+        rc((m + "lever_arm." + std::to_string(i)).c_str(), imu_mounts[k].lever_arm[i], -10.0, 10.0, "m");
+      if (!imu_mounts[k].R_body_imu.allFinite()) rc.fail(m + "R_body_imu is not finite");
+    }
+    for (std::size_t k = 0; k < gnss_lever_arms.size(); ++k)
+      rc(("|gnss_lever_arms." + std::to_string(k) + "|").c_str(), gnss_lever_arms[k].norm(), 0.0, 10.0, "m");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("LocalizerSettings: " + rc.errors());
+  }
 };
 
 /// The consumer's view of the estimate: output-smoothed pose, body velocities and rates.
@@ -90,11 +117,8 @@ class Localizer {
 
   Localizer(const Settings& s, const model::VehicleParams& params, const model::AxleTyre& front_tyre,
             const model::AxleTyre& rear_tyre)
-      : s_(s), params_(params), front_tyre_(front_tyre), rear_tyre_(rear_tyre), eskf_(s.eskf), fusion_(s.imu_mounts),
-        failover_(s.failover), smoother_(s.smoother), scale_(s.wheel_scale_settings) {
-    for (const auto& l : s.gnss_lever_arms)
-      if (!l.allFinite() || l.norm() > 10.0) throw InputError("LocalizerSettings: gnss_lever_arms must be finite, within 10 m");
-  }
+      : s_((s.validate(), s)), params_(params), front_tyre_(front_tyre), rear_tyre_(rear_tyre), eskf_(s.eskf),
+        fusion_(s.imu_mounts), failover_(s.failover), smoother_(s.smoother), scale_(s.wheel_scale_settings) {}
 
   /// A raw sample of IMU `unit` (its own frame): fused, then propagates the filter. After an IMU
   /// gap the filter re-initialises from the next Top fix.

@@ -9,6 +9,7 @@
 #include <cmath>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 
 namespace ars::estimation {
@@ -17,14 +18,26 @@ struct OutputSmootherSettings {
   double tau = 0.3;            ///< offset time constant [s]
   double max_rate_pos = 2.0;   ///< largest position offset change [m/s]
   double max_rate_yaw = 0.2;   ///< largest yaw offset change [rad/s]
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// Each had to be > 0; the bounds are assumed: a time constant of 1 ms .. 100 s, rate limits
+  /// of 1 mm/s .. 100 m/s and 1e-4 .. 10 rad/s (beyond, the offset is gone in one cycle).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("tau").c_str(), tau, 1e-3, 100.0, "s")(n("max_rate_pos").c_str(), max_rate_pos, 1e-3, 100.0, "m/s")(
+        n("max_rate_yaw").c_str(), max_rate_yaw, 1e-4, 10.0, "rad/s");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("OutputSmootherSettings: " + rc.errors());
+  }
 };
 
 class OutputSmoother {
  public:
-  explicit OutputSmoother(const OutputSmootherSettings& s = {}) : s_(s) {
-    if (!(s.tau > 0) || !(s.max_rate_pos > 0) || !(s.max_rate_yaw > 0))
-      throw InputError("OutputSmootherSettings: tau and the rate limits must be > 0");
-  }
+  explicit OutputSmoother(const OutputSmootherSettings& s = {}) : s_(s) { s.validate(); }
 
   /// The filter just moved by (dp, dyaw): keep the output where it was.
   void absorb(const Eigen::Vector2d& dp, double dyaw) {

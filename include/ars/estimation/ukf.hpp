@@ -33,6 +33,7 @@
 #include <utility>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 
 namespace ars::estimation {
 
@@ -94,6 +95,26 @@ struct UkfSettings {
   /// Chi-square gate on the NIS: an update with NIS above this is Rejected and not applied.
   /// +inf disables it. E.g. 9.2103 = chi2_2(0.99) for a 2D position, 13.2767 = chi2_4(0.99).
   double gate_nis = std::numeric_limits<double>::infinity();
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one);
+  /// n_state > 0 adds the filter's condition alpha^2 (n + kappa) > 0 for that state size. Only
+  /// finiteness, alpha > 0 and gate_nis > 0 were checked; the bounds are assumed: alpha in
+  /// 1e-4 .. 10 (Wan & van der Merwe's 1e-4 .. 1, and spread beyond sqrt(n)), beta and kappa
+  /// within +-100 (2 and 0 are the usual), a gate from 1e-6 to +inf (none).
+  void check(RangeCheck& rc, int n_state = 0, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("alpha").c_str(), alpha, 1e-4, 10.0)(n("beta").c_str(), beta, -100.0, 100.0)(n("kappa").c_str(), kappa, -100.0, 100.0)(
+        n("gate_nis").c_str(), gate_nis, 1e-6, std::numeric_limits<double>::infinity());
+    if (n_state > 0 && !(alpha * alpha * (n_state + kappa) > 0.0))
+      rc.fail(n("alpha") + "^2 (n + " + n("kappa") + ") = " + std::to_string(alpha * alpha * (n_state + kappa)) +
+              " must be > 0 for n = " + std::to_string(n_state));
+  }
+  /// Throws InputError naming every field outside its range (n_state as in check()).
+  void validate(int n_state = 0) const {
+    RangeCheck rc;
+    check(rc, n_state);
+    if (!rc.ok()) throw InputError("UkfSettings: " + rc.errors());
+  }
 };
 
 enum class UkfStatus {
@@ -132,16 +153,9 @@ class Ukf {
 
   explicit Ukf(Model model = {}, Measurement meas = {}, const UkfSettings& s = {})
       : model_(std::move(model)), meas_(std::move(meas)), s_(s) {
-    if (!(std::isfinite(s.alpha) && s.alpha > 0.0))
-      throw InputError("UkfSettings.alpha must be finite and > 0, got " + std::to_string(s.alpha));
-    if (!std::isfinite(s.beta)) throw InputError("UkfSettings.beta must be finite");
-    if (!std::isfinite(s.kappa)) throw InputError("UkfSettings.kappa must be finite");
-    if (std::isnan(s.gate_nis) || s.gate_nis <= 0.0)
-      throw InputError("UkfSettings.gate_nis must be > 0 (+inf disables the gate)");
+    s.validate(kNx);
     constexpr double n = kNx;
     const double lambda = s.alpha * s.alpha * (n + s.kappa) - n;
-    if (!(n + lambda > 0.0))
-      throw InputError("UkfSettings: alpha^2 (n + kappa) must be > 0, got " + std::to_string(n + lambda));
     gamma_ = std::sqrt(n + lambda);
     wm_.setConstant(1.0 / (2.0 * (n + lambda)));
     wc_ = wm_;

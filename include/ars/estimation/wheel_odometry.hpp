@@ -14,6 +14,7 @@
 #include <cmath>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/estimation/eskf.hpp"
 
 namespace ars::estimation {
@@ -44,6 +45,29 @@ struct WheelOdometrySettings {
   T front_spin_inertia = T(0);    ///< both front wheels [kg m^2]
   T wheel_radius = T(0.3);        ///< [m]
   T front_slip_stiffness = T(0);  ///< C_kappa of the front axle at its present load [N]
+
+  /// The range table, into rc. Nothing was checked (the localizer fills these from the
+  /// vehicle per sample, and wheel_odometry() is a per-sample function that does not throw);
+  /// the bounds are assumed: geometry, mass, inertia and radius as the vehicle table's, a
+  /// stiffness of 1 .. 1e8 N/rad (0 .. 1e8 N for C_kappa, 0 disabling it), std devs of 1 um/s ..
+  /// 10 m/s with relative parts up to 1 (10 for the slip term), thresholds up to 100 m/s and
+  /// 100 m/s^2, and std_vx_brake up to 1 s^4/m^2.
+  void check(RangeCheck& rc) const {
+    const auto d = [](T v) { return static_cast<double>(v); };
+    rc("lf", d(lf), 0.05, 5.0, "m")("lr", d(lr), 0.05, 5.0, "m")(
+        "rear_cornering_stiffness", d(rear_cornering_stiffness), 1.0, 1e8, "N/rad")("mass", d(mass), 1.0, 5000.0, "kg")(
+        "std_vx", d(std_vx), 1e-6, 10.0, "m/s")("std_vx_rel", d(std_vx_rel), 0.0, 1.0)("std_vy", d(std_vy), 1e-6, 10.0, "m/s")(
+        "std_vy_rel", d(std_vy_rel), 0.0, 10.0)("std_vz", d(std_vz), 1e-6, 10.0, "m/s")(
+        "min_speed", d(min_speed), 0.0, 100.0, "m/s")("brake_free_decel", d(brake_free_decel), 0.0, 100.0, "m/s^2")(
+        "std_vx_brake", d(std_vx_brake), 0.0, 1.0, "s^4/m^2")("front_spin_inertia", d(front_spin_inertia), 0.0, 50.0, "kg m^2")(
+        "wheel_radius", d(wheel_radius), 0.02, 1.0, "m")("front_slip_stiffness", d(front_slip_stiffness), 0.0, 1e8, "N");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("WheelOdometrySettings: " + rc.errors());
+  }
 };
 
 /// What the filter knows when a wheel sample arrives (its IMU and its own speed).
@@ -112,14 +136,27 @@ struct WheelScaleSettings {
   double min_speed = 15.0;      ///< below this the ratio is not learnt [m/s]
   double max_deviation = 0.03;  ///< the scale stays within 1 +- this [-]
   double max_accel = 2.5;       ///< only |a_x| below this teaches it (braking slip beyond) [m/s^2]
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// The estimator checked signs and max_deviation in (0, 1); the bounds are assumed: a time
+  /// constant of 10 ms .. 1e4 s, a speed floor of 0.1 .. 100 m/s, a deviation of 1e-4 .. 0.5
+  /// (a radius off by half is no calibration), |a_x| up to 0.01 .. 100 m/s^2.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("tau").c_str(), tau, 1e-2, 1e4, "s")(n("min_speed").c_str(), min_speed, 0.1, 100.0, "m/s")(
+        n("max_deviation").c_str(), max_deviation, 1e-4, 0.5)(n("max_accel").c_str(), max_accel, 0.01, 100.0, "m/s^2");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("WheelScaleSettings: " + rc.errors());
+  }
 };
 
 class WheelScaleEstimator {
  public:
-  explicit WheelScaleEstimator(const WheelScaleSettings& s = {}) : s_(s) {
-    if (!(s.tau > 0) || !(s.min_speed > 0) || !(s.max_deviation > 0 && s.max_deviation < 1) || !(s.max_accel > 0))
-      throw InputError("WheelScaleSettings: tau > 0, min_speed > 0, max_deviation in (0, 1), max_accel > 0");
-  }
+  explicit WheelScaleEstimator(const WheelScaleSettings& s = {}) : s_(s) { s.validate(); }
 
   /// Learns from one sample: v_ref the GNSS-aided forward speed and v_wheel the odometry's
   /// unscaled forward speed [m/s] over dt [s] at longitudinal specific force a_x [m/s^2].

@@ -31,6 +31,7 @@
 
 #include <Eigen/Core>
 
+#include "ars/core/range_check.hpp"
 #include "ars/optim/banded.hpp"
 #include "ars/optim/qp.hpp"
 
@@ -56,6 +57,20 @@ struct BandedIpmSettings {
   int max_iterations = 60;
   double tol = 1e-10;     ///< on the relative dual and primal residuals and on the mean complementarity
   double step_frac = 0.995;  ///< fraction of the step to the boundary
+
+  /// The range table, into rc. Nothing was checked before; the bounds are assumed, numerical:
+  /// 1 .. 1000 iterations (an interior-point method converges in tens), a tolerance from near
+  /// rounding to 1e-2, and a step fraction in [0.5, 0.9999] (1 would land on the boundary,
+  /// where the barrier is infinite).
+  void check(RangeCheck& rc) const {
+    rc("max_iterations", max_iterations, 1, 1000)("tol", tol, 1e-16, 1e-2)("step_frac", step_frac, 0.5, 0.9999);
+  }
+  /// Throws std::invalid_argument naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("BandedIpmSettings");
+  }
 };
 
 struct BandedIpmResult {
@@ -69,7 +84,7 @@ struct BandedIpmResult {
 
 class BandedIpm {
  public:
-  explicit BandedIpm(BandedIpmSettings s = {}) : s_(s) {}
+  explicit BandedIpm(BandedIpmSettings s = {}) : s_(s) { s_.validate(); }
   [[nodiscard]] BandedIpmSettings& settings() noexcept { return s_; }
 
   /// G: the Hessian, its bandwidth at least 2 * C.b (C.rows() may be 0). Bounds must be finite

@@ -58,6 +58,7 @@
 #include <Eigen/SparseCore>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/optim/banded.hpp"
 
 namespace ars::optim {
@@ -112,6 +113,22 @@ struct QpSettings {
   /// active constraints' residual distances below this times (1 + ||x||_inf). A sanity net against
   /// ill-conditioning, not the accuracy achieved (which is near rounding, see the tests).
   double kkt_check_tol = 1e-6;
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// Nothing was checked before; the bounds are assumed, numerical: an iteration cap up to 1e7
+  /// (0: automatic), tolerances from near rounding (1e-16) to 1e-2 (1 for the a-posteriori
+  /// check, a relative residual), for x of order 1.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("max_iterations").c_str(), max_iterations, 0, 1e7)(n("feasibility_tol").c_str(), feasibility_tol, 1e-16, 1e-2)(
+        n("dependency_tol").c_str(), dependency_tol, 1e-16, 1e-2)(n("kkt_check_tol").c_str(), kkt_check_tol, 1e-16, 1.0);
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("QpSettings: " + rc.errors());
+  }
 };
 
 struct QpResult {
@@ -236,6 +253,7 @@ class QpSolver {
   QpSolver() = default;
   QpSolver(Eigen::Index n, Eigen::Index m_eq, Eigen::Index m_in, const QpSettings& settings = {})
       : settings_(settings) {
+    settings_.validate();
     resize(n, m_eq, m_in);
   }
 

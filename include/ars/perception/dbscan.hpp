@@ -61,6 +61,7 @@
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 
 namespace ars::perception {
 
@@ -141,6 +142,12 @@ struct DbscanSettings {
   /// those neighbours were border points claimed by a nearer core of another cluster (a border
   /// point joins one cluster only); 1 keeps every cluster.
   int min_cluster_size = 1;
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one);
+  /// defined below, after the eps range.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const;
+  /// Throws ars::InputError naming every field outside its range.
+  void validate() const;
 };
 
 struct DbscanCluster {
@@ -180,39 +187,35 @@ struct DbscanResult {
 inline constexpr double kDbscanMinEps = 0x1p-511;
 inline constexpr double kDbscanMaxEps = 0x1.fffffffffffffp+511;
 
-namespace detail {
-// Shortest round-trip form: 1e-160 must not print as std::to_string's 0.000000.
-inline std::string dbscan_number(double x) {
-  char buf[32];
-  const auto r = std::to_chars(buf, buf + sizeof buf, x);
-  return std::string(buf, r.ptr);
+/// eps as above; each scale a normal, finite double (1 / scale is then finite too, and a
+/// subnormal divisor is refused); min_points and min_cluster_size from 1 up to reserve()'s
+/// point capacity, 2^28 (a larger count could never be met). These are numerical ranges, not
+/// physical ones: the scaled space is dimensionless and the tests probe its ends.
+inline void DbscanSettings::check(RangeCheck& rc, const std::string& prefix) const {
+  const auto n = [&](const char* f) { return prefix + f; };
+  constexpr double kMaxCount = std::numeric_limits<int>::max() / 8;
+  rc(n("eps").c_str(), eps, kDbscanMinEps, kDbscanMaxEps);
+  for (int d = 0; d < 4; ++d)
+    rc((n("scale.") + std::to_string(d)).c_str(), scale[d], std::numeric_limits<double>::min(),
+       std::numeric_limits<double>::max(), d < 3 ? "m" : "m/s");
+  rc(n("min_points").c_str(), min_points, 1, kMaxCount)(n("min_cluster_size").c_str(), min_cluster_size, 1, kMaxCount);
 }
-}  // namespace detail
 
-/// Throws ars::InputError naming the first bad field.
-inline void validate(const DbscanSettings& s) {
-  if (!(s.eps >= kDbscanMinEps && s.eps <= kDbscanMaxEps))  // NaN fails both
-    throw InputError("DbscanSettings.eps must be in [" + detail::dbscan_number(kDbscanMinEps) + ", " +
-                     detail::dbscan_number(kDbscanMaxEps) + "] (eps^2 a normal double), got " +
-                     detail::dbscan_number(s.eps));
-  if (s.min_points < 1)
-    throw InputError("DbscanSettings.min_points must be >= 1, got " + std::to_string(s.min_points));
-  if (s.min_cluster_size < 1)
-    throw InputError("DbscanSettings.min_cluster_size must be >= 1, got " +
-                     std::to_string(s.min_cluster_size));
-  for (int d = 0; d < 4; ++d) {
-    if (!(std::isfinite(s.scale[d]) && s.scale[d] > 0.0 && std::isfinite(1.0 / s.scale[d])))
-      throw InputError("DbscanSettings.scale[" + std::to_string(d) +
-                       "] must be finite, > 0 and not subnormal, got " + std::to_string(s.scale[d]));
-  }
+inline void DbscanSettings::validate() const {
+  RangeCheck rc;
+  check(rc);
+  if (!rc.ok()) throw InputError("DbscanSettings: " + rc.errors());
 }
+
+/// The free form of DbscanSettings::validate().
+inline void validate(const DbscanSettings& s) { s.validate(); }
 
 class Dbscan {
  public:
   explicit Dbscan(const DbscanSettings& s = {}) { set_settings(s); }
 
   void set_settings(const DbscanSettings& s) {
-    validate(s);
+    s.validate();
     s_ = s;
     for (int d = 0; d < 4; ++d) inv_scale_[d] = 1.0 / s.scale[d];
   }

@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/perception/dbscan.hpp"
 #include "ars/perception/radar_types.hpp"
 
@@ -72,15 +73,37 @@ struct PipelineSettings {
   int min_cluster_points = 3;      ///< N_min: a valid cluster has at least this many returns
   int max_detections = 800;        ///< per frame; more are counted as overflow and skipped
   bool gate_track_boundary = true;
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one),
+  /// the clustering's under "dbscan.". Probability and confidence thresholds are in [0, 1] or
+  /// the infinity that turns them off (a minimum -inf, a maximum +inf); the dB thresholds take
+  /// -inf (off) up to an assumed 100 dBsm / dB / 50 dBm, above any return (a car is ~10 dBsm).
+  /// The other signs were checked before; their upper bounds are assumed: a static threshold up
+  /// to 1e9 m/s (the benchmarks' "everything is static"), 100 sigmas, N_min and max_detections
+  /// up to 1e5 (an ARS548 reports 800).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    const QualityThresholds& q = quality;
+    rc(n("quality.min_existence_probability").c_str(), q.min_existence_probability, -INFINITY, 1.0)(
+        n("quality.max_multi_target_probability").c_str(), q.max_multi_target_probability, 0.0, INFINITY)(
+        n("quality.min_rcs").c_str(), q.min_rcs, -INFINITY, 100.0, "dBsm")(
+        n("quality.min_snr").c_str(), q.min_snr, -INFINITY, 100.0, "dB")(
+        n("quality.min_peak_confidence").c_str(), q.min_peak_confidence, -INFINITY, 1.0)(
+        n("quality.min_rss").c_str(), q.min_rss, -INFINITY, 50.0, "dBm")(
+        n("static_threshold").c_str(), static_threshold, 0.0, 1e9, "m/s")(n("static_sigma").c_str(), static_sigma, 0.0, 100.0)(
+        n("min_cluster_points").c_str(), min_cluster_points, 1, 1e5)(n("max_detections").c_str(), max_detections, 1, 1e5);
+    dbscan.check(rc, n("dbscan."));
+  }
+  /// Throws ars::InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("PipelineSettings: " + rc.errors());
+  }
 };
 
-inline void validate(const PipelineSettings& s) {
-  if (!(s.static_threshold >= 0) || !(s.static_sigma >= 0))
-    throw InputError("PipelineSettings.static_threshold and static_sigma must be >= 0");
-  if (s.min_cluster_points < 1) throw InputError("PipelineSettings.min_cluster_points must be >= 1");
-  if (s.max_detections < 1) throw InputError("PipelineSettings.max_detections must be >= 1");
-  validate(s.dbscan);
-}
+/// The free form of PipelineSettings::validate().
+inline void validate(const PipelineSettings& s) { s.validate(); }
 
 /// One cluster of moving returns, in the map frame.
 struct ClusterMeasurement {
@@ -117,7 +140,7 @@ class RadarPipeline {
  public:
   RadarPipeline(std::vector<RadarMount> mounts, const PipelineSettings& s = {}, const Gate* gate = nullptr)
       : mounts_(std::move(mounts)), s_(s), gate_(gate), db_(s.dbscan) {
-    validate(s);
+    s.validate();
     if (mounts_.empty()) throw InputError("RadarPipeline: no radar mounts");
     const auto n = static_cast<std::size_t>(s.max_detections);
     pts_.reserve(n);

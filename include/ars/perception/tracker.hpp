@@ -40,6 +40,7 @@
 #include <utility>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/estimation/ukf.hpp"
 #include "ars/perception/pipeline.hpp"
 #include "ars/perception/radar_types.hpp"
@@ -173,6 +174,12 @@ struct TrackerSettings {
   /// UKF chi2 gate on the 3D innovation; off by default: the association gate already bounds the
   /// innovation, and a stiff filter would reject a hard brake and never recover.
   double nis_gate = std::numeric_limits<double>::infinity();
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one);
+  /// defined below OpponentTrack, whose window capacity bounds velocity_window.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const;
+  /// Throws ars::InputError naming every field outside its range.
+  void validate() const;
 };
 
 enum class TrackState { Free, Tentative, Confirmed };
@@ -200,6 +207,44 @@ struct OpponentTrack {
   [[nodiscard]] bool confirmed() const { return state == TrackState::Confirmed; }
 };
 
+/// The lower bounds and velocity_window's are those the tracker checked before (its Singer
+/// model's: jerk_psd >= 0, accel_tau > 0). Everything else is assumed, wide of the radar
+/// scenarios: association weights up to 100, gates of 0.1 .. 1000 m and m/s, distances and
+/// std devs up to 1000 m (m/s, m/s^2), a psd up to 1e6 m^2/s^5, a tau of 1 ms .. 1000 s, an edge
+/// margin up to 1.5 rad, counts up to 1000 (max_misses 1e6), times up to 1e4 s, a static
+/// threshold as the pipeline's (up to 1e9 m/s), a car of 0.1 .. 50 m by 0.1 .. 10 m, stop
+/// thresholds up to 100 (m/s^2, s, m/s, sigmas) and an NIS gate from 1e-6 to +inf (none).
+inline void TrackerSettings::check(RangeCheck& rc, const std::string& prefix) const {
+  const auto n = [&](const char* f) { return prefix + f; };
+  rc(n("alpha").c_str(), alpha, 0.0, 100.0, "1/m")(n("beta").c_str(), beta, 0.0, 100.0, "s/m")(
+      n("gate_distance").c_str(), gate_distance, 0.1, 1000.0, "m")(n("gate_velocity").c_str(), gate_velocity, 0.1, 1000.0, "m/s")(
+      n("birth_clearance").c_str(), birth_clearance, 0.0, 1000.0, "m")(n("jerk_psd").c_str(), jerk_psd, 0.0, 1e6, "m^2/s^5")(
+      n("accel_tau").c_str(), accel_tau, 1e-3, 1000.0, "s")(n("fov_edge_margin").c_str(), fov_edge_margin, 0.0, 1.5, "rad")(
+      n("edge_position_std").c_str(), edge_position_std, 1e-3, 1000.0, "m")(
+      n("birth_speed_std").c_str(), birth_speed_std, 1e-3, 1000.0, "m/s")(
+      n("birth_accel_std").c_str(), birth_accel_std, 1e-3, 1000.0, "m/s^2")(
+      n("position_std_floor").c_str(), position_std_floor, 0.0, 1000.0, "m")(
+      n("radial_velocity_std_floor").c_str(), radial_velocity_std_floor, 0.0, 1000.0, "m/s")(
+      n("confirm_hits").c_str(), confirm_hits, 1, 1000)(n("tentative_max_misses").c_str(), tentative_max_misses, 0, 1000)(
+      n("tentative_max_age").c_str(), tentative_max_age, 0.0, 1e4, "s")(n("max_misses").c_str(), max_misses, 1, 1e6)(
+      n("max_coast").c_str(), max_coast, 1e-3, 1e4, "s")(n("expected_max_std").c_str(), expected_max_std, 0.0, 1000.0, "m")(
+      n("max_coast_stopped").c_str(), max_coast_stopped, 0.0, 1e4, "s")(
+      n("static_threshold").c_str(), static_threshold, 0.0, 1e9, "m/s")(
+      n("opponent_length").c_str(), opponent_length, 0.1, 50.0, "m")(n("opponent_width").c_str(), opponent_width, 0.1, 10.0, "m")(
+      n("velocity_window").c_str(), velocity_window, 1, OpponentTrack::kMaxWindow)(
+      n("stop_decel").c_str(), stop_decel, 0.01, 100.0, "m/s^2")(n("stop_horizon").c_str(), stop_horizon, 0.01, 100.0, "s")(
+      n("stopped_speed").c_str(), stopped_speed, 0.0, 100.0, "m/s")(
+      n("stop_accel_sigmas").c_str(), stop_accel_sigmas, 0.0, 100.0)(n("stop_min_age").c_str(), stop_min_age, 0.0, 100.0, "s")(
+      n("stop_confirm").c_str(), stop_confirm, 0, 1000)(
+      n("nis_gate").c_str(), nis_gate, 1e-6, std::numeric_limits<double>::infinity());
+}
+
+inline void TrackerSettings::validate() const {
+  RangeCheck rc;
+  check(rc);
+  if (!rc.ok()) throw InputError("TrackerSettings: " + rc.errors());
+}
+
 struct TrackerCounts {
   int births = 0, confirmations = 0, deletions = 0, updates = 0, rejected_updates = 0, absorbed = 0,
       no_slot = 0, overflow = 0;
@@ -217,15 +262,7 @@ class OpponentTracker {
   explicit OpponentTracker(std::vector<RadarMount> mounts, const TrackerSettings& s = {})
       : mounts_(std::move(mounts)), s_(s) {
     if (mounts_.empty()) throw InputError("OpponentTracker: no radar mounts");
-    if (!(s.alpha >= 0 && s.beta >= 0 && s.gate_distance > 0 && s.gate_velocity > 0))
-      throw InputError("TrackerSettings: alpha, beta >= 0 and gates > 0 required");
-    if (s.velocity_window < 1 || s.velocity_window > OpponentTrack::kMaxWindow)
-      throw InputError("TrackerSettings.velocity_window must be in [1, 16]");
-    if (!(s.stop_accel_sigmas >= 0) || !(s.stop_decel > 0) || !(s.stop_horizon > 0) || !(s.stop_min_age >= 0))
-      throw InputError(
-          "TrackerSettings: stop_decel, stop_horizon > 0 and stop_accel_sigmas, stop_min_age >= 0 required");
-    if (s.confirm_hits < 1 || s.max_misses < 1 || !(s.max_coast > 0))
-      throw InputError("TrackerSettings: confirm_hits, max_misses >= 1 and max_coast > 0 required");
+    s.validate();
     estimation::UkfSettings us;
     us.gate_nis = s.nis_gate;
     for (auto& t : tracks_)

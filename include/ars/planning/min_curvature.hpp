@@ -55,6 +55,7 @@
 #include <Eigen/SparseCore>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/size_limit.hpp"
 #include "ars/optim/banded.hpp"
 #include "ars/optim/banded_ipm.hpp"
@@ -82,6 +83,27 @@ struct MinCurvatureSettings {
   double band_tol = 1e-12;        ///< [-] relative size of the dropped spline-inverse entries
   double regularisation = 1e-9;   ///< [-] Tikhonov term relative to trace(H) / n
   optim::QpSettings qp{};
+
+  /// The range table, into rc, the parts' under "reference." and "qp.". The signs and band_tol
+  /// in (0, 1) were checked before; the station and sample counts, checked where the track's
+  /// length is known, are the real bounds on the steps. Assumed: steps of 1 um .. 1 km (the
+  /// tests probe the count limits with 1e-4 and 1e-6 m), a width up to 100 m, a curvature
+  /// limit from 1e-6 1/m to +inf (no rows), 1 .. 1000 QP solves, a linearisation tolerance of
+  /// 1e-12 .. 1 1/m, band_tol 1e-16 .. 0.5 and a regularisation of 1e-16 .. 1.
+  void check(RangeCheck& rc) const {
+    reference.check(rc, "reference.");
+    rc("step_opt", step_opt, 1e-6, 1000.0, "m")("step_out", step_out, 1e-6, 1000.0, "m")(
+        "width_opt", width_opt, 0.0, 100.0, "m")("kappa_max", kappa_max, 1e-6, INFINITY, "1/m")(
+        "max_iterations", max_iterations, 1, 1000)("iter_tol", iter_tol, 1e-12, 1.0, "1/m")(
+        "band_tol", band_tol, 1e-16, 0.5)("regularisation", regularisation, 1e-16, 1.0);
+    qp.check(rc, "qp.");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("MinCurvatureSettings: " + rc.errors());
+  }
 };
 
 enum class MinCurvatureStatus : std::uint8_t {
@@ -186,14 +208,7 @@ struct MinCurvatureWorkspace {
 [[nodiscard]] inline Raceline optimise_min_curvature(const track::Track& trk, const MinCurvatureSettings& st,
                                                      MinCurvatureWorkspace& ws) {
   using Vec = Eigen::VectorXd;
-  if (!(st.step_opt > 0) || !std::isfinite(st.step_opt)) throw InputError("min curvature: step_opt must be > 0 and finite");
-  if (!(st.step_out > 0) || !std::isfinite(st.step_out)) throw InputError("min curvature: step_out must be > 0 and finite");
-  if (!(st.width_opt >= 0) || !std::isfinite(st.width_opt)) throw InputError("min curvature: width_opt must be >= 0 and finite");
-  if (!(st.kappa_max > 0)) throw InputError("min curvature: kappa_max must be > 0 (+inf for no limit)");
-  if (st.max_iterations < 1) throw InputError("min curvature: max_iterations must be >= 1");
-  if (!(st.iter_tol > 0)) throw InputError("min curvature: iter_tol must be > 0");
-  if (!(st.band_tol > 0 && st.band_tol < 1)) throw InputError("min curvature: band_tol must be in (0, 1)");
-  if (!(st.regularisation > 0)) throw InputError("min curvature: regularisation must be > 0");
+  st.validate();
   // The QP is n x n (banded: n x band), the output m samples: both are refused before the
   // reference is prepared. 1e5 stations is a 300 km loop at the default 3 m step.
   const double kMaxStations = st.structure == MinCurvatureSettings::Structure::Dense ? 5e3 : 1e5;

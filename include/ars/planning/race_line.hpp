@@ -23,6 +23,7 @@
 
 #include "ars/core/bounded_io.hpp"
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/planning/min_curvature.hpp"
 #include "ars/planning/speed_profile.hpp"
 #include "ars/track/track.hpp"
@@ -69,6 +70,19 @@ struct ParallelLineSettings {
   double outside_offset = 3.0;  ///< toward the outside [m], >= 0
   double step = 2.0;            ///< [m] sample spacing along the centreline (0.5 .. 10)
   double edge_margin = 1.5;     ///< [m] the line's clearance to either edge, at least (>= 0)
+
+  /// The range table, into rc: step as above; the offsets and the margin had to be >= 0 and
+  /// finite, and up to 100 m is assumed (the track table's widest side).
+  void check(RangeCheck& rc) const {
+    rc("inside_offset", inside_offset, 0.0, 100.0, "m")("outside_offset", outside_offset, 0.0, 100.0, "m")(
+        "step", step, 0.5, 10.0, "m")("edge_margin", edge_margin, 0.0, 100.0, "m");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("ParallelLineSettings: " + rc.errors());
+  }
 };
 
 /// +1 when the track turns left on the whole (counter-clockwise), -1 otherwise: the inside is to
@@ -85,9 +99,7 @@ struct ParallelLineSettings {
 [[nodiscard]] inline track::Track offset_line(const track::Track& trk, double offset, const ParallelLineSettings& s,
                                               const std::string& name) {
   if (!std::isfinite(offset)) throw InputError("line '" + name + "': offset must be finite");
-  if (!(s.step >= 0.5 && s.step <= 10.0)) throw InputError("ParallelLineSettings: step must be in [0.5, 10] m");
-  if (!(s.edge_margin >= 0) || !std::isfinite(s.edge_margin))
-    throw InputError("ParallelLineSettings: edge_margin must be >= 0 and finite");
+  s.validate();
   const auto n = static_cast<std::size_t>(std::max(16.0, std::round(trk.length() / s.step)));
   std::vector<Eigen::Vector2d> pts(n);
   std::vector<double> bank(n);
@@ -104,9 +116,7 @@ struct ParallelLineSettings {
 
 /// The inside (inside = true) or outside parallel raceline of trk.
 [[nodiscard]] inline track::Track parallel_line(const track::Track& trk, bool inside, const ParallelLineSettings& s = {}) {
-  if (!(s.inside_offset >= 0 && s.outside_offset >= 0) || !std::isfinite(s.inside_offset) ||
-      !std::isfinite(s.outside_offset))
-    throw InputError("ParallelLineSettings: offsets must be >= 0 and finite");
+  s.validate();
   const double side = turning_sign(trk) * (inside ? 1.0 : -1.0);
   return offset_line(trk, side * (inside ? s.inside_offset : s.outside_offset), s,
                      trk.name() + (inside ? " inside line" : " outside line"));
@@ -125,11 +135,25 @@ inline constexpr FileLimits kTrajectoryFileLimits{256ull << 20, 4096};
 struct TrajectoryReadSettings {
   std::size_t max_rows = 1'000'000;  ///< samples at most (a 1000 km loop at 1 m)
   double spacing_tolerance = 0.05;   ///< [-] allowed relative deviation of a step from the mean
+
+  /// The range table, into rc. Nothing was checked before; assumed: 4 .. 1e7 rows (a file
+  /// needs 4 samples; 1e7 is a 10000 km loop at 1 m, past what a 256 MiB file holds) and a
+  /// tolerance of 0 .. 1 (a step may then differ from the mean by all of it).
+  void check(RangeCheck& rc) const {
+    rc("max_rows", static_cast<double>(max_rows), 4.0, 1e7)("spacing_tolerance", spacing_tolerance, 0.0, 1.0);
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("TrajectoryReadSettings: " + rc.errors());
+  }
 };
 
 /// Reads a trajectory file; throws ParseError naming the file and the line for anything that is
 /// not seven finite numbers, a speed < 0, a non-increasing or unevenly spaced s, or too many rows.
 [[nodiscard]] inline Trajectory read_trajectory(const std::string& path, const TrajectoryReadSettings& rs = {}) {
+  rs.validate();
   std::ifstream in = open_bounded(path, "trajectory file", kTrajectoryFileLimits);
   BoundedLines lines(in, kTrajectoryFileLimits.max_line_length);
   Trajectory t;

@@ -27,6 +27,7 @@
 #include <Eigen/Core>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/size_limit.hpp"
 #include "ars/optim/banded.hpp"
 #include "ars/track/track.hpp"
@@ -36,16 +37,29 @@ namespace ars::planning {
 struct ReferenceSettings {
   double step_prep = 1.0;         ///< [m] resampling step of the centreline before smoothing
   double smoothing_length = 0.0;  ///< [m] Whittaker smoothing length; 0 keeps the centreline as is
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
+  /// Only the signs were checked (the sample count, checked where the track's length is known,
+  /// is the real bound on step_prep); the bounds are assumed: a step of 1 um .. 100 m (the tests
+  /// probe the sample limit with 1e-5 m) and a smoothing length up to 1 km (ars-raceline's
+  /// --smooth range).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("step_prep").c_str(), step_prep, 1e-6, 100.0, "m")(n("smoothing_length").c_str(), smoothing_length, 0.0, 1000.0, "m");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("ReferenceSettings: " + rc.errors());
+  }
 };
 
 /// The prepared reference as a new track (same bank profile, widths corrected for the shift).
 /// Throws InputError for bad settings, or when smoothing moves the line off the track (a width
 /// <= 0), naming the station.
 [[nodiscard]] inline track::Track prepare_reference(const track::Track& trk, const ReferenceSettings& rs) {
-  if (!(rs.step_prep > 0) || !std::isfinite(rs.step_prep))
-    throw InputError("reference line: step_prep must be > 0 and finite");
-  if (!(rs.smoothing_length >= 0) || !std::isfinite(rs.smoothing_length))
-    throw InputError("reference line: smoothing_length must be >= 0 and finite");
+  rs.validate();
   const double L = trk.length();
   const int n = std::max(16, static_cast<int>(checked_count(L, rs.step_prep, 1e6, "reference line (step_prep)")));
   const double h = L / n;

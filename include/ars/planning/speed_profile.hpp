@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/model/params.hpp"
 
@@ -35,6 +36,26 @@ struct SpeedTable {
     }
   }
   static SpeedTable constant(double value) { return {{0.0}, {value}}; }
+
+  /// Its entries into rc as name.v.k and name.y.k (an acceleration table: speeds of 0 .. 1000
+  /// m/s, values within +-1e4 m/s^2, 1000 g, past any tyre or engine and short of a unit
+  /// error; a lift car's limits go negative at speed), and its shape as validate() wants it.
+  void check(RangeCheck& rc, const std::string& name) const {
+    if (v.empty() || v.size() != y.size()) {
+      rc.fail(name + " needs equally many (>= 1) speeds and values, got " + std::to_string(v.size()) + " and " +
+              std::to_string(y.size()));
+      return;
+    }
+    for (std::size_t k = 0; k < v.size(); ++k) {
+      const std::string i = std::to_string(k);
+      rc((name + ".v." + i).c_str(), v[k], 0.0, 1000.0, "m/s")((name + ".y." + i).c_str(), y[k], -1e4, 1e4, "m/s^2");
+    }
+    for (std::size_t k = 1; k < v.size(); ++k)
+      if (!(v[k] > v[k - 1])) {
+        rc.fail(name + ".v must increase (entry " + std::to_string(k) + ")");
+        break;
+      }
+  }
 };
 
 /// Tyre-limited accelerations over speed on level ground (the g-g-v diagram).
@@ -69,6 +90,28 @@ struct VelocityProfileSettings {
   /// part of the level-ground load.
   bool bank_normal_load = false;
   double downforce_per_mass = 0.0;  ///< rho ClA / (2 m) [1/m]; only used with bank_normal_load
+
+  /// The range table, into rc: the tables' entries and shapes (engine_ax may be empty), the
+  /// exponent >= 1, drag >= 0 and a positive finite cap as checked before, now with assumed
+  /// upper bounds: an exponent up to 10, drag and downforce per mass up to 100 1/m (the vehicle
+  /// table's extremes, a 1 kg car with 40 m^2 of downforce area, give 40), a cap of 1 mm/s ..
+  /// 1e4 m/s (no table is sized by it here). downforce_per_mass must be >= 0 with
+  /// bank_normal_load, and is unused (down to -100: lift) without it.
+  void check(RangeCheck& rc) const {
+    ggv.ax_max.check(rc, "ggv.ax_max");
+    ggv.ax_brake.check(rc, "ggv.ax_brake");
+    ggv.ay_max.check(rc, "ggv.ay_max");
+    if (!engine_ax.v.empty()) engine_ax.check(rc, "engine_ax");
+    rc("ggv.exponent", ggv.exponent, 1.0, 10.0)("drag_per_mass", drag_per_mass, 0.0, 100.0, "1/m")(
+        "v_max", v_max, 1e-3, 1e4, "m/s")(
+        "downforce_per_mass", downforce_per_mass, bank_normal_load ? 0.0 : -100.0, 100.0, "1/m");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("VelocityProfileSettings: " + rc.errors());
+  }
 };
 
 /// The earlier, simpler description: one friction ratio mu with downforce, constant a_x limits.
@@ -79,6 +122,11 @@ struct SpeedProfileSettings {
   double v_max = 70.0;              ///< top-speed cap [m/s]
   double downforce_per_mass = 0.0;  ///< rho ClA / (2 m) [1/m]: normal acceleration per v^2
   double drag_per_mass = 0.0;       ///< rho CdA / (2 m) [1/m]: drag deceleration per v^2
+
+  /// The range table, into rc; defined below, after the speed cap.
+  void check(RangeCheck& rc) const;
+  /// Throws InputError naming every field outside its range.
+  void validate() const;
 };
 
 struct SpeedProfile {
@@ -115,12 +163,26 @@ inline void check_speed_cap(double v_max, const char* what) {
                      std::to_string(kMaxSpeedCap) + "] m/s");
 }
 
+/// v_max is the g-g-v table's cap (0.1 m/s .. kMaxSpeedCap; it was (0, kMaxSpeedCap]); mu,
+/// ax_max and ax_min only had their signs checked, and these bounds are assumed, those of the
+/// scenario keys and ars-raceline's --mu with room: mu 0.05 .. 3, |a_x| of 0.01 .. 100 m/s^2.
+/// Drag and downforce per mass as in VelocityProfileSettings (down to -100 1/m: lift).
+inline void SpeedProfileSettings::check(RangeCheck& rc) const {
+  rc("mu", mu, 0.05, 3.0)("ax_max", ax_max, 0.01, 100.0, "m/s^2")("ax_min", ax_min, -100.0, -0.01, "m/s^2")(
+      "v_max", v_max, 0.1, kMaxSpeedCap, "m/s")("downforce_per_mass", downforce_per_mass, -100.0, 100.0, "1/m")(
+      "drag_per_mass", drag_per_mass, 0.0, 100.0, "1/m");
+}
+
+inline void SpeedProfileSettings::validate() const {
+  RangeCheck rc;
+  check(rc);
+  if (!rc.ok()) throw InputError("SpeedProfileSettings: " + rc.errors());
+}
+
 /// Friction-ratio settings as a g-g-v diagram: a_y and braking scale with the normal acceleration
 /// g + c_l v^2 (downforce), tabulated every 1 m/s up to v_max.
 [[nodiscard]] inline VelocityProfileSettings to_ggv(const SpeedProfileSettings& st) {
-  check_speed_cap(st.v_max, "speed profile");
-  if (!(st.mu > 0) || !(st.ax_max > 0) || !(st.ax_min < 0))
-    throw InputError("speed profile: mu and ax_max must be > 0 and ax_min < 0");
+  st.validate();
   VelocityProfileSettings o;
   o.v_max = st.v_max;
   o.drag_per_mass = st.drag_per_mass;
@@ -148,13 +210,8 @@ inline void check_speed_cap(double v_max, const char* what) {
                                                         const VelocityProfileSettings& st) {
   const std::size_t n = kappa.size();
   if (n < 3 || bank.size() != n) throw InputError("speed profile: need >= 3 stations and one bank per station");
-  // The cap only bounds the result here (no table is sized by it): any finite value will do.
-  if (!(length > 0) || !(st.v_max > 0) || !std::isfinite(st.v_max) || st.drag_per_mass < 0 || !(st.ggv.exponent >= 1.0))
-    throw InputError("speed profile: length and v_max must be > 0 and finite, drag >= 0, exponent >= 1");
-  st.ggv.ax_max.validate("ggv.ax_max");
-  st.ggv.ax_brake.validate("ggv.ax_brake");
-  st.ggv.ay_max.validate("ggv.ay_max");
-  if (!st.engine_ax.v.empty()) st.engine_ax.validate("engine_ax");
+  if (!(length > 0)) throw InputError("speed profile: length must be > 0");
+  st.validate();
   const GgvDiagram& g = st.ggv;
   const double ds = length / static_cast<double>(n);
   SpeedProfile p;
@@ -162,8 +219,6 @@ inline void check_speed_cap(double v_max, const char* what) {
   p.kappa = kappa;
   p.v.resize(n);
   p.ax.assign(n, 0.0);
-  if (st.bank_normal_load && !(st.downforce_per_mass >= 0 && std::isfinite(st.downforce_per_mass)))
-    throw InputError("speed profile: downforce_per_mass must be >= 0 and finite");
   std::vector<double> g_in(n), cos_b(n), tan_in(n);
   // Normal load on station i at speed v relative to level ground (1 without bank_normal_load).
   const auto load_ratio = [&](std::size_t i, double v) {

@@ -27,6 +27,7 @@
 #include "ars/control/longitudinal.hpp"
 #include "ars/control/path_segment.hpp"
 #include "ars/control/pure_pursuit.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/estimation/grip.hpp"
 #include "ars/planning/speed_profile.hpp"
 #include "ars/sim/simulator.hpp"
@@ -86,6 +87,35 @@ struct RaceDriverSettings {
   /// < 1: start on the profile of this grip scale (the most cautious one at or above it) and
   /// move up once the estimate shows more grip: the first corners come before any evidence.
   double grip_start_scale = 1.0;
+
+  /// The range table, into rc: every part's table under its field name ("pure_pursuit.",
+  /// "lmpc_settings.", ...; the LMPC's whether or not lmpc is on), then the driver's own. The
+  /// ranges the driver checked before stay (tc_*, preview, grip_*); assumed, nothing having
+  /// checked them: control_dt 1 ms .. 1 s (the simulator's control rates), brake_slip 1e-3 ..
+  /// 1, slip_feedforward_preview 0 .. 2 s (its scenario knob's), grip_start_scale 0 .. 1 (1:
+  /// the main profile).
+  void check(RangeCheck& rc) const {
+    pure_pursuit.check(rc, "pure_pursuit.");
+    longitudinal.check(rc, "longitudinal.");
+    gears.check(rc, "gears.");
+    lmpc_settings.check(rc, "lmpc_settings.");
+    manager.check(rc, "manager.");
+    abs_settings.check(rc, "abs_settings.");
+    grip.check(rc, "grip.");
+    rc("control_dt", control_dt, 1e-3, 1.0, "s")("preview", preview, 0.0, 2.0, "s")(
+        "tc_peak_share", tc_peak_share, 1e-3, 1.2)("tc_band", tc_band, 1e-3, 10.0)("tc_fixed_slip", tc_fixed_slip, 0.0, 0.2)(
+        "brake_slip", brake_slip, 1e-3, 1.0)("slip_feedforward_preview", slip_feedforward_preview, 0.0, 2.0, "s")(
+        "grip_tolerance", grip_tolerance, 0.0, 0.5)("grip_urgent", grip_urgent, 0.0, 1.0)(
+        "grip_min_samples", static_cast<double>(grip_min_samples), 1.0, 1e6)("grip_start_scale", grip_start_scale, 0.0, 1.0);
+    if (!(grip_urgent >= grip_tolerance))
+      rc.fail("grip_urgent = " + std::to_string(grip_urgent) + " is below grip_tolerance = " + std::to_string(grip_tolerance));
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("RaceDriverSettings: " + rc.errors());
+  }
 };
 
 /// The driver's longitudinal law before it raced at the limit: a 0.5 s speed-target preview
@@ -105,18 +135,10 @@ class RaceDriver {
  public:
   RaceDriver(const Path& path, const planning::SpeedProfile& profile, const model::VehicleParams& p,
              RaceDriverSettings s = {})
-      : path_(path), profile_(profile), p_(p), s_(fill(s, p)), pp_(s_.pure_pursuit),
+      : path_(path), profile_(profile), p_(p), s_(validated(fill(s, p))), pp_(s_.pure_pursuit),
         lon_(p, s_.longitudinal), gears_(p, s_.gears), manager_(s_.manager),
         abs_(p, s_.abs_settings), segmenter_(control::PathSegmentSettings{kSegmentStep, 0.0}), grip_(p, s_.grip) {
     if (s_.lmpc) lmpc_ = std::make_unique<control::LateralMpc>(p, s_.lmpc_settings);
-    if (!(s_.tc_peak_share > 0 && s_.tc_peak_share <= 1.2)) throw InputError("RaceDriverSettings: tc_peak_share must be in (0, 1.2]");
-    if (!(s_.tc_band > 0 && s_.tc_band <= 10)) throw InputError("RaceDriverSettings: tc_band must be in (0, 10]");
-    if (!(s_.tc_fixed_slip >= 0 && s_.tc_fixed_slip <= 0.2)) throw InputError("RaceDriverSettings: tc_fixed_slip must be in [0, 0.2]");
-    if (!(s_.preview >= 0 && s_.preview <= 2)) throw InputError("RaceDriverSettings: preview must be in [0, 2] s");
-    if (!(s_.grip_min_samples >= 1 && s_.grip_min_samples <= 1000000))
-      throw InputError("RaceDriverSettings: grip_min_samples must be in [1, 1e6]");
-    if (!(s_.grip_tolerance >= 0 && s_.grip_tolerance <= 0.5 && s_.grip_urgent >= s_.grip_tolerance && s_.grip_urgent <= 1))
-      throw InputError("RaceDriverSettings: need 0 <= grip_tolerance <= grip_urgent <= 1, grip_tolerance <= 0.5");
   }
 
   /// Samples of the online segment (kSegmentStep apart: 128 m, over 1.5 s at 300 km/h).
@@ -231,6 +253,11 @@ class RaceDriver {
   [[nodiscard]] long lmpc_failures() const { return lmpc_failures_; }
 
  private:
+  /// s, once its whole table is checked: before any part is built, so every failure is named.
+  static RaceDriverSettings validated(RaceDriverSettings s) {
+    s.validate();
+    return s;
+  }
   static RaceDriverSettings fill(RaceDriverSettings s, const model::VehicleParams& p) {
     s.pure_pursuit.wheelbase = p.wheelbase();
     s.pure_pursuit.delta_max = p.steering.delta_max;

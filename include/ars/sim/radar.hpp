@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "ars/core/error.hpp"
+#include "ars/core/range_check.hpp"
 #include "ars/core/rng.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/perception/pipeline.hpp"
@@ -52,26 +53,54 @@ struct RadarModelSettings {
   double wall_height = 1.0;         ///< [m]
   double false_alarm_mean = 12.0;   ///< per cycle (uniform count in [0, 2 mean]) [-]
   double false_alarm_range_rate = 80.0;  ///< |range rate| bound of false alarms [m/s]
+
+  /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one);
+  /// seed is an identifier, not a quantity. The signs, ghost_probability in [0, 1] and
+  /// target_points_max >= target_points_min were checked before; the upper bounds are assumed,
+  /// wide of an ARS548 and of the scenario knobs (wall_points up to 2000, false_alarm_mean up to
+  /// 200): 0.1 .. 1000 Hz, 1 .. 1e5 detections and points, std devs of 1e-6 .. 100 m (m/s) and
+  /// 1e-6 .. 1 rad, k up to 1e6 m, heights and wall geometry of 0 .. 10 m (offset 0 .. 100 m),
+  /// up to 1e4 false alarms within 1000 m/s. The height range must not be inverted (it is
+  /// drawn uniformly from).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("rate_hz").c_str(), rate_hz, 0.1, 1000.0, "Hz")(n("max_detections").c_str(), max_detections, 1, 1e5)(
+        n("range_std").c_str(), range_std, 1e-6, 100.0, "m")(n("azimuth_std").c_str(), azimuth_std, 1e-6, 1.0, "rad")(
+        n("elevation_std").c_str(), elevation_std, 1e-6, 1.0, "rad")(
+        n("range_rate_std").c_str(), range_rate_std, 1e-6, 100.0, "m/s")(
+        n("target_points_k").c_str(), target_points_k, 1e-3, 1e6, "m")(
+        n("target_points_min").c_str(), target_points_min, 1, 1e5)(
+        n("target_points_max").c_str(), target_points_max, 1, 1e5)(
+        n("target_height_min").c_str(), target_height_min, 0.0, 10.0, "m")(
+        n("target_height_max").c_str(), target_height_max, 0.0, 10.0, "m")(
+        n("ghost_probability").c_str(), ghost_probability, 0.0, 1.0)(n("wall_points").c_str(), wall_points, 0, 1e5)(
+        n("wall_offset").c_str(), wall_offset, 0.0, 100.0, "m")(n("wall_height").c_str(), wall_height, 0.0, 10.0, "m")(
+        n("false_alarm_mean").c_str(), false_alarm_mean, 0.0, 1e4)(
+        n("false_alarm_range_rate").c_str(), false_alarm_range_rate, 0.0, 1000.0, "m/s");
+    if (target_points_max < target_points_min)
+      rc.fail(n("target_points_max") + " = " + std::to_string(target_points_max) + " is below " + n("target_points_min") +
+              " = " + std::to_string(target_points_min));
+    if (!(target_height_min <= target_height_max))
+      rc.fail(n("target_height_max") + " = " + std::to_string(target_height_max) + " m is below " + n("target_height_min") +
+              " = " + std::to_string(target_height_min) + " m");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("RadarModelSettings: " + rc.errors());
+  }
 };
 
-inline void validate(const RadarModelSettings& s) {
-  const auto bad = [](const char* f) { throw InputError(std::string("RadarModelSettings.") + f + " out of range"); };
-  if (!(s.rate_hz > 0)) bad("rate_hz");
-  if (s.max_detections < 1) bad("max_detections");
-  if (!(s.range_std > 0 && s.azimuth_std > 0 && s.elevation_std > 0 && s.range_rate_std > 0)) bad("*_std");
-  if (!(s.target_points_k > 0) || s.target_points_min < 1 || s.target_points_max < s.target_points_min)
-    bad("target_points_*");
-  if (!(s.ghost_probability >= 0 && s.ghost_probability <= 1)) bad("ghost_probability");
-  if (s.wall_points < 0) bad("wall_points");
-  if (!(s.false_alarm_mean >= 0)) bad("false_alarm_mean");
-}
+/// The free form of RadarModelSettings::validate().
+inline void validate(const RadarModelSettings& s) { s.validate(); }
 
 /// The simulated radars of the ego car.
 class RadarModel {
  public:
   RadarModel(std::vector<perception::RadarMount> mounts, const RadarModelSettings& s = {})
       : mounts_(std::move(mounts)), s_(s), rng_(s.seed) {
-    validate(s);
+    s.validate();
     if (mounts_.empty()) throw InputError("RadarModel: no radar mounts");
   }
 
@@ -291,6 +320,27 @@ struct RadarPerceptionSettings {
   double eval_min_range = 5.0, eval_max_range = 200.0;  ///< [m] the issue's evaluation window
   double match_distance = 5.0;        ///< a confirmed track this close to an opponent is its track [m]
   double false_track_distance = 8.0;  ///< confirmed farther than this from every opponent: false [m]
+
+  /// The range table, into rc: the parts' under "radar.", "pipeline." and "tracker." (the
+  /// tracker's static_threshold is the pipeline's when run), then the evaluation's own, which
+  /// nothing checked before; assumed: a window within 0 .. 1000 m, not inverted, and
+  /// distances of 0.1 .. 100 m and 0.1 .. 1000 m.
+  void check(RangeCheck& rc) const {
+    radar.check(rc, "radar.");
+    pipeline.check(rc, "pipeline.");
+    tracker.check(rc, "tracker.");
+    rc("eval_min_range", eval_min_range, 0.0, 1000.0, "m")("eval_max_range", eval_max_range, 0.0, 1000.0, "m")(
+        "match_distance", match_distance, 0.1, 100.0, "m")("false_track_distance", false_track_distance, 0.1, 1000.0, "m");
+    if (!(eval_min_range <= eval_max_range))
+      rc.fail("eval_max_range = " + std::to_string(eval_max_range) + " m is below eval_min_range = " +
+              std::to_string(eval_min_range) + " m");
+  }
+  /// Throws InputError naming every field outside its range.
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    if (!rc.ok()) throw InputError("RadarPerceptionSettings: " + rc.errors());
+  }
 };
 
 /// The ego car's pose and velocity from the simulator's ground truth.
@@ -347,7 +397,7 @@ using EgoSource = std::function<perception::EgoKinematics(const Simulator&, bool
 class RadarPerception {
  public:
   RadarPerception(const track::Track& trk, const RadarPerceptionSettings& s = {})
-      : s_(s),
+      : s_((s.validate(), s)),
         model_({perception::front_radar(), perception::rear_radar()}, s.radar),
         pipeline_(model_.mounts(), s.pipeline, &trk),
         tracker_(model_.mounts(), tracker_settings(s)) {
