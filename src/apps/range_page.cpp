@@ -7,7 +7,17 @@
 #include <string>
 #include <vector>
 
+#include "ars/control/acc.hpp"
+#include "ars/control/mppi.hpp"
 #include "ars/core/numeric_csv.hpp"
+#include "ars/estimation/localizer.hpp"
+#include "ars/estimation/ukf.hpp"
+#include "ars/optim/banded_ipm.hpp"
+#include "ars/perception/pipeline.hpp"
+#include "ars/perception/tracker.hpp"
+#include "ars/planning/min_curvature.hpp"
+#include "ars/sim/race_driver.hpp"
+#include "ars/sim/radar.hpp"
 #include "ars/core/range_check.hpp"
 #include "ars/model/params.hpp"
 #include "ars/planning/race_line.hpp"
@@ -184,6 +194,31 @@ std::string range_page() {
     << io::kYamlMaxDepth << " levels.";
 #endif
   o << "\n\n";
+
+  o << "## Library settings\n\n"
+       "The `Settings` structs a user passes to the library, each with one range table "
+       "(`check(RangeCheck&)`) that its `validate()` and the constructor of the class it configures "
+       "apply; every failure is reported at once, named as below (nested structs with their "
+       "member's prefix). The scenario `params` above set some of these.\n\n";
+  const auto lib = [&](const char* name, const std::vector<RangeEntry>& t) {
+    o << "### `" << name << "`\n\n";
+    table(o, t);
+  };
+  lib("sim::RaceDriverSettings (pure pursuit, longitudinal, gears, LMPC, control manager, ABS, grip)",
+      range_table(sim::RaceDriverSettings{}));
+  lib("estimation::LocalizerSettings<3> (ESKF, failover, smoother, wheel odometry)",
+      range_table(estimation::LocalizerSettings<3>{}));
+  lib("estimation::UkfSettings", range_table(estimation::UkfSettings{}));
+  lib("perception::PipelineSettings (radar filters, DBSCAN)", range_table(perception::PipelineSettings{}));
+  lib("perception::TrackerSettings", range_table(perception::TrackerSettings{}));
+  lib("planning::MinCurvatureSettings", range_table(planning::MinCurvatureSettings{}));
+  lib("planning::SpeedProfileSettings", range_table(planning::SpeedProfileSettings{}));
+  lib("control::AccSettings", range_table(control::AccSettings{}));
+  lib("control::MppiSettings", range_table(control::MppiSettings{}));
+  lib("control::RaceCostSettings (MPPI)", range_table(control::RaceCostSettings{}));
+  lib("optim::QpSettings", range_table(optim::QpSettings{}));
+  lib("optim::BandedIpmSettings", range_table(optim::BandedIpmSettings{}));
+  lib("sim::RadarModelSettings", range_table(sim::RadarModelSettings{}));
 
   o << "## Command-line options\n\n";
   option_table(o, "ars-raceline", kRacelineOptions);
