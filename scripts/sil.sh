@@ -5,7 +5,7 @@
 #   scripts/sil.sh [--laps N] [--track NAME | --scenario NAME] [--acc] [--domain ID] [--bin-dir DIR] [--realtime]
 #                  [--can [--can-log FILE] [--dbc FILE]]
 #
-# --can puts the car's CAN bus in the loop, in real time: control node -> DDS -> ars-dbw-node ->
+# --can puts the car's CAN bus in the loop: control node -> DDS -> ars-dbw-node ->
 # CAN (a socketpair) -> the bridge as the DBW (can::DbwEmulator) -> the plant, and the DBW's
 # reports back the same way. --can-log records every frame, both ways, in candump -L format.
 # The DBC defaults to ../shared/data/can/CAN1-INDY-V14.dbc beside the checkout.
@@ -68,7 +68,6 @@ if $can; then
   [ -f "$dbc" ] || { echo "sil.sh: the DBC '$dbc' is not there (--dbc FILE)" >&2; exit 2; }
   can_args=(--can "$dbw_node" --dbc "$dbc")
   [ -z "$can_log" ] || can_args+=(--can-log "$can_log")
-  mode=(--realtime)  # the DBW's timeouts are wall-clock
 fi
 
 tmp=$(mktemp -d)

@@ -165,11 +165,11 @@ if(TARGET ars-sim-bridge AND TARGET ars-sim)
   # them first, beside the rest, instead of last, on a fresh clone with no timing history.
   set_tests_properties(dds:sil_lvms PROPERTIES TIMEOUT 900 COST 1000)
   # The same SIL with the CAN bus in the loop (issue 16): control node -> DDS -> ars-dbw-node ->
-  # CAN -> the bridge as the DBW, one lap in real time (45 s of wall time, little CPU).
+  # CAN -> the bridge as the DBW, lock-stepped on the simulator's clock, two laps, the same bounds.
   if(TARGET ars-dbw-node AND EXISTS "${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc")
     add_test(NAME dds:sil_can COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/dds/sil_compare.sh
-      $<TARGET_FILE_DIR:ars-sim-bridge> $<TARGET_FILE:ars-sim> 103 --can 1)
-    set_tests_properties(dds:sil_can PROPERTIES TIMEOUT 300 COST 900)
+      $<TARGET_FILE_DIR:ars-sim-bridge> $<TARGET_FILE:ars-sim> 103 --can 2)
+    set_tests_properties(dds:sil_can PROPERTIES TIMEOUT 600 COST 900)
   endif()
   # Head to head over DDS: the radar lists through the perception node, the opponent list to the
   # control node's behaviour planner and ACC (the in-process h2h_follow_lvms keeps >= 30.4 m):

@@ -244,7 +244,68 @@ int run(ars::apps::Args& a) {
       if (rec.is_open()) rec << format_log_line({wall0 + t, name, f}) << '\n';
     }
   };
-  while (!g_stop.load() && !(duration > 0.0 && now() >= duration)) {
+  auto log_transition = [&](double t) {
+    if (sup.reasons() == last_reasons) return;
+    std::cerr << "ars-dbw-node: t=" << t << " s mode " << (sup.mode() == DbwMode::SafeStop ? "safe_stop" : "nominal") << " ("
+              << stop_reasons_string(sup.reasons()) << ")\n";
+    last_reasons = sup.reasons();
+  };
+#ifdef ARS_HAVE_DDS
+  // On a simulator's clock (--sim-time): no cycle of its own. Each command the stack sends goes
+  // out at once as one frame set, and the watchdogs step on /clock: a simulator that runs
+  // slower or faster than real time (or lock-stepped) sees the car's timeouts in its own time.
+  // In the safe stop the frame set goes out at every clock tick.
+  if (sim_time) {
+    double t_sim = 0.0, t_tick = -1.0;
+    while (!g_stop.load() && !(duration > 0.0 && now() >= duration)) {
+      CanFrame f;
+      for (double wait = 0.001;; wait = 0.0) {  // frames for up to 1 ms, then the DDS side
+        const IoStatus st = bus.receive(f, wait);
+        if (st == IoStatus::Timeout) break;
+        if (st == IoStatus::Closed) {
+          bus_closed = true;
+          break;
+        }
+        if (st != IoStatus::Ok) {
+          ++io_malformed;
+          continue;
+        }
+        ++rx;
+        if (rec.is_open()) rec << format_log_line({wall0 + now(), name, f}) << '\n';
+        const ReportKind kind = dec.decode(f, t_sim);
+        if (kind == ReportKind::None) continue;
+        sup.on_reports(dec.reports(), t_sim);
+        side->publish(dec.reports(), kind, wall0 + now());
+      }
+      if (bus_closed) break;
+      const std::optional<double> clk = side->clock();
+      if (!clk) continue;
+      t_sim = *clk;
+      if (const auto s = side->ct_state()) ct.ct_state = *s;
+      const auto& base = dec.reports().base_summary;
+      if (base.seen()) {
+        ct.track_flag_ack = base.value.track_flag;
+        ct.veh_flag_ack = base.value.veh_flag;
+      }
+      const auto c = side->take_command();
+      if (c) {
+        if (!armed) sup.reset(t_sim);
+        armed = true;
+        sup.on_command(*c, t_sim);
+      }
+      if (!armed || (!c && t_sim <= t_tick)) continue;
+      t_tick = t_sim;
+      const ActuatorCommand cmd_out = sup.step(t_sim);
+      if (c || sup.mode() == DbwMode::SafeStop) {
+        send_all(cmd_out, t_sim);
+        ++cycles;
+      }
+      side->publish_mode(sup.mode() == DbwMode::SafeStop, t_sim);
+      log_transition(t_sim);
+    }
+  }
+#endif
+  while (!sim_time && !g_stop.load() && !(duration > 0.0 && now() >= duration)) {
     // Receive until the next cycle is due.
     CanFrame f;
     while (true) {
@@ -295,11 +356,7 @@ int run(ars::apps::Args& a) {
 #ifdef ARS_HAVE_DDS
     if (side) side->publish_mode(sup.mode() == DbwMode::SafeStop, t);
 #endif
-    if (sup.reasons() != last_reasons) {
-      std::cerr << "ars-dbw-node: t=" << t << " s mode " << (sup.mode() == DbwMode::SafeStop ? "safe_stop" : "nominal") << " ("
-                << stop_reasons_string(sup.reasons()) << ")\n";
-      last_reasons = sup.reasons();
-    }
+    log_transition(t);
     if (t >= next_log) {
       std::cerr << "ars-dbw-node: t=" << int(t) << " s cycles " << cycles << " tx " << tx << " rx " << rx << " decoded " << dec.decoded()
                 << " unknown " << dec.faults(FrameFault::UnknownId) << " wrong_dlc " << dec.faults(FrameFault::WrongLength)

@@ -18,8 +18,9 @@
 // frames, the emulator applies them to the plant, and the wheel-speed, steering and powertrain
 // reports and the base station's heartbeat go back as frames, which the node publishes on DDS.
 // The commands are applied once the node reports its watchdogs armed (/ars/dbw_mode nominal),
-// as autonomy is engaged on the car; the DBW node and the emulator keep wall-clock timeouts, as
-// the car's do, which is why this mode runs in real time.
+// as autonomy is engaged on the car. The node runs on the simulator's /clock (--sim-time): it
+// forwards each command at once, so in lock-step the bridge also waits for the command frames
+// of the step before it moves on, and the run is as repeatable as the DDS one.
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -216,6 +217,7 @@ struct CanLink {
 
   CanLink(const std::string& node_path, const std::string& dbc, const std::string& log, int domain, double steering_ratio)
       : db(can::load_dbc(dbc)), emu(db, settings(steering_ratio), can::EmulatorSettings{}) {
+    steering_id = db.at("steering_cmd").id;
     auto [mine, theirs] = can::FdTransport::pair();
     bus = std::move(mine);
     node_out = "/tmp/ars_sim_bridge_dbw_" + std::to_string(::getpid()) + ".json";
@@ -242,11 +244,28 @@ struct CanLink {
   /// Every frame waiting, into the emulator.
   void drain(double t) {
     can::CanFrame f;
-    while (bus.receive(f, 0.0) == can::IoStatus::Ok) {
-      ++rx;
-      emu.receive(f, t);
-    }
+    while (bus.receive(f, 0.0) == can::IoStatus::Ok) take(f, t);
   }
+  /// Lock-step: blocks until `n` steering command frames have come in all (one per command the
+  /// control node sent: the node forwards each at once on the simulator's clock), or timeout_s.
+  bool wait_steering(std::uint64_t n, double timeout_s, double t) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    can::CanFrame f;
+    while (steer_frames < n) {
+      const double left = std::chrono::duration<double>(deadline - std::chrono::steady_clock::now()).count();
+      if (left <= 0.0) return false;
+      if (bus.receive(f, std::min(left, 0.1)) == can::IoStatus::Ok) take(f, t);
+    }
+    drain(t);
+    return true;
+  }
+  void take(const can::CanFrame& f, double t) {
+    ++rx;
+    if (f.id == steering_id && !f.extended) ++steer_frames;
+    emu.receive(f, t);
+  }
+  std::uint32_t steering_id = 0;
+  std::uint64_t steer_frames = 0;
   /// One cycle of reports, with the base station's heartbeat moving on.
   void report(const sim::WheelSpeedReading& w) {
     fb.wheels = {w.speed[0], w.speed[1], w.speed[2], w.speed[3]};
@@ -306,7 +325,7 @@ int run(int argc, char** argv) {
 #ifndef ARS_BRIDGE_CAN
   if (!can_node.empty()) throw std::invalid_argument("--can: this bridge was built without ars::can");
 #endif
-  if (!can_node.empty()) realtime = true;  // the DBW's timeouts are wall-clock (see the top of the file)
+
   Config cfg_file = config_path.empty() ? Config() : Config::load(config_path);
   BridgeConfig cfg = read_config(cfg_file);
   if (scenario) cfg.scenario = *scenario;
@@ -527,13 +546,20 @@ int run(int argc, char** argv) {
             take_commands();
             take_odometry();
             if (done.size() < n_nodes) return false;
-            if (need("control") && (n_steer < acked["control"] || n_accel < acked["control"] || n_brake < acked["control"] ||
-                                    n_gear < acked["control"]))
+            if (need("control") && !over_can &&
+                (n_steer < acked["control"] || n_accel < acked["control"] || n_brake < acked["control"] || n_gear < acked["control"]))
               return false;
             if (need("localization") && odom_r.received() < acked["localization"]) return false;
             return true;
           },
           step_timeout, step_ws);
+#ifdef ARS_BRIDGE_CAN
+      // Over CAN the step's command is the one the node forwards: wait for its frames too.
+      if (ok && can_link && need("control") && !can_link->wait_steering(acked["control"], cfg.step_timeout_s, o.t))
+        throw DdsError("step " + std::to_string(seq) + " (t = " + std::to_string(o.t) + " s): the DBW node forwarded " +
+                       std::to_string(can_link->steer_frames) + " of " + std::to_string(acked["control"]) +
+                       " commands within " + std::to_string(cfg.step_timeout_s) + " s");
+#endif
       if (!ok) {
         std::string missing;
         for (const auto& n : cfg.nodes)

@@ -27,20 +27,26 @@ struct DbwDdsSide::Impl {
         mode_w(p, s.mode_topic, Qos::Reliable) {
     if (s.sim_time) clock_r = std::make_unique<Reader<ClockMsg>>(p, s.clock_topic, Qos::Reliable);
   }
-  /// The stamp of a report of kind k: the system clock, or with sim_time the latest /clock
-  /// (nullopt before the first one), as a ROS node with use_sim_time stamps. /clock ticks at the
+  /// The stamp of a report of kind k: the system clock, or with sim_time the latest /clock, as
+  /// a ROS node with use_sim_time stamps. /clock ticks at the
   /// control rate and the reports come at their own, so two of a kind can fall in one tick: the
   /// second is stamped 1 ms after the first, which the estimator would drop as a duplicate.
   /// (Running ahead of the clock instead puts them after the latest IMU sample: "future".)
   std::optional<double> stamp(double wall_s, std::size_t k) {
     if (!clock_r) return wall_s;
+    update_clock();
+    // Before the first /clock the simulator is at its start, t = 0: a report then is the
+    // first sample of the run, which a lock-stepped estimator waits for.
+    last_stamp[k] = std::max(sim_now.value_or(0.0), last_stamp[k] + 1e-3);
+    return last_stamp[k];
+  }
+
+  void update_clock() {
+    if (!clock_r) return;
     (void)clock_r->take([&](const ClockMsg& c, const dds_sample_info_t&) {
       const Converted<double> t = from_time(c.clock);
       if (t.ok()) sim_now = t.value;
     });
-    if (!sim_now) return std::nullopt;
-    last_stamp[k] = std::max(*sim_now, last_stamp[k] + 1e-3);
-    return last_stamp[k];
   }
 
   DbwDdsSettings st;
@@ -157,6 +163,11 @@ std::optional<int> DbwDdsSide::ct_state() {
     else ++m.refused;
   });
   return m.ct_state;
+}
+
+std::optional<double> DbwDdsSide::clock() {
+  impl_->update_clock();
+  return impl_->sim_now;
 }
 
 std::uint64_t DbwDdsSide::refused_commands() const { return impl_->refused; }

@@ -24,7 +24,8 @@ struct DbwDdsSettings {
   std::string prefix = "/raptor_dbw_interface";
   std::string mode_topic = "/ars/dbw_mode";
   /// ROS's use_sim_time: stamp the reports with the latest /clock (a simulator's time) instead
-  /// of the system clock; until the first /clock arrives the reports are not published.
+  /// of the system clock (0 before the first /clock). The node then also runs on that clock
+  /// (ars_dbw_node.cpp).
   bool sim_time = false;
   std::string clock_topic = "/clock";
 };
@@ -43,6 +44,8 @@ class DbwDdsSide {
   /// The stack's latest ct_report state code, once one has come (it goes into the CAN
   /// ct_report frame; the flags' acknowledgements come from the base station's own frames).
   [[nodiscard]] std::optional<int> ct_state();
+  /// With sim_time: the latest /clock [s] (nullopt before the first); without: nullopt.
+  [[nodiscard]] std::optional<double> clock();
   /// Publishes the report a decoded frame of kind `k` updated; wall_s stamps it (system clock).
   void publish(const can::Reports& r, can::ReportKind k, double wall_s);
   /// Publishes the mode when it changed or a second has passed since the last time.

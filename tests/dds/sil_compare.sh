@@ -5,7 +5,7 @@
 # Passes when every process exits cleanly and reports, both runs complete with no track-limit
 # violation, each lap time and the CTE minimum and maximum are within 10 % of the in-process
 # figures, and the localisation RMSE is no worse than 10 % above the in-process one.
-# --can LAPS: the same bounds with the CAN bus in the loop (sil.sh --can, real time) for LAPS
+# --can LAPS: the same bounds with the CAN bus in the loop (sil.sh --can) for LAPS
 # laps, compared with the in-process run's first LAPS laps; and the CAN link clean: the DBW
 # node armed and never in the safe stop, no lost heartbeat, no stale command, no bad frame.
 set -euo pipefail
