@@ -118,7 +118,8 @@ foreach(module estimation perception optim sim control planning model track core
 endforeach()
 
 if(TARGET test_io)
-  target_link_libraries(test_io PRIVATE ars::io)
+  # test_bad_inputs.cpp drives the tools' parsers and the scenario lookup (ars_apps).
+  target_link_libraries(test_io PRIVATE ars::io ars_apps)
 endif()
 if(TARGET test_can)
   target_link_libraries(test_can PRIVATE ars::can)

@@ -2,10 +2,13 @@
 // from the issue's rules rather than from the code: a track file, a vehicle file, a scenario
 // file, and the command lines of ars-raceline, ars-race-demo and ars-sim. Each case must be
 // refused with the expected error class, a message that names the file, key, option or station,
-// within a second, and without a large allocation:
-//  - under AddressSanitizer (the test build) any single allocation over 256 MB aborts the
-//    program (__asan_default_options below), so an unchecked size fails the test;
-//  - in other builds the address space is capped at 2 GiB (RLIMIT_AS) for the same purpose.
+// within a second and 200 MB:
+//  - under AddressSanitizer (the test build) any single allocation over 200 MB aborts the
+//    program, and so does a resident size over 512 MB (ASan's own shadow and quarantine
+//    included; these cases peak at 70 MB) (__asan_default_options below), so an unchecked size
+//    fails the test;
+//  - in other builds the address space is capped at what the process had mapped at start plus
+//    200 MB (RLIMIT_AS), for the same purpose.
 // The loaders' and tools' own behaviour on good input is tested beside them; here every input
 // is one that a car or a track cannot have, or a file that is not what it claims.
 #include <catch2/catch.hpp>
@@ -46,11 +49,22 @@
 #ifdef ARS_TEST_ASAN
 // The size cases' memory bound under ASan, which reserves terabytes of shadow address space and
 // so cannot run under RLIMIT_AS: one allocation over 256 MB is a report and an abort.
-extern "C" const char* __asan_default_options() { return "max_allocation_size_mb=256:allocator_may_return_null=0"; }
+extern "C" const char* __asan_default_options() {
+  return "max_allocation_size_mb=200:allocator_may_return_null=0:hard_rss_limit_mb=512";
+}
 #else
 namespace {
+/// The address space mapped now (the program, its libraries, Catch2's statics), from
+/// /proc/self/statm (pages), plus 200 MB.
 [[maybe_unused]] const bool kAddressSpaceCapped = [] {
-  const rlimit cap{2ull << 30, 2ull << 30};
+  unsigned long pages = 0;
+  if (std::FILE* f = std::fopen("/proc/self/statm", "r")) {
+    if (std::fscanf(f, "%lu", &pages) != 1) pages = 0;
+    std::fclose(f);
+  }
+  if (pages == 0) return false;
+  const rlim_t now = static_cast<rlim_t>(pages) * static_cast<rlim_t>(::sysconf(_SC_PAGESIZE));
+  const rlimit cap{now + (200ull << 20), now + (200ull << 20)};
   return setrlimit(RLIMIT_AS, &cap) == 0;
 }();
 }  // namespace
@@ -575,4 +589,17 @@ TEST_CASE("ars-sim refuses a scenario whose params the kind does not know before
     INFO(s.name);
     CHECK(apps::scenario_param_problems(s).empty());
   }
+}
+
+TEST_CASE("the bad-input cases run under a memory bound", "[bad_input]") {
+#ifdef ARS_TEST_ASAN
+  CHECK_THAT(std::string(__asan_default_options()), Contains("max_allocation_size_mb=200"));
+#else
+  REQUIRE(kAddressSpaceCapped);
+  rlimit cap{};
+  REQUIRE(getrlimit(RLIMIT_AS, &cap) == 0);
+  CHECK(cap.rlim_cur != RLIM_INFINITY);
+  // A 300 MB allocation is refused under the cap, so an unchecked size fails instead of growing.
+  CHECK_THROWS_AS(std::vector<char>(300u << 20), std::bad_alloc);
+#endif
 }
