@@ -244,6 +244,30 @@ int run(ars::apps::Args& a) {
       if (rec.is_open()) rec << format_log_line({wall0 + t, name, f}) << '\n';
     }
   };
+  // One frame off the bus, waiting up to `wait` s, into the recording, the decoder (at the
+  // node's time t), the watchdogs and DDS. False when none came or the bus closed.
+  auto take_frame = [&](double wait, double t) {
+    CanFrame f;
+    const IoStatus st = bus.receive(f, wait);
+    if (st == IoStatus::Timeout) return false;
+    if (st == IoStatus::Closed) {
+      bus_closed = true;
+      return false;
+    }
+    if (st != IoStatus::Ok) {
+      ++io_malformed;
+      return true;
+    }
+    ++rx;
+    if (rec.is_open()) rec << format_log_line({wall0 + now(), name, f}) << '\n';
+    const ReportKind kind = dec.decode(f, t);
+    if (kind == ReportKind::None) return true;
+    sup.on_reports(dec.reports(), t);
+#ifdef ARS_HAVE_DDS
+    if (side) side->publish(dec.reports(), kind, wall0 + now());
+#endif
+    return true;
+  };
   auto log_transition = [&](double t) {
     if (sup.reasons() == last_reasons) return;
     std::cerr << "ars-dbw-node: t=" << t << " s mode " << (sup.mode() == DbwMode::SafeStop ? "safe_stop" : "nominal") << " ("
@@ -258,24 +282,7 @@ int run(ars::apps::Args& a) {
   if (sim_time) {
     double t_sim = 0.0, t_tick = -1.0;
     while (!g_stop.load() && !(duration > 0.0 && now() >= duration)) {
-      CanFrame f;
-      for (double wait = 0.001;; wait = 0.0) {  // frames for up to 1 ms, then the DDS side
-        const IoStatus st = bus.receive(f, wait);
-        if (st == IoStatus::Timeout) break;
-        if (st == IoStatus::Closed) {
-          bus_closed = true;
-          break;
-        }
-        if (st != IoStatus::Ok) {
-          ++io_malformed;
-          continue;
-        }
-        ++rx;
-        if (rec.is_open()) rec << format_log_line({wall0 + now(), name, f}) << '\n';
-        const ReportKind kind = dec.decode(f, t_sim);
-        if (kind == ReportKind::None) continue;
-        sup.on_reports(dec.reports(), t_sim);
-        side->publish(dec.reports(), kind, wall0 + now());
+      for (double wait = 0.001; take_frame(wait, t_sim); wait = 0.0) {  // frames for up to 1 ms, then DDS
       }
       if (bus_closed) break;
       const std::optional<double> clk = side->clock();
@@ -307,29 +314,7 @@ int run(ars::apps::Args& a) {
 #endif
   while (!sim_time && !g_stop.load() && !(duration > 0.0 && now() >= duration)) {
     // Receive until the next cycle is due.
-    CanFrame f;
-    while (true) {
-      const double wait = next_cycle - now();
-      if (wait <= 0.0) break;
-      const IoStatus st = bus.receive(f, wait);
-      if (st == IoStatus::Timeout) break;
-      if (st == IoStatus::Closed) {
-        bus_closed = true;
-        break;
-      }
-      if (st != IoStatus::Ok) {
-        ++io_malformed;
-        continue;
-      }
-      ++rx;
-      const double t = now();
-      if (rec.is_open()) rec << format_log_line({wall0 + t, name, f}) << '\n';
-      const ReportKind kind = dec.decode(f, t);
-      if (kind == ReportKind::None) continue;
-      sup.on_reports(dec.reports(), t);
-#ifdef ARS_HAVE_DDS
-      if (side) side->publish(dec.reports(), kind, wall0 + t);
-#endif
+    for (double wait = next_cycle - now(); wait > 0.0 && take_frame(wait, now()); wait = next_cycle - now()) {
     }
     if (bus_closed) break;
     const double t = now();

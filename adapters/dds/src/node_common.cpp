@@ -94,16 +94,18 @@ std::optional<YAML::Node> Config::find(const std::string& key) const {
 
 bool Config::has(const std::string& key) const { return leaves_.count(key) > 0; }
 
-double Config::number(const std::string& key, double def, double lo, double hi) {
+double Config::value_of(const std::string& key, double def) {
   const std::optional<YAML::Node> n = find(key);
-  double v = def;
-  if (n) {
-    try {
-      v = n->as<double>();
-    } catch (const YAML::Exception&) {
-      throw ConfigError(where(key) + ": '" + n->as<std::string>("?") + "' is not a number");
-    }
+  if (!n) return def;
+  try {
+    return n->as<double>();
+  } catch (const YAML::Exception&) {
+    throw ConfigError(where(key) + ": '" + n->as<std::string>("?") + "' is not a number");
   }
+}
+
+double Config::number(const std::string& key, double def, double lo, double hi) {
+  const double v = value_of(key, def);
   if (!std::isfinite(v) || v < lo || v > hi) {
     std::ostringstream os;
     os << where(key) << ": " << v << " is outside [" << lo << ", " << hi << "]";
@@ -113,15 +115,7 @@ double Config::number(const std::string& key, double def, double lo, double hi) 
 }
 
 double Config::number(const std::string& key, double def, const RangeEntry& r, double scale) {
-  const std::optional<YAML::Node> n = find(key);
-  double v = def;
-  if (n) {
-    try {
-      v = n->as<double>();
-    } catch (const YAML::Exception&) {
-      throw ConfigError(where(key) + ": '" + n->as<std::string>("?") + "' is not a number");
-    }
-  }
+  const double v = value_of(key, def);
   const double lo = r.lo * scale, hi = r.hi * scale;
   if (!std::isfinite(v) || v < lo || v > hi) {
     std::ostringstream os;
