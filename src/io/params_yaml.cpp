@@ -1,5 +1,6 @@
 #include "ars/io/params_yaml.hpp"
 
+#include <yaml-cpp/depthguard.h>
 #include <yaml-cpp/yaml.h>
 
 #include "ars/core/bounded_io.hpp"
@@ -95,6 +96,11 @@ void flatten(const YAML::Node& n, std::vector<std::pair<std::string, YAML::Node>
 YAML::Node parse(const std::string& text, const std::string& source) {
   try {
     return YAML::Load(text);
+  } catch (const YAML::DeepRecursion& e) {
+    // yaml-cpp's own guard against a parser stack overflow; its message says only "bad file".
+    throw InputError(source + ": YAML nested deeper than " + std::to_string(e.depth() - 1) +
+                     " levels at line " + std::to_string(e.mark.line + 1) + " (the limit for a key is " +
+                     std::to_string(kYamlMaxDepth) + ")");
   } catch (const YAML::Exception& e) {
     throw InputError(source + ": YAML syntax error at line " + std::to_string(e.mark.line + 1) + ": " + e.msg);
   }

@@ -471,6 +471,8 @@ TEST_CASE("bad scenario files are refused with the file and the key", "[bad_inpu
       scenario_case("an unknown plant key", "plant: {grip: 1}\n", {"unknown key 'plant.grip'"}),
       scenario_case("plant not a map", "plant: 1\n", {"'plant' must be a map"}),
       scenario_case("a YAML syntax error", "mu: [0.5\n", {"YAML syntax error at line"}),
+      scenario_case("YAML nested 20,000 deep", "params: " + std::string(20000, '[') + std::string(20000, ']') + "\n",
+                    {"YAML nested deeper than", "levels at line 2"}),
       scenario_case("a list for the whole file", "- a\n", {"YAML syntax error"}),
       scenario_case("a sequence as a key", "? [a]\n: 1\n", {"line"}),
       scenario_case("several numbers wrong at once", "mu: 100\ndt: 5\nvmax_kph: -1\n", {"mu = 100", "dt = 5", "vmax_kph = -1"}),
