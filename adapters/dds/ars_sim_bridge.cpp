@@ -465,6 +465,10 @@ int run(int argc, char** argv) {
   OdometryIn odom{};
   bool have_odom = false;
   std::vector<double> latency_us;  // IMU sample published -> odometry of that sample received
+  // ... -> that odometry written (its DDS source time stamp, the same system clock): the node's
+  // part alone. The bridge takes odometry only between its physics steps, so the figure above
+  // also holds however long a step of this process took; this one does not.
+  std::vector<double> written_us;
   auto take_opponents = [&] {
     (void)opp_r.take([&](const OpponentListMsg& m, const dds_sample_info_t&) {
       const std::int64_t ns = stamp_ns(m.header.stamp), now = wall_ns();
@@ -483,6 +487,7 @@ int run(int argc, char** argv) {
       for (const auto& [stamp, wall] : pub.published)
         if (stamp == ns && wall > 0 && latency_us.size() < 1000000) {
           latency_us.push_back(static_cast<double>(now - wall) * 1e-3);
+          if (info.source_timestamp > 0) written_us.push_back(static_cast<double>(info.source_timestamp - wall) * 1e-3);
           break;
         }
       const Converted<OdometryIn> o = from_odometry(m);
@@ -644,6 +649,12 @@ int run(int argc, char** argv) {
     r.summary.set("imu_to_odometry_p50_us", pct(0.5));
     r.summary.set("imu_to_odometry_p99_us", pct(0.99));
     r.summary.set_int("imu_to_odometry_samples", static_cast<long long>(latency_us.size()));
+  }
+  if (!written_us.empty()) {
+    std::sort(written_us.begin(), written_us.end());
+    const auto pct = [&](double p) { return written_us[static_cast<std::size_t>(p * static_cast<double>(written_us.size() - 1))]; };
+    r.summary.set("imu_to_odometry_written_p50_us", pct(0.5));
+    r.summary.set("imu_to_odometry_written_p99_us", pct(0.99));
   }
   if (!radar_latency_us.empty()) {
     std::sort(radar_latency_us.begin(), radar_latency_us.end());
