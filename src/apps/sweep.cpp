@@ -50,6 +50,11 @@ std::vector<std::uint64_t> parse_seeds(const std::string& spec, std::size_t max_
     for (std::uint64_t k = a; k <= b; ++k) out.push_back(k);
   }
   if (out.empty()) throw std::invalid_argument("--seeds: no seed given");
+  // A seed is a run: one listed twice would run twice and count twice in the summary.
+  std::vector<std::uint64_t> sorted = out;
+  std::sort(sorted.begin(), sorted.end());
+  if (const auto dup = std::adjacent_find(sorted.begin(), sorted.end()); dup != sorted.end())
+    throw std::invalid_argument("--seeds: seed " + std::to_string(*dup) + " is listed twice");
   return out;
 }
 

@@ -564,6 +564,8 @@ TEST_CASE("bad ars-race-demo and ars-sim command lines are refused by option", "
       sim_case("sweep without seeds", {"sweep", "time_trial"}, {"sweep needs --seeds"}),
       sim_case("sweep --seeds 9-1", {"sweep", "time_trial", "--seeds", "9-1"}, {"'9-1' runs backwards"}),
       sim_case("sweep --seeds 1-1e7", {"sweep", "time_trial", "--seeds", "1-10000000"}, {"1000000"}),
+      sim_case("sweep --seeds 1,4,4", {"sweep", "time_trial", "--seeds", "1,4,4"}, {"--seeds: seed 4 is listed twice"}),
+      sim_case("sweep --seeds 1-5,3", {"sweep", "time_trial", "--seeds", "1-5,3"}, {"--seeds: seed 3 is listed twice"}),
       sim_case("sweep --threads 0", {"sweep", "time_trial", "--seeds", "1", "--threads", "0"}, {"option --threads = 0"}),
       sim_case("sweep --threads 1000", {"sweep", "time_trial", "--seeds", "1", "--threads", "1000"}, {"option --threads = 1000"}),
       sim_case("sweep --shard 3/3", {"sweep", "time_trial", "--seeds", "1-3", "--shard", "3/3"}, {"'3/3' is not I/N"}),
