@@ -169,7 +169,7 @@ if(TARGET ars-sim-bridge AND TARGET ars-sim)
   # CAN -> the bridge as the DBW, lock-stepped on the simulator's clock, two laps, the same bounds.
   if(TARGET ars-dbw-node AND EXISTS "${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc")
     add_test(NAME dds:sil_can COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/dds/sil_compare.sh
-      $<TARGET_FILE_DIR:ars-sim-bridge> $<TARGET_FILE:ars-sim> 103 --can 2)
+      $<TARGET_FILE_DIR:ars-sim-bridge> $<TARGET_FILE:ars-sim> 103 --can 2 ${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc)
     set_tests_properties(dds:sil_can PROPERTIES TIMEOUT 600 COST 900)
   endif()
   # Head to head over DDS: the radar lists through the perception node, the opponent list to the

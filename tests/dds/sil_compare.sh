@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The SIL test: scripts/sil.sh (the bridge and the three nodes as processes over Cyclone DDS on
 # loopback) against the in-process run of the same scenario, demo_lvms_estimated (ars-sim).
-#   sil_compare.sh BIN_DIR ARS_SIM DOMAIN [--can LAPS]
+#   sil_compare.sh BIN_DIR ARS_SIM DOMAIN [--can LAPS DBC]
 # Passes when every process exits cleanly and reports, both runs complete with no track-limit
 # violation, each lap time and the CTE minimum and maximum are within 10 % of the in-process
 # figures, and the localisation RMSE is no worse than 10 % above the in-process one.
@@ -15,7 +15,7 @@ nlaps=2
 sil_args=()
 if [ "${4:-}" = --can ]; then
   nlaps=${5:?--can needs the lap count}
-  sil_args=(--can)
+  sil_args=(--can --dbc "${6:?--can needs the DBC file}")
 fi
 ref=$("$sim" run demo_lvms_estimated --json)
 sil=$("$here/../../scripts/sil.sh" --laps "$nlaps" --domain "$domain" --bin-dir "$bin" "${sil_args[@]}")
