@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <utility>
 #include <vector>
 
 namespace ars::track {
@@ -39,6 +40,53 @@ inline bool segments_properly_cross(const Eigen::Vector2d& a, const Eigen::Vecto
   if (p != nullptr) *p = a + (o3 / (o3 - o4)) * (b - a);
   return true;
 }
+
+/// A uniform grid over segments: each cell lists every segment whose bounding box overlaps it (a
+/// superset of those that touch it; the tests on top are exact), stored compressed:
+/// start[c] .. start[c + 1] index ids. Track's point-in-track test and the crossing search
+/// below both stand on it.
+struct SegmentGrid {
+  Eigen::Vector2d lo = Eigen::Vector2d::Zero();    ///< [m] the grid's corner
+  Eigen::Vector2d cell = Eigen::Vector2d::Ones();  ///< [m] a cell's size
+  std::size_t nx = 0, ny = 0;
+  std::vector<std::uint32_t> start, ids;
+
+  /// The cell index of coordinate v along one axis, clamped into the grid.
+  [[nodiscard]] static std::size_t clamp_ix(double v, double l, double size, std::size_t n) {
+    const double f = std::floor((v - l) / size);
+    if (f <= 0.0) return 0;
+    return std::min(n - 1, static_cast<std::size_t>(f));
+  }
+  [[nodiscard]] std::size_t cell_index(const Eigen::Vector2d& p) const {
+    return clamp_ix(p.y(), lo.y(), cell.y(), ny) * nx + clamp_ix(p.x(), lo.x(), cell.x(), nx);
+  }
+  /// f(c) for each cell c the bounding box of segment ab overlaps.
+  template <class F>
+  void for_cells(const Eigen::Vector2d& a, const Eigen::Vector2d& b, F&& f) const {
+    const Eigen::Vector2d mn = a.cwiseMin(b), mx = a.cwiseMax(b);
+    const std::size_t x0 = clamp_ix(mn.x(), lo.x(), cell.x(), nx), x1 = clamp_ix(mx.x(), lo.x(), cell.x(), nx);
+    const std::size_t y0 = clamp_ix(mn.y(), lo.y(), cell.y(), ny), y1 = clamp_ix(mx.y(), lo.y(), cell.y(), ny);
+    for (std::size_t iy = y0; iy <= y1; ++iy)
+      for (std::size_t ix = x0; ix <= x1; ++ix) f(iy * nx + ix);
+  }
+  /// Bins segments 0 .. n-1 (lo, cell, nx and ny set first); ends(i) returns segment i's two
+  /// end points as a std::pair.
+  template <class Ends>
+  void bin(std::size_t n, Ends&& ends) {
+    start.assign(nx * ny + 1, 0);
+    for (std::size_t i = 0; i < n; ++i) {
+      const auto [a, b] = ends(i);
+      for_cells(a, b, [&](std::size_t c) { ++start[c + 1]; });
+    }
+    for (std::size_t c = 0; c < nx * ny; ++c) start[c + 1] += start[c];
+    ids.resize(start.back());
+    std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < n; ++i) {
+      const auto [a, b] = ends(i);
+      for_cells(a, b, [&](std::size_t c) { ids[fill[c]++] = static_cast<std::uint32_t>(i); });
+    }
+  }
+};
 
 /// Segments of the same polyline that share a point are neighbours, never a crossing.
 inline bool adjacent(std::size_t i, std::size_t j, std::size_t n) {
@@ -77,39 +125,28 @@ inline bool adjacent(std::size_t i, std::size_t j, std::size_t n) {
   const Eigen::Vector2d extent = (hi - lo).cwiseMax(1e-6);
   const double cell = std::max(std::sqrt(extent.x() * extent.y() / static_cast<double>(segs.size())),
                                std::max(extent.x(), extent.y()) / 1024.0);
-  const std::size_t nx = std::min<std::size_t>(static_cast<std::size_t>(extent.x() / cell) + 1, 1024);
-  const std::size_t ny = std::min<std::size_t>(static_cast<std::size_t>(extent.y() / cell) + 1, 1024);
-  const auto ix_of = [&](double v, double l, std::size_t n) {
-    const double f = std::floor((v - l) / cell);
-    return f <= 0.0 ? std::size_t{0} : std::min(n - 1, static_cast<std::size_t>(f));
-  };
-  const auto for_cells = [&](const Seg& s, auto&& f) {
-    const std::size_t x0 = ix_of(std::min(s.a.x(), s.b.x()), lo.x(), nx), x1 = ix_of(std::max(s.a.x(), s.b.x()), lo.x(), nx);
-    const std::size_t y0 = ix_of(std::min(s.a.y(), s.b.y()), lo.y(), ny), y1 = ix_of(std::max(s.a.y(), s.b.y()), lo.y(), ny);
-    for (std::size_t iy = y0; iy <= y1; ++iy)
-      for (std::size_t ix = x0; ix <= x1; ++ix) f(iy * nx + ix);
-  };
-  std::vector<std::uint32_t> start(nx * ny + 1, 0);
-  for (const Seg& s : segs) for_cells(s, [&](std::size_t c) { ++start[c + 1]; });
-  for (std::size_t c = 0; c < nx * ny; ++c) start[c + 1] += start[c];
-  std::vector<std::uint32_t> ids(start.back()), fill(start.begin(), start.end() - 1);
-  for (std::uint32_t i = 0; i < segs.size(); ++i) for_cells(segs[i], [&](std::size_t c) { ids[fill[c]++] = i; });
+  detail::SegmentGrid g;
+  g.lo = lo;
+  g.cell = Eigen::Vector2d::Constant(cell);
+  g.nx = std::min<std::size_t>(static_cast<std::size_t>(extent.x() / cell) + 1, 1024);
+  g.ny = std::min<std::size_t>(static_cast<std::size_t>(extent.y() / cell) + 1, 1024);
+  g.bin(segs.size(), [&](std::size_t i) { return std::pair{segs[i].a, segs[i].b}; });
 
-  for (std::size_t c = 0; c < nx * ny && hits.size() < max_hits; ++c) {
-    for (std::uint32_t u = start[c]; u < start[c + 1] && hits.size() < max_hits; ++u) {
-      for (std::uint32_t v = u + 1; v < start[c + 1] && hits.size() < max_hits; ++v) {
-        const Seg& s = segs[ids[u]];
-        const Seg& t = segs[ids[v]];
+  for (std::size_t c = 0; c < g.nx * g.ny && hits.size() < max_hits; ++c) {
+    for (std::uint32_t u = g.start[c]; u < g.start[c + 1] && hits.size() < max_hits; ++u) {
+      for (std::uint32_t v = u + 1; v < g.start[c + 1] && hits.size() < max_hits; ++v) {
+        const Seg& s = segs[g.ids[u]];
+        const Seg& t = segs[g.ids[v]];
         if (s.poly == t.poly && detail::adjacent(s.index, t.index, polylines[s.poly]->size())) continue;
         Eigen::Vector2d p;
         if (!detail::segments_properly_cross(s.a, s.b, t.a, t.b, &p)) continue;
         // Both segments are listed in every cell the crossing's neighbourhood overlaps: the
         // crossing counts in the cell that holds its point.
-        if (ix_of(p.y(), lo.y(), ny) * nx + ix_of(p.x(), lo.x(), nx) != c) continue;
+        if (g.cell_index(p) != c) continue;
         const bool s_first = s.poly < t.poly || (s.poly == t.poly && s.index < t.index);
         const Seg& f = s_first ? s : t;
-        const Seg& g = s_first ? t : s;
-        hits.push_back({f.poly, f.index, g.poly, g.index, p});
+        const Seg& h = s_first ? t : s;
+        hits.push_back({f.poly, f.index, h.poly, h.index, p});
       }
     }
   }

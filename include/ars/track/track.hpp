@@ -88,11 +88,11 @@ class CrossingGrid {
     // About two cells per edge keeps a cell's list short on any track shape.
     const Eigen::Vector2d extent = (hi_ - lo_).cwiseMax(1e-6);
     const double cell = std::sqrt(extent.x() * extent.y() / (2.0 * static_cast<double>(n_edges)));
-    nx_ = std::clamp<std::size_t>(static_cast<std::size_t>(extent.x() / cell) + 1, 1, 2048);
-    ny_ = std::clamp<std::size_t>(static_cast<std::size_t>(extent.y() / cell) + 1, 1, 2048);
-    cell_ =
-        extent.cwiseQuotient(Eigen::Vector2d(static_cast<double>(nx_), static_cast<double>(ny_)));
-    bin_edges();
+    g_.lo = lo_;
+    g_.nx = std::clamp<std::size_t>(static_cast<std::size_t>(extent.x() / cell) + 1, 1, 2048);
+    g_.ny = std::clamp<std::size_t>(static_cast<std::size_t>(extent.y() / cell) + 1, 1, 2048);
+    g_.cell = extent.cwiseQuotient(Eigen::Vector2d(static_cast<double>(g_.nx), static_cast<double>(g_.ny)));
+    g_.bin(edges_.size(), [&](std::size_t i) { return std::pair{edges_[i].a, edges_[i].b}; });
     place_reference_points();
   }
 
@@ -100,11 +100,11 @@ class CrossingGrid {
   [[nodiscard]] std::uint32_t inside_bits(const Eigen::Vector2d& p) const {
     if (edges_.empty() || p.x() < lo_.x() || p.y() < lo_.y() || p.x() > hi_.x() || p.y() > hi_.y())
       return 0;
-    const std::size_t c = cell_index(p);
+    const std::size_t c = g_.cell_index(p);
     std::uint32_t bits = ref_bits_[c];
     const Eigen::Vector2d& r = ref_[c];
-    for (std::uint32_t e = start_[c]; e < start_[c + 1]; ++e) {
-      const Edge& edge = edges_[ids_[e]];
+    for (std::uint32_t e = g_.start[c]; e < g_.start[c + 1]; ++e) {
+      const Edge& edge = edges_[g_.ids[e]];
       if (segments_cross(p, r, edge.a, edge.b)) bits ^= (1u << edge.polygon);
     }
     return bits;
@@ -116,49 +116,12 @@ class CrossingGrid {
     std::uint8_t polygon;
   };
 
-  static double orient(const Eigen::Vector2d& a, const Eigen::Vector2d& b,
-                       const Eigen::Vector2d& c) {
-    return (b.x() - a.x()) * (c.y() - a.y()) - (b.y() - a.y()) * (c.x() - a.x());
-  }
   /// Half-open test (a zero orientation counts as negative) so that a shared vertex on pr is
   /// counted for exactly one of its two edges, as in the crossing-number rule.
   static bool segments_cross(const Eigen::Vector2d& p, const Eigen::Vector2d& r,
                              const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
-    return ((orient(a, b, p) > 0.0) != (orient(a, b, r) > 0.0)) &&
-           ((orient(p, r, a) > 0.0) != (orient(p, r, b) > 0.0));
-  }
-
-  [[nodiscard]] std::size_t clamp_ix(double v, double lo, double size, std::size_t n) const {
-    const double f = std::floor((v - lo) / size);
-    if (f <= 0.0) return 0;
-    return std::min(n - 1, static_cast<std::size_t>(f));
-  }
-  [[nodiscard]] std::size_t cell_index(const Eigen::Vector2d& p) const {
-    return clamp_ix(p.y(), lo_.y(), cell_.y(), ny_) * nx_ +
-           clamp_ix(p.x(), lo_.x(), cell_.x(), nx_);
-  }
-
-  /// Every edge goes to each cell its bounding box overlaps (a superset is harmless: the crossing
-  /// test itself is exact). Stored compressed: start_[c]..start_[c+1] index ids_.
-  void bin_edges() {
-    const std::size_t cells = nx_ * ny_;
-    std::vector<std::uint32_t> count(cells + 1, 0);
-    const auto for_cells = [&](const Edge& e, auto&& f) {
-      const Eigen::Vector2d a = e.a.cwiseMin(e.b);
-      const Eigen::Vector2d b = e.a.cwiseMax(e.b);
-      const std::size_t x0 = clamp_ix(a.x(), lo_.x(), cell_.x(), nx_);
-      const std::size_t x1 = clamp_ix(b.x(), lo_.x(), cell_.x(), nx_);
-      const std::size_t y0 = clamp_ix(a.y(), lo_.y(), cell_.y(), ny_);
-      const std::size_t y1 = clamp_ix(b.y(), lo_.y(), cell_.y(), ny_);
-      for (std::size_t iy = y0; iy <= y1; ++iy)
-        for (std::size_t ix = x0; ix <= x1; ++ix) f(iy * nx_ + ix);
-    };
-    for (const Edge& e : edges_) for_cells(e, [&](std::size_t c) { ++count[c + 1]; });
-    for (std::size_t c = 0; c < cells; ++c) count[c + 1] += count[c];
-    start_ = count;
-    ids_.resize(start_.back());
-    for (std::uint32_t i = 0; i < edges_.size(); ++i)
-      for_cells(edges_[i], [&](std::size_t c) { ids_[count[c]++] = i; });
+    return ((orient2(a, b, p) > 0.0) != (orient2(a, b, r) > 0.0)) &&
+           ((orient2(p, r, a) > 0.0) != (orient2(p, r, b) > 0.0));
   }
 
   /// One reference point per cell with its crossing parity. The points of a row share one
@@ -169,34 +132,34 @@ class CrossingGrid {
   void place_reference_points() {
     static constexpr std::array<double, 4> kTries{0.5, 0.31, 0.71, 0.13};
     const auto row_y = [&](std::size_t iy) {
-      return lo_.y() + (static_cast<double>(iy) + 0.5) * cell_.y();
+      return lo_.y() + (static_cast<double>(iy) + 0.5) * g_.cell.y();
     };
-    std::vector<std::vector<std::pair<double, std::uint32_t>>> rows(ny_);
+    std::vector<std::vector<std::pair<double, std::uint32_t>>> rows(g_.ny);
     for (const Edge& e : edges_) {
       // rows whose line may cross the edge, widened by one: the test below decides exactly
       const std::size_t y0 =
-          clamp_ix(std::min(e.a.y(), e.b.y()) - cell_.y(), lo_.y(), cell_.y(), ny_);
+          SegmentGrid::clamp_ix(std::min(e.a.y(), e.b.y()) - g_.cell.y(), lo_.y(), g_.cell.y(), g_.ny);
       const std::size_t y1 =
-          clamp_ix(std::max(e.a.y(), e.b.y()) + cell_.y(), lo_.y(), cell_.y(), ny_);
+          SegmentGrid::clamp_ix(std::max(e.a.y(), e.b.y()) + g_.cell.y(), lo_.y(), g_.cell.y(), g_.ny);
       for (std::size_t iy = y0; iy <= y1; ++iy) {
         const double y = row_y(iy);
         if ((e.a.y() > y) != (e.b.y() > y))
           rows[iy].emplace_back(crossing_x(e, y), 1u << e.polygon);
       }
     }
-    ref_.resize(nx_ * ny_);
-    ref_bits_.assign(nx_ * ny_, 0);
+    ref_.resize(g_.nx * g_.ny);
+    ref_bits_.assign(g_.nx * g_.ny, 0);
     std::vector<std::uint32_t> right_of;  // right_of[k]: parity bits of crossings k.. of the row
-    for (std::size_t iy = 0; iy < ny_; ++iy) {
+    for (std::size_t iy = 0; iy < g_.ny; ++iy) {
       auto& xs = rows[iy];
       std::sort(xs.begin(), xs.end());
       right_of.assign(xs.size() + 1, 0);
       for (std::size_t k = xs.size(); k-- > 0;) right_of[k] = right_of[k + 1] ^ xs[k].second;
-      for (std::size_t ix = 0; ix < nx_; ++ix) {
-        const std::size_t c = iy * nx_ + ix;
+      for (std::size_t ix = 0; ix < g_.nx; ++ix) {
+        const std::size_t c = iy * g_.nx + ix;
         const auto at = [&](double fx, double fy) {
-          return Eigen::Vector2d(lo_.x() + (static_cast<double>(ix) + fx) * cell_.x(),
-                                 lo_.y() + (static_cast<double>(iy) + fy) * cell_.y());
+          return Eigen::Vector2d(lo_.x() + (static_cast<double>(ix) + fx) * g_.cell.x(),
+                                 lo_.y() + (static_cast<double>(iy) + fy) * g_.cell.y());
         };
         bool on_row = false;
         for (double fx : kTries) {
@@ -226,9 +189,9 @@ class CrossingGrid {
   }
 
   [[nodiscard]] bool clear_of_edges(std::size_t c, const Eigen::Vector2d& r) const {
-    const double tol = 1e-7 * cell_.minCoeff();
-    for (std::uint32_t e = start_[c]; e < start_[c + 1]; ++e) {
-      const Edge& edge = edges_[ids_[e]];
+    const double tol = 1e-7 * g_.cell.minCoeff();
+    for (std::uint32_t e = g_.start[c]; e < g_.start[c + 1]; ++e) {
+      const Edge& edge = edges_[g_.ids[e]];
       const Eigen::Vector2d ab = edge.b - edge.a;
       const double t =
           std::clamp((r - edge.a).dot(ab) / std::max(ab.squaredNorm(), 1e-300), 0.0, 1.0);
@@ -247,10 +210,8 @@ class CrossingGrid {
   }
 
   std::vector<Edge> edges_;
-  Eigen::Vector2d lo_ = Eigen::Vector2d::Zero(), hi_ = Eigen::Vector2d::Zero();
-  Eigen::Vector2d cell_ = Eigen::Vector2d::Ones();
-  std::size_t nx_ = 0, ny_ = 0;
-  std::vector<std::uint32_t> start_, ids_;
+  Eigen::Vector2d lo_ = Eigen::Vector2d::Zero(), hi_ = Eigen::Vector2d::Zero();  ///< the edges' bounding box
+  SegmentGrid g_;  ///< the edges binned
   std::vector<Eigen::Vector2d> ref_;
   std::vector<std::uint32_t> ref_bits_;
 };
