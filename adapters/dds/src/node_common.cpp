@@ -20,10 +20,9 @@ namespace ars::dds {
 
 namespace {
 
-/// The same budget as the library's YAML loaders (ars/io/params_yaml.hpp): nested aliases
-/// expand when walked, so the walk stops at a node count and a depth.
-constexpr int kMaxDepth = 16;
-constexpr std::size_t kMaxNodes = 100'000;
+/// The library's document budget (ars/core/bounded_io.hpp), as its YAML loaders use it.
+constexpr int kMaxDepth = kMaxDocumentDepth;
+constexpr std::size_t kMaxNodes = kMaxDocumentNodes;
 
 void collect(const YAML::Node& n, const std::string& prefix, std::set<std::string>& out, const std::string& file,
              int depth, std::size_t& nodes) {
@@ -94,33 +93,25 @@ std::optional<YAML::Node> Config::find(const std::string& key) const {
 
 bool Config::has(const std::string& key) const { return leaves_.count(key) > 0; }
 
-double Config::value_of(const std::string& key, double def) {
-  const std::optional<YAML::Node> n = find(key);
-  if (!n) return def;
-  try {
-    return n->as<double>();
-  } catch (const YAML::Exception&) {
-    throw ConfigError(where(key) + ": '" + n->as<std::string>("?") + "' is not a number");
-  }
-}
-
 double Config::number(const std::string& key, double def, double lo, double hi) {
-  const double v = value_of(key, def);
-  if (!std::isfinite(v) || v < lo || v > hi) {
-    std::ostringstream os;
-    os << where(key) << ": " << v << " is outside [" << lo << ", " << hi << "]";
-    throw ConfigError(os.str());
-  }
-  return v;
+  return number(key, def, RangeEntry{key, lo, hi, ""});
 }
 
 double Config::number(const std::string& key, double def, const RangeEntry& r, double scale) {
-  const double v = value_of(key, def);
+  const std::optional<YAML::Node> n = find(key);
+  double v = def;
+  if (n) {
+    try {
+      v = n->as<double>();
+    } catch (const YAML::Exception&) {
+      throw ConfigError(where(key) + ": '" + n->as<std::string>("?") + "' is not a number");
+    }
+  }
   const double lo = r.lo * scale, hi = r.hi * scale;
   if (!std::isfinite(v) || v < lo || v > hi) {
     std::ostringstream os;
-    os << where(key) << ": " << v << " is outside [" << lo << ", " << hi << "]" << (scale == 1.0 && !r.unit.empty() ? " " + r.unit : "")
-       << " (the range of " << r.name << ")";
+    os << where(key) << ": " << v << " is outside [" << lo << ", " << hi << "]" << (scale == 1.0 && !r.unit.empty() ? " " + r.unit : "");
+    if (r.name != key) os << " (the range of " << r.name << ")";
     throw ConfigError(os.str());
   }
   return v;

@@ -56,8 +56,6 @@ class Config {
 
  private:
   [[nodiscard]] std::optional<YAML::Node> find(const std::string& key) const;
-  /// The number at `key` (not range-checked), or def when the file has no such key.
-  [[nodiscard]] double value_of(const std::string& key, double def);
   [[nodiscard]] std::string where(const std::string& key) const;
   std::string file_ = "(defaults)";
   std::unique_ptr<YAML::Node> root_;

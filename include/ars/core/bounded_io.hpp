@@ -19,6 +19,13 @@
 
 namespace ars {
 
+/// The budget of a parsed document tree (YAML), for the walks over it: yaml-cpp shares an
+/// aliased node rather than copying it, so nested aliases (the "billion laughs") load small but
+/// expand without end when walked. The deepest key ars reads is three levels down and a file has
+/// a few hundred keys. The library's loaders (ars::io) and the DDS nodes' configs share it.
+inline constexpr int kMaxDocumentDepth = 16;
+inline constexpr std::size_t kMaxDocumentNodes = 100'000;
+
 /// What one file may make a reader hold.
 struct FileLimits {
   std::uintmax_t max_bytes = 64ull << 20;  ///< file size at most [bytes] (1 .. 2^31)

@@ -13,11 +13,9 @@ namespace ars::io {
 
 /// A vehicle or scenario file: a regular file of at most 1 MiB (they are a few kB).
 inline constexpr FileLimits kYamlFileLimits{1u << 20, 1 << 16};
-/// Budget of a document: yaml-cpp shares an aliased node rather than copying it, so nested
-/// aliases (the "billion laughs") load small but expand without end when walked; the deepest
-/// vehicle key is three levels down and a file has a few hundred keys.
-inline constexpr int kYamlMaxDepth = 16;
-inline constexpr std::size_t kYamlMaxNodes = 100'000;
+/// The document budget (ars/core/bounded_io.hpp says why).
+inline constexpr int kYamlMaxDepth = kMaxDocumentDepth;
+inline constexpr std::size_t kYamlMaxNodes = kMaxDocumentNodes;
 
 /// Reads every VehicleParams field; throws InputError naming the file and the offending key.
 [[nodiscard]] model::VehicleParams load_vehicle_params(const std::filesystem::path& file);
