@@ -27,12 +27,13 @@ struct DbwDdsSide::Impl {
         mode_w(p, s.mode_topic, Qos::Reliable) {
     if (s.sim_time) clock_r = std::make_unique<Reader<ClockMsg>>(p, s.clock_topic, Qos::Reliable);
   }
-  /// The stamp of a report of kind k: the system clock, or with sim_time the latest /clock, as
-  /// a ROS node with use_sim_time stamps. /clock ticks at the
-  /// control rate and the reports come at their own, so two of a kind can fall in one tick: the
-  /// second is stamped 1 ms after the first, which the estimator would drop as a duplicate.
+  /// The stamp of a report in slot k (wheel, steering, powertrain, race control): the system
+  /// clock, or with sim_time the latest /clock, as a ROS node with use_sim_time stamps. /clock
+  /// ticks at the control rate and the reports come at their own, so two of a kind can fall in
+  /// one tick: the second is stamped 1 ms after the first (one stamp twice would be dropped by
+  /// the estimator as a duplicate).
   /// (Running ahead of the clock instead puts them after the latest IMU sample: "future".)
-  std::optional<double> stamp(double wall_s, std::size_t k) {
+  double stamp(double wall_s, std::size_t k) {
     if (!clock_r) return wall_s;
     update_clock();
     // Before the first /clock the simulator is at its start, t = 0: a report then is the
@@ -64,7 +65,7 @@ struct DbwDdsSide::Impl {
   Writer<GearCmdMsg> mode_w;  // std_msgs/UInt8
   std::unique_ptr<Reader<ClockMsg>> clock_r;
   std::optional<double> sim_now;
-  double last_stamp[4] = {-1e9, -1e9, -1e9, -1e9};  // wheel, steering, powertrain, race control
+  double last_stamp[4] = {-1e9, -1e9, -1e9, -1e9};  // per slot: wheel, steering, powertrain, race control
   DbwCommandMsgs msgs{};
   bool heard[4] = {false, false, false, false};
   std::uint64_t refused = 0, sent = 0;
@@ -93,48 +94,34 @@ std::optional<can::ActuatorCommand> DbwDdsSide::take_command() {
 
 void DbwDdsSide::publish(const can::Reports& r, can::ReportKind k, double wall_now) {
   Impl& m = *impl_;
-  const std::size_t slot = k == can::ReportKind::WheelSpeed ? 0
-                           : k == can::ReportKind::Steering ? 1
-                           : k == can::ReportKind::Powertrain1 ? 2
-                           : k == can::ReportKind::BaseSummary ? 3
-                                                               : 4;
-  if (slot == 4) return;  // the other reports feed the watchdogs only
-  const std::optional<double> stamp = m.stamp(wall_now, slot);
-  if (!stamp) return;
-  const double wall_s = *stamp;
   static constexpr const char* kFrame = "base_link";
   switch (k) {
     case can::ReportKind::WheelSpeed: {
       const auto& w = r.wheel_speed.value;
       WheelSpeedMsg msg;
-      to_wheel_speed(wall_s, {w.fl, w.fr, w.rl, w.rr}, kFrame, msg);
+      to_wheel_speed(m.stamp(wall_now, 0), {w.fl, w.fr, w.rl, w.rr}, kFrame, msg);
       m.wheel_w.write(msg);
       break;
     }
     case can::ReportKind::Steering: {
       SteeringReportMsg msg;
-      to_steering_report(wall_s, r.steering.value.delta, m.st.steering_ratio, kFrame, msg);
+      to_steering_report(m.stamp(wall_now, 1), r.steering.value.delta, m.st.steering_ratio, kFrame, msg);
       m.steer_w.write(msg);
       break;
     }
     case can::ReportKind::Powertrain1: {
       const auto& pt = r.powertrain.value;
       PtReportMsg msg;
-      to_pt_report(wall_s, pt.engine_rpm, pt.gear, pt.speed, msg);
+      to_pt_report(m.stamp(wall_now, 2), pt.engine_rpm, pt.gear, pt.speed, msg);
       m.pt_w.write(msg);
       break;
     }
     case can::ReportKind::BaseSummary: {
       const auto& b = r.base_summary.value;
-      RaceControlMsg msg{};
-      msg.stamp = to_time(wall_s);
-      msg.base_to_car_heartbeat = static_cast<std::uint8_t>(b.heartbeat);
-      msg.track_flag = static_cast<std::uint8_t>(b.track_flag);
-      msg.veh_flag = static_cast<std::uint8_t>(b.veh_flag);
-      msg.veh_rank = static_cast<std::uint8_t>(b.veh_rank);
-      msg.lap_count = static_cast<std::uint8_t>(b.lap_count);
-      msg.lap_distance = static_cast<float>(b.lap_distance);
-      msg.round_target_speed = static_cast<float>(b.round_target_speed / 0.44704);  // [mph] on the wire
+      RaceControlMsg msg;
+      to_race_control({m.stamp(wall_now, 3), b.heartbeat, b.track_flag, b.veh_flag, b.veh_rank, b.lap_count, b.lap_distance,
+                       b.round_target_speed},
+                      msg);
       m.rc_w.write(msg);
       break;
     }

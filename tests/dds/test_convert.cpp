@@ -204,6 +204,19 @@ TEST_CASE("dds convert: Imu is 320 bytes of XCDR1, as sensor_msgs/Imu.msg lays i
   }
 }
 
+TEST_CASE("dds convert: race control in mph on the wire, uint8 fields range-checked", "[dds]") {
+  RaceControlMsg m{};
+  to_race_control({3.0, 7, 2, 4, 1, 12, 1234.5, 44.704}, m);  // 44.704 m/s is 100 mph exactly
+  CHECK(m.round_target_speed == Approx(100.0f));
+  CHECK(m.track_flag == 2);
+  CHECK(m.veh_flag == 4);
+  CHECK(m.base_to_car_heartbeat == 7);
+  CHECK(m.lap_distance == Approx(1234.5f));
+  CHECK(from_time(m.stamp).value == Approx(3.0));
+  CHECK_THROWS_AS(to_race_control({0, 256, 0, 0, 0, 0, 0, 0}, m), ars::InputError);
+  CHECK_THROWS_AS(to_race_control({0, 0, 0, 0, 0, 0, 0, std::nan("")}, m), ars::InputError);
+}
+
 TEST_CASE("dds convert: CtReport round trip, 13 bytes of XCDR1, uint8 fields range-checked", "[dds]") {
   const CtReportIn in{12.5, 7, 1, 4, 9, 255};
   CtReportMsg m{};

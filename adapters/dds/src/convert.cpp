@@ -15,6 +15,7 @@ namespace {
 
 constexpr double kDeg = kPi / 180.0;
 constexpr double kKph = 1.0 / 3.6;
+constexpr double kMph = 0.44704;  // [m/s] per mph (exact, NIST)
 constexpr std::uint32_t kSolComputed = 0, kSolInsufficientObs = 1;  // OEM7 SolutionStatus
 constexpr std::uint32_t kTypeNone = 0, kTypeSingle = 16, kTypeNarrowFloat = 34, kTypeNarrowInt = 50;
 
@@ -460,6 +461,22 @@ void to_pt_report(double t, double engine_rpm, int gear, double speed_mps, PtRep
   m.engine_on_status = true;
   m.current_gear = static_cast<std::int8_t>(gear);
   m.vehicle_speed_kmph = static_cast<float>(speed_mps / kKph);
+}
+
+void to_race_control(const RaceControlIn& s, RaceControlMsg& m) {
+  for (int v : {s.heartbeat, s.track_flag, s.veh_flag, s.veh_rank, s.lap_count})
+    if (v < 0 || v > 255) throw InputError("to_race_control: a field outside [0, 255]");
+  if (!std::isfinite(s.lap_distance) || !std::isfinite(s.round_target_speed))
+    throw InputError("to_race_control: a non-finite lap distance or target speed");
+  m = RaceControlMsg{};
+  m.stamp = to_time(s.t);
+  m.base_to_car_heartbeat = static_cast<std::uint8_t>(s.heartbeat);
+  m.track_flag = static_cast<std::uint8_t>(s.track_flag);
+  m.veh_flag = static_cast<std::uint8_t>(s.veh_flag);
+  m.veh_rank = static_cast<std::uint8_t>(s.veh_rank);
+  m.lap_count = static_cast<std::uint8_t>(s.lap_count);
+  m.lap_distance = static_cast<float>(s.lap_distance);
+  m.round_target_speed = static_cast<float>(s.round_target_speed / kMph);
 }
 
 void to_ct_report(const CtReportIn& s, CtReportMsg& m) {

@@ -266,6 +266,17 @@ void to_dbw(const sim::Command& c, double steering_ratio, std::uint8_t counter, 
 /// The powertrain report: engine speed, gear and vehicle speed.
 void to_pt_report(double t, double engine_rpm, int gear, double speed_mps, PtReportMsg& m);
 
+/// Race control as the DBW node publishes it from the base station's base_to_car_summary
+/// frame (deep_orange_msgs/RaceControlReport; the round target speed in mph on the wire).
+struct RaceControlIn {
+  double t = 0.0;
+  int heartbeat = 0, track_flag = 0, veh_flag = 0, veh_rank = 0, lap_count = 0;  ///< 0..255
+  double lap_distance = 0.0;  ///< [m]
+  double round_target_speed = 0.0;  ///< [m/s]
+};
+/// Throws InputError for a field outside 0..255 or a non-finite distance or speed.
+void to_race_control(const RaceControlIn& s, RaceControlMsg& m);
+
 /// The car team's state, as the stack tells the DBW node (deep_orange_msgs/CtReport on
 /// /raptor_dbw_interface/ct_report): the node puts it in the CAN ct_report frame, whose
 /// rolling counter is the autonomy heartbeat.
