@@ -72,3 +72,31 @@ TEST_CASE("closed loop on the raceline: the segment the controllers see has the 
   CHECK(rms_centre > 20 * rms_line);
   CHECK(simulator.events().track_limit_violations == 0);
 }
+
+// The grip adaptation's plan choice against a brute-force reading of its rule: the highest plan
+// whose scale does not exceed the estimate (1: the main profile), never one above it.
+TEST_CASE("grip adaptation plans at the highest scale the estimate reaches, never above it", "[sim][driver][grip]") {
+  const std::vector<double> scales{0.96, 0.92, 0.88, 0.84, 0.80, 0.76};
+  std::vector<std::pair<double, int>> plans;
+  for (const double k : scales) plans.emplace_back(k, 0);
+  // Hand values at and around the breakpoints.
+  CHECK(sim::grip_plan_scale(plans, 1.0) == 1.0);
+  CHECK(sim::grip_plan_scale(plans, 0.999) == 0.96);  // the main plan needs the full estimate
+  CHECK(sim::grip_plan_scale(plans, 0.96) == 0.96);
+  CHECK(sim::grip_plan_scale(plans, 0.9599) == 0.92);
+  CHECK(sim::grip_plan_scale(plans, 0.90) == 0.88);
+  CHECK(sim::grip_plan_scale(plans, 0.5) == 0.76);  // below every plan: the most cautious one
+  CHECK(sim::grip_plan_scale(std::vector<std::pair<double, int>>{}, 0.7) == 1.0);
+  // Every estimate on a 0.001 grid: the choice is a plan, at or below the estimate, and no plan
+  // between it and the estimate is skipped.
+  for (int i = 500; i <= 1000; ++i) {
+    const double est = i / 1000.0;
+    const double k = sim::grip_plan_scale(plans, est);
+    double best = est >= 1.0 ? 1.0 : scales.back();
+    for (const double s : scales)
+      if (s <= est + 1e-9 && s > best && est < 1.0) best = s;
+    INFO("estimate " << est);
+    CHECK(k == best);
+    if (est >= scales.back()) CHECK(k <= est + 1e-9);
+  }
+}

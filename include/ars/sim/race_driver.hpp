@@ -76,9 +76,10 @@ struct RaceDriverSettings {
   control::AbsSettings abs_settings{};
   double slip_feedforward_preview = 0.3;  ///< curvature taken this far ahead [s]
   /// Grip adaptation: estimate the road's friction relative to the tyre model online
-  /// (estimation/grip.hpp) and drive the most cautious of the speed profiles given with
-  /// set_grip_profiles() whose scale the estimate does not reach. Switches go one way only
-  /// (to the more cautious), so the lap never oscillates between plans.
+  /// (estimation/grip.hpp) and drive the highest of the speed profiles given with
+  /// set_grip_profiles() whose scale the estimate reaches (grip_plan_scale). Without a cautious
+  /// start (grip_start_scale 1) switches go one way only, to the more cautious; with one, up at
+  /// once and down with grip_tolerance of hysteresis, so the lap never oscillates between plans.
   bool grip_adaptation = false;
   estimation::GripEstimatorSettings grip{};
   double grip_tolerance = 0.03;  ///< a profile stays until the estimate is this far below its scale [-]
@@ -128,6 +129,21 @@ struct RaceDriverSettings {
   s.abs = false;
   s.longitudinal.brake_on_profile = false;
   return s;
+}
+
+/// The grip scale of the highest plan the estimate `est` reaches: 1 (the main profile) once the
+/// estimate is 1, else the largest scale of `plans` (sorted by falling scale) at or below it, or
+/// the lowest plan's when none is. Never above the estimate: below the tyres' peak the estimate
+/// mixes the peak with the cornering stiffness (estimation/grip.hpp), so a plant whose stiffness
+/// fell less than its peak reads a few per cent high until its tyres near the limit. The rule
+/// before it planned up to the estimate plus grip_tolerance and overdrove those plants by the
+/// tolerance on top (the 50-run mismatch sweep: 12 runs off the track, 9 with this rule).
+template <typename Plans>
+[[nodiscard]] double grip_plan_scale(const Plans& plans, double est) {
+  if (est >= 1.0 - 1e-9 || plans.empty()) return 1.0;
+  for (const auto& plan : plans)
+    if (plan.first <= est + 1e-9) return plan.first;
+  return plans.back().first;
 }
 
 template <control::FollowablePath Path>
@@ -286,33 +302,21 @@ class RaceDriver {
     grip_.update(g, s_.control_dt);
     if (grip_.samples() < s_.grip_min_samples) return;  // evidence first (50: 0.5 s at 100 Hz)
     const double est = grip_.grip_scale();
-    // Up, at once, to the highest plan the estimate supports within grip_tolerance (only when
-    // started cautious: the main plan is scale 1).
-    if (s_.grip_start_scale < 1.0 && est > active_scale_ + s_.grip_tolerance - 1e-9) {
-      const planning::SpeedProfile* best = active_;
-      double best_scale = active_scale_;
-      if (est + s_.grip_tolerance >= 1.0) {
-        best = &profile_;
-        best_scale = 1.0;
-      } else {
-        for (const auto& [scale, prof] : grip_profiles_)
-          if (scale > best_scale && scale <= est + s_.grip_tolerance) {
-            best = &prof;
-            best_scale = scale;
-          }
-      }
-      active_ = best;
-      active_scale_ = best_scale;
+    // Up, at once, to the highest plan the estimate reaches (only when started cautious: the main
+    // plan is scale 1). Down, once the estimate is grip_tolerance below the plan (the hysteresis
+    // against the way up), to the same: the highest plan the estimate reaches.
+    const double target = grip_plan_scale(grip_profiles_, est);
+    if (s_.grip_start_scale < 1.0 && target > active_scale_ + 1e-9) {
+      active_scale_ = target;
+      active_ = target >= 1.0 ? &profile_ : &profile_of(target);
       pending_ = -1;
     }
-    // Down, once the estimate is grip_tolerance below the plan: to the profile planned for at
-    // least that much less grip than estimated (the estimate lags, and on a real surface the
-    // cornering stiffness falls with the peak). It takes over on a straight (radius over 1 km for
-    // the next second), not in the middle of a corner, where a sudden lower target would brake
-    // the car at full lateral load -- unless the estimate is grip_urgent below.
+    // The way down takes over on a straight (radius over 1 km for the next second), not in the
+    // middle of a corner, where a sudden lower target would brake the car at full lateral load
+    // -- unless the estimate is grip_urgent below.
     if (est < active_scale_ - s_.grip_tolerance) {
       for (std::size_t k = 0; k < grip_profiles_.size(); ++k) {  // sorted by falling scale
-        if (grip_profiles_[k].first > est - s_.grip_tolerance + 1e-9) continue;
+        if (grip_profiles_[k].first > target + 1e-9) continue;
         if (pending_ < 0 || grip_profiles_[k].first < grip_profiles_[static_cast<std::size_t>(pending_)].first)
           pending_ = static_cast<long>(k);
         break;
@@ -330,6 +334,12 @@ class RaceDriver {
         pending_ = -1;
       }
     }
+  }
+
+  [[nodiscard]] const planning::SpeedProfile& profile_of(double scale) const {
+    for (const auto& [k, prof] : grip_profiles_)
+      if (std::abs(k - scale) < 1e-12) return prof;
+    return profile_;
   }
 
   double lateral_lmpc(const EgoObservation& o, double delta_pp) {
