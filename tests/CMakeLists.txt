@@ -298,6 +298,11 @@ if(TARGET ars-sim)
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
       "${_ok}.*\"failover_events\":2,.*\"failover_step_m\":${_f01},\"max_raw_step_10ms_m\":[^,]*,\"failover_raw_step_m\":${_f01},")
   endforeach()
+  # Race control (issue 13): yellow, red, green on LVMS; the bounds compare the run's own
+  # figures (the cap's lateness against the braking limit, the stop against the braking
+  # distance), so a script reads them from the JSON.
+  add_test(NAME scenario:race_control_flags COMMAND ${CMAKE_COMMAND} -DTOOL=$<TARGET_FILE:ars-sim>
+    -P ${PROJECT_SOURCE_DIR}/cmake/CheckRaceControl.cmake)
   # Sweeps (issue 12): one seed whose drawn plant the stack keeps on track (seed 4 on LVMS, the
   # cheapest track), its summary line, and the bad arguments refused.
   add_test(NAME sweep:lvms_seed4 COMMAND ars-sim sweep time_trial_lvms --seeds 4 --threads 2 --shard 0/1 --json)

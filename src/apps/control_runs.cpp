@@ -6,6 +6,7 @@
 #include "ars/control/abs.hpp"
 #include "ars/core/error.hpp"
 #include "ars/model/integrators.hpp"
+#include "ars/planning/behaviour.hpp"
 #include "ars/sim/race_driver.hpp"
 #include "ars/track/embedded.hpp"
 #include "scenario_runner.hpp"
@@ -350,6 +351,125 @@ RunResult run_time_trial(const sim::Scenario& sc) {
   return r;
 }
 
+// Race control (kind "race_control", issue 13): the IAC's flags scripted over time -- yellow
+// (a speed cap), then red (stop), then green -- through the behaviour planner
+// (planning/behaviour.hpp), whose decision caps the driver's speed. On red the cap follows the
+// straight-line braking curve to a stop point fixed at the flag, s_red + D(v_red) along the
+// line, so the car stops on its line in the least distance the plan's braking allows:
+//   D(v) = integral_0^v u du / (a_brake(u) + c_d u^2)   (level-ground a_brake of the ego's own
+// profile limits, c_d its drag per mass).
+// Scored: the yellow cap (reached within the braking limit's time plus 1 s, and held after), the
+// stop (distance from the red flag against D(v_red): at most 1.1 D), the lateral offset from the
+// line at the stop, and the resume on green (the lap is completed).
+RunResult run_race_control(const sim::Scenario& sc) {
+  const double t_yellow = param(sc, "yellow_at", 6.0), cap_yellow = param(sc, "yellow_kph", 150.0) / 3.6;
+  const double t_red = param(sc, "red_at", 16.0), t_green = param(sc, "green_at", 26.0);
+  if (!(t_yellow < t_red && t_red < t_green))
+    throw InputError("scenario '" + sc.name + "': the flags must come in order, yellow_at < red_at < green_at");
+  const auto ctx = prepare_race(sc);
+  DriverBundle driver = make_race_driver(*ctx);
+  EstimatorBundle est;
+  if (sc.estimator) est = attach_estimator(*ctx);
+  const model::VehicleParams& p = ctx->model.params();
+  const planning::VelocityProfileSettings limits = profile_limits(sc, p);
+  // D(v) on a 0.25 m/s grid up to the cap (at most 1000 rows: v_max <= kMaxSpeedCap).
+  constexpr double kDv = 0.25;
+  std::vector<double> dist{0.0};
+  for (double v = kDv; v <= limits.v_max + kDv; v += kDv) {
+    const double u = v - 0.5 * kDv;
+    dist.push_back(dist.back() + u * kDv / (limits.ggv.ax_brake(u) + limits.drag_per_mass * u * u));
+  }
+  const auto braking_distance = [&](double v) {
+    const double f = std::clamp(v / kDv, 0.0, static_cast<double>(dist.size() - 1));
+    const auto i = std::min(static_cast<std::size_t>(f), dist.size() - 2);
+    return dist[i] + (f - static_cast<double>(i)) * (dist[i + 1] - dist[i]);
+  };
+  const auto speed_for_distance = [&](double r) {  // the inverse of D on the same grid
+    if (r <= 0.0) return 0.0;
+    const auto it = std::upper_bound(dist.begin(), dist.end(), r);
+    if (it == dist.end()) return kDv * static_cast<double>(dist.size() - 1);
+    const auto i = static_cast<std::size_t>(it - dist.begin()) - 1;
+    return kDv * (static_cast<double>(i) + (r - dist[i]) / (dist[i + 1] - dist[i]));
+  };
+  planning::BehaviourPlanner behaviour;
+  constexpr double kCapMargin = 0.5;  // [m/s]
+  const double v_cap = sc.vmax_kph / 3.6, L = ctx->path().length();
+  double s_travel = 0.0, s_prev = -1.0;  // distance along the line since the start [m]
+  double v_yellow0 = -1.0, t_yellow_reached = -1.0, yellow_over = 0.0;
+  double v_red = -1.0, s_red = 0.0, s_stop_target = 0.0, t_stopped = -1.0, stop_distance = -1.0, stop_offset = 0.0;
+  double t_resumed = -1.0;
+  sim::EgoObservation seen;
+  const sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+    using S = model::DynState;
+    const double v = std::hypot(o.x[S::vx], o.x[S::vy]);
+    const track::FrenetPose on_line = ctx->path().project({o.x[S::X], o.x[S::Y]});
+    if (s_prev >= 0.0) {
+      double ds = on_line.s - s_prev;
+      if (ds < -0.5 * L) ds += L;
+      if (ds > 0.5 * L) ds -= L;
+      s_travel += ds;
+    }
+    s_prev = on_line.s;
+    planning::RaceControl rc;
+    rc.flag = o.t >= t_green ? planning::TrackFlag::Green
+              : o.t >= t_red ? planning::TrackFlag::Red
+              : o.t >= t_yellow ? planning::TrackFlag::Yellow : planning::TrackFlag::Green;
+    if (o.t >= t_yellow && o.t < t_red) rc.speed_cap = cap_yellow;
+    const planning::BehaviourDecision dec = behaviour.step(o.t, on_line.d, on_line.d, v, {}, rc);
+    // A race-control cap is a limit, not a target: the speed loop overshoots its target by up
+    // to 0.5 m/s settling (1.8 km/h measured at 150 km/h), so it aims that far below.
+    double cap = std::min(v_cap, std::isfinite(dec.speed_cap) ? std::max(dec.speed_cap - kCapMargin, 0.0) : dec.speed_cap);
+    if (rc.flag == planning::TrackFlag::Yellow) {
+      if (v_yellow0 < 0.0) v_yellow0 = v;
+      if (t_yellow_reached < 0.0 && v <= cap_yellow) t_yellow_reached = o.t;
+      if (t_yellow_reached >= 0.0) yellow_over = std::max(yellow_over, v - cap_yellow);
+    }
+    if (dec.mode == planning::BehaviourMode::Stop) {
+      if (v_red < 0.0) {
+        v_red = v;
+        s_red = s_travel;
+        s_stop_target = s_travel + braking_distance(v);
+      }
+      cap = speed_for_distance(s_stop_target - s_travel);
+      if (t_stopped < 0.0 && v < 0.5) {
+        t_stopped = o.t;
+        stop_distance = s_travel - s_red;
+        stop_offset = on_line.d;
+      }
+    }
+    if (o.t >= t_green && t_resumed < 0.0 && v > 20.0) t_resumed = o.t;
+    driver.set_speed_cap(cap);
+    if (!est.filter) return driver.drive(o);
+    seen = o;
+    est.filter(seen);
+    return driver.drive(seen);
+  });
+  RunResult r = summarize(*ctx, status);
+  if (driver.finish) driver.finish(r.summary);
+  if (est.finish) est.finish(r.summary);
+  Summary& s = r.summary;
+  // The least time from the speed at the flag down to the cap at the braking limit [s].
+  double t_min = 0.0;
+  for (double u = std::max(v_yellow0, 0.0); u > cap_yellow; u -= kDv)
+    t_min += kDv / (limits.ggv.ax_brake(u) + limits.drag_per_mass * u * u);
+  s.set("yellow_cap_kph", cap_yellow * 3.6);
+  s.set("yellow_speed_at_flag_kph", v_yellow0 * 3.6);
+  s.set("yellow_reached_s", t_yellow_reached >= 0.0 ? t_yellow_reached - t_yellow : -1.0);
+  s.set("yellow_min_time_s", t_min);
+  // How much later than the braking limit allows the cap was reached (issue 13: at most 1 s).
+  s.set("yellow_late_s", t_yellow_reached >= 0.0 ? t_yellow_reached - t_yellow - t_min : 1e9);
+  s.set("yellow_max_over_cap_kph", yellow_over * 3.6);
+  s.set("red_speed_kph", v_red * 3.6);
+  s.set("stop_distance_m", stop_distance);
+  s.set("braking_distance_m", v_red >= 0.0 ? braking_distance(v_red) : -1.0);
+  s.set("stop_ratio", v_red > 0.0 && stop_distance >= 0.0 ? stop_distance / braking_distance(v_red) : -1.0);
+  s.set("stop_line_offset_m", stop_offset);
+  s.set("stopped_s", t_stopped >= 0.0 ? t_stopped - t_red : -1.0);
+  s.set("resumed_s", t_resumed >= 0.0 ? t_resumed - t_green : -1.0);
+  s.set_int("behaviour_transitions", static_cast<long long>(behaviour.transitions()));
+  return r;
+}
+
 /// The time-trial scenarios of issue 12: LMPC plus PID on the raceline with the estimator in the
 /// loop, planned at the tyres' peak less a margin.
 sim::Scenario time_trial(std::string name, std::string description, std::string track) {
@@ -455,7 +575,22 @@ std::vector<ScenarioModule> control_modules() {
     m.plant.steering_offset = 0.01 * model::av24().steering.delta_max;
     tt.scenarios.push_back(m);
   }
-  return {races, failover, abs_mod, lvrc, tt};
+  sim::Scenario rcf = race("race_control_flags",
+                           "Race control on LVMS: yellow (150 km/h cap) at 6 s, red at 16 s, green at 26 s "
+                           "(issue 13: the cap within 1 s of the braking limit, the stop within 1.1x the braking "
+                           "distance, in lane, and the lap resumed)",
+                           "lvms", "pp", 1, 250.0);
+  rcf.kind = "race_control";
+  rcf.line = "centre";
+  rcf.t_max = 120.0;
+  std::vector<sim::ParamSpec> rc_params = estimation_params();
+  for (const sim::ParamSpec& f : {sim::ParamSpec{"yellow_at", 0.0, 1e5, "s", "yellow flag from"},
+                                  sim::ParamSpec{"yellow_kph", 10.0, 400.0, "km/h", "the yellow flag's speed cap"},
+                                  sim::ParamSpec{"red_at", 0.0, 1e5, "s", "red flag from (the yellow ends)"},
+                                  sim::ParamSpec{"green_at", 0.0, 1e5, "s", "green flag from (the red ends)"}})
+    rc_params.push_back(f);
+  ScenarioModule race_control{"race_control", {rcf}, run_race_control, driver_params(rc_params)};
+  return {races, failover, abs_mod, lvrc, tt, race_control};
 }
 
 }  // namespace ars::apps

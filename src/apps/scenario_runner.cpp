@@ -160,13 +160,12 @@ planning::VelocityProfileSettings mu_limits(const sim::Scenario& sc, const model
   return planning::to_ggv(ps);
 }
 
-/// The scenario's speed-profile limits for a car: its tyres at grip_margin, or the uniform mu.
+}  // namespace
+
 planning::VelocityProfileSettings profile_limits(const sim::Scenario& sc, const model::VehicleParams& p) {
   if (sc.grip_margin > 0) return planning::tyre_limit_settings(p, sc.grip_margin, sc.vmax_kph / 3.6);
   return mu_limits(sc, p);
 }
-
-}  // namespace
 
 std::vector<std::pair<double, planning::SpeedProfile>> grip_profiles(const RaceContext& ctx) {
   std::vector<std::pair<double, planning::SpeedProfile>> out;

@@ -147,6 +147,9 @@ struct ScenarioModule {
 /// The ego's speed profile along path() re-planned at lower grip: scale x the scenario's margin
 /// (or mu), for scales 0.96 down to 0.76 (RaceDriver::set_grip_profiles).
 [[nodiscard]] std::vector<std::pair<double, planning::SpeedProfile>> grip_profiles(const RaceContext& ctx);
+/// The scenario's speed-profile limits for a car: its tyres at grip_margin, or the uniform mu
+/// with its downforce and drag.
+[[nodiscard]] planning::VelocityProfileSettings profile_limits(const sim::Scenario& sc, const model::VehicleParams& p);
 
 /// The minimum-curvature settings the race scenarios plan their raceline with, the same as
 /// `ars-raceline TRACK --vehicle av24 --iterative` for that car: iterative, width = car + 1 m.
