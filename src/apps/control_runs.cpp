@@ -485,8 +485,12 @@ sim::Scenario time_trial(std::string name, std::string description, std::string 
   // the default (75 %, for pure pursuit) leaves on the table.
   // Grip adaptation starts on the plan for 12 % less grip than the model and moves up as soon as
   // the estimate shows it (a flying lap's first corners come before any evidence), and moves down
-  // at once when it falls 3 % below the plan.
-  s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}, {"grip_start_scale", 0.88}, {"grip_urgent", 0.03}};
+  // at once when it falls 3 % below the plan. Its samples start at a normalised slip of 0.45, not
+  // 0.35: less of the cornering stiffness in the estimate (a plant whose peak fell more than its
+  // stiffness reads high), while the cautious start plan still excites the tyres that far
+  // (0.4 and 0.45 keep the 50-run mismatch sweep clean; 0.5 costs LVMS 0.8 % of lap).
+  s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}, {"grip_start_scale", 0.88}, {"grip_urgent", 0.03},
+              {"grip_excitation", 0.45}};
   return s;
 }
 

@@ -124,3 +124,40 @@ TEST_CASE("a vehicle's own g-g-v grows with downforce and its engine limit falls
   // Near 473 hp at top speed: a_max v m ~ P eta within the torque map's shape (20%).
   CHECK(s.engine_ax(70.0) * 70.0 * p.mass == Approx(352.7e3 * p.powertrain.efficiency).epsilon(0.2));
 }
+
+TEST_CASE("side slip under braking: the braking into a corner meets the ellipse with |a| beta more side load",
+          "[planning][speed][ggv]") {
+  // A straight into a 150 m corner (entered along a 300 m clothoid) on a closed loop of 1 m stations. With brake_side_slip the
+  // backward pass must put each braking station whose tyres carry side load on the ellipse
+  //   (a / ax_brake)^2 + ((a_y + a beta) / ay_max)^2 = 1,  beta = b (a_y / ay_max) - l_r kappa,
+  // checked here from the profile's own speeds (a = (v_i^2 - v_j^2) / (2 ds), no drag), and
+  // every speed may only fall against the profile without the term.
+  const int n = 3000;
+  std::vector<double> k(n, 0.0), bank(n, 0.0);
+  for (int i = 1800; i < 2100; ++i) k[i] = (i - 1800) / 300.0 / 150.0;  // a clothoid entry
+  for (int i = 2100; i < 2600; ++i) k[i] = 1.0 / 150.0;
+  planning::VelocityProfileSettings s;
+  s.v_max = 90.0;
+  s.ggv.ax_max = planning::SpeedTable::constant(8.0);
+  s.ggv.ax_brake = planning::SpeedTable::constant(12.0);
+  s.ggv.ay_max = planning::SpeedTable::constant(12.0);
+  const auto plain = planning::compute_speed_profile(k, bank, n * 1.0, s);
+  s.brake_side_slip = 0.1;
+  s.rear_axle = 1.25;
+  const auto slip = planning::compute_speed_profile(k, bank, n * 1.0, s);
+  for (int i = 0; i < n; ++i) CHECK(slip.v[i] <= plain.v[i] + 1e-9);
+  CHECK(slip.lap_time > plain.lap_time);
+  int on_ellipse = 0;
+  for (int i = 1800; i < 2100; ++i) {
+    const double vi = slip.v[i], vj = slip.v[i + 1];
+    const double a = (vi * vi - vj * vj) / 2.0;  // braking deceleration over the station [m/s^2]
+    const double ay = vj * vj * k[i + 1];
+    if (!(a > 1e-6 && ay > 1e-6)) continue;
+    const double beta = std::max(0.0, 0.1 * std::min(1.0, ay / 12.0) - 1.25 * k[i + 1]);
+    const double e = std::pow(a / 12.0, 2) + std::pow((ay + a * beta) / 12.0, 2);
+    // The pass solves it by bisection to 1e-12 relative: the residual is rounding.
+    CHECK(e == Approx(1.0).epsilon(1e-9));
+    ++on_ellipse;
+  }
+  CHECK(on_ellipse > 10);
+}

@@ -12,6 +12,7 @@
 #include "ars/core/range_check.hpp"
 #include "ars/core/scalar.hpp"
 #include "ars/model/params.hpp"
+#include "ars/model/tyre.hpp"
 
 namespace ars::planning {
 
@@ -90,6 +91,12 @@ struct VelocityProfileSettings {
   /// part of the level-ground load.
   bool bank_normal_load = false;
   double downforce_per_mass = 0.0;  ///< rho ClA / (2 m) [1/m]; only used with bank_normal_load
+  /// Side slip under braking [rad] (0: off): the body's angle to the path at full lateral use,
+  /// beta = brake_side_slip (a_y / a_y,lim) - rear_axle |kappa|. Braking along a body turned by
+  /// beta loads the tyres sideways by |a_x| beta on top of v^2 kappa, so a braking zone that
+  /// ends in a corner plans less deceleration there (see tyre_limit_settings).
+  double brake_side_slip = 0.0;
+  double rear_axle = 0.0;  ///< CoG to rear axle, l_r [m], for the kinematic part of beta
 
   /// The range table, into rc: the tables' entries and shapes (engine_ax may be empty), the
   /// exponent >= 1, drag >= 0 and a positive finite cap as checked before, now with assumed
@@ -104,7 +111,8 @@ struct VelocityProfileSettings {
     if (!engine_ax.v.empty()) engine_ax.check(rc, "engine_ax");
     rc("ggv.exponent", ggv.exponent, 1.0, 10.0)("drag_per_mass", drag_per_mass, 0.0, 100.0, "1/m")(
         "v_max", v_max, 1e-3, 1e4, "m/s")(
-        "downforce_per_mass", downforce_per_mass, bank_normal_load ? 0.0 : -100.0, 100.0, "1/m");
+        "downforce_per_mass", downforce_per_mass, bank_normal_load ? 0.0 : -100.0, 100.0, "1/m")(
+        "brake_side_slip", brake_side_slip, 0.0, 0.5, "rad")("rear_axle", rear_axle, 0.0, 20.0, "m");
   }
   /// Throws InputError naming every field outside its range.
   void validate() const {
@@ -266,8 +274,25 @@ inline void SpeedProfileSettings::validate() const {
     for (std::size_t k = n; k-- > 0;) {
       const std::size_t i = k, j = (k + 1) % n;
       const double v = p.v[j];
-      const double a =
-          g.ax_brake(v) * load_ratio(j, v) * g.ax_share(ay_tyre(j, v), ay_lim(j, v)) + st.drag_per_mass * v * v;
+      double tyres = g.ax_brake(v) * load_ratio(j, v) * g.ax_share(ay_tyre(j, v), ay_lim(j, v));
+      if (st.brake_side_slip > 0.0) {
+        // The body's side slip under braking: the brake force acts along the body, which
+        // points inside the path by beta, so the tyres carry |a_x| beta more side force than
+        // the path's v^2 kappa. beta grows with the rear's lateral use (the rear slip angle)
+        // less the kinematic l_r kappa. The braking a it allows solves
+        // a = ax_brake share(a_y + a beta): the left side rises with a, the right falls, so one
+        // crossing in [0, the braking without the term], found by bisection (40 halvings).
+        const double use = std::min(1.0, std::abs(ay_tyre(j, v)) / std::max(ay_lim(j, v), 1e-9));
+        const double beta = std::max(0.0, st.brake_side_slip * use - st.rear_axle * std::abs(kappa[j]));
+        double lo = 0.0, hi = tyres;
+        for (int it = 0; it < 40 && beta > 0.0; ++it) {
+          const double mid = 0.5 * (lo + hi);
+          const double lim = g.ax_brake(v) * load_ratio(j, v) * g.ax_share(std::abs(ay_tyre(j, v)) + mid * beta, ay_lim(j, v));
+          if (mid <= lim) lo = mid; else hi = mid;
+        }
+        if (beta > 0.0) tyres = lo;
+      }
+      const double a = tyres + st.drag_per_mass * v * v;
       p.v[i] = std::min(p.v[i], std::sqrt(v * v + 2.0 * a * ds));
     }
   }
@@ -351,6 +376,16 @@ template <typename Line>
   return compute_speed_profile(kappa, bank, line.length(), vs);
 }
 
+/// tyre_limit_settings' side slip under braking at full lateral use, per rear peak slip angle.
+/// The rear's peak slip (0.069 rad on the AV-24) is the body's physical side slip at the limit,
+/// and covers about half the side acceleration the car carries over v^2 kappa into the road
+/// course's hairpin (0.4-0.7 m/s^2 traced; the rest is the lateral controller's turn-in inside
+/// the line). 1.45 (0.1 rad) covers both. Measured (docs/simulator.md): with it the 50-run
+/// mismatch sweep has 0 spins and time_trial_road_mismatch holds; at 1.0 the sweep holds but
+/// the mismatch run leaves the track; without the term, 9 of 50 spin. It costs the ideal lap
+/// 0.4 % on the road course (the braking zones into corners), as it costs the driven one.
+inline constexpr double kBrakeSideSlipPerPeak = 1.45;
+
 /// Range of tyre_limit_settings' margin: the share of the tyres' peak force the profile plans on.
 inline constexpr double kGripMarginMin = 0.5;
 inline constexpr double kGripMarginMax = 1.0;
@@ -383,6 +418,8 @@ inline constexpr double kGripMarginMax = 1.0;
   s.ggv.ay_max = {};
   s.bank_normal_load = true;
   s.downforce_per_mass = 0.5 * p.rho_air * (p.cl_a_front + p.cl_a_rear) / p.mass;
+  s.brake_side_slip = kBrakeSideSlipPerPeak * model::magic_formula_peak_slip(p.tyre_lat_rear);
+  s.rear_axle = p.lr;
   const double L = p.wheelbase(), m = p.mass, h = p.h_cog, bf = p.brakes.bias_front;
   const double mu_yf = p.tyre_lat_front.D0 / p.tyre_lat_front.Fz0, mu_yr = p.tyre_lat_rear.D0 / p.tyre_lat_rear.Fz0;
   const double mu_xf = p.tyre_lon_front.D0 / p.tyre_lon_front.Fz0, mu_xr = p.tyre_lon_rear.D0 / p.tyre_lon_rear.Fz0;
