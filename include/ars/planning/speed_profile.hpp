@@ -382,7 +382,8 @@ template <typename Line>
 /// course's hairpin (0.4-0.7 m/s^2 traced; the rest is the lateral controller's turn-in inside
 /// the line). 1.45 (0.1 rad) covers both. Measured (docs/simulator.md): with it the 50-run
 /// mismatch sweep has 0 spins and time_trial_road_mismatch holds; at 1.0 the sweep holds but
-/// the mismatch run leaves the track; without the term, 9 of 50 spin. It costs the ideal lap
+/// the mismatch run leaves the track; without the term (and with the grip samples from 0.35
+/// as before), 9 of 50 spin. It costs the ideal lap
 /// 0.4 % on the road course (the braking zones into corners), as it costs the driven one.
 inline constexpr double kBrakeSideSlipPerPeak = 1.45;
 
