@@ -372,18 +372,21 @@ RunResult run_race_control(const sim::Scenario& sc) {
   if (sc.estimator) est = attach_estimator(*ctx);
   const model::VehicleParams& p = ctx->model.params();
   const planning::VelocityProfileSettings limits = profile_limits(sc, p);
-  // D(v) on a 0.25 m/s grid up to the cap (at most 1000 rows: v_max <= kMaxSpeedCap).
+  // D(v) and the braking time T(v) from v down to 0 on a 0.25 m/s grid up to the cap (at most
+  // 1000 rows: v_max <= kMaxSpeedCap).
   constexpr double kDv = 0.25;
-  std::vector<double> dist{0.0};
+  std::vector<double> dist{0.0}, time{0.0};
   for (double v = kDv; v <= limits.v_max + kDv; v += kDv) {
-    const double u = v - 0.5 * kDv;
-    dist.push_back(dist.back() + u * kDv / (limits.ggv.ax_brake(u) + limits.drag_per_mass * u * u));
+    const double u = v - 0.5 * kDv, a = limits.ggv.ax_brake(u) + limits.drag_per_mass * u * u;
+    dist.push_back(dist.back() + u * kDv / a);
+    time.push_back(time.back() + kDv / a);
   }
-  const auto braking_distance = [&](double v) {
-    const double f = std::clamp(v / kDv, 0.0, static_cast<double>(dist.size() - 1));
-    const auto i = std::min(static_cast<std::size_t>(f), dist.size() - 2);
-    return dist[i] + (f - static_cast<double>(i)) * (dist[i + 1] - dist[i]);
+  const auto on_grid = [&](const std::vector<double>& table, double v) {
+    const double f = std::clamp(v / kDv, 0.0, static_cast<double>(table.size() - 1));
+    const auto i = std::min(static_cast<std::size_t>(f), table.size() - 2);
+    return table[i] + (f - static_cast<double>(i)) * (table[i + 1] - table[i]);
   };
+  const auto braking_distance = [&](double v) { return on_grid(dist, v); };
   const auto speed_for_distance = [&](double r) {  // the inverse of D on the same grid
     if (r <= 0.0) return 0.0;
     const auto it = std::upper_bound(dist.begin(), dist.end(), r);
@@ -398,8 +401,7 @@ RunResult run_race_control(const sim::Scenario& sc) {
   double v_yellow0 = -1.0, t_yellow_reached = -1.0, yellow_over = 0.0;
   double v_red = -1.0, s_red = 0.0, s_stop_target = 0.0, t_stopped = -1.0, stop_distance = -1.0, stop_offset = 0.0;
   double t_resumed = -1.0;
-  sim::EgoObservation seen;
-  const sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+  RunResult r = drive_race(*ctx, driver, est, [&](const sim::EgoObservation& o) {
     using S = model::DynState;
     const double v = std::hypot(o.x[S::vx], o.x[S::vy]);
     const track::FrenetPose on_line = ctx->path().project({o.x[S::X], o.x[S::Y]});
@@ -439,19 +441,10 @@ RunResult run_race_control(const sim::Scenario& sc) {
     }
     if (o.t >= t_green && t_resumed < 0.0 && v > 20.0) t_resumed = o.t;
     driver.set_speed_cap(cap);
-    if (!est.filter) return driver.drive(o);
-    seen = o;
-    est.filter(seen);
-    return driver.drive(seen);
   });
-  RunResult r = summarize(*ctx, status);
-  if (driver.finish) driver.finish(r.summary);
-  if (est.finish) est.finish(r.summary);
   Summary& s = r.summary;
   // The least time from the speed at the flag down to the cap at the braking limit [s].
-  double t_min = 0.0;
-  for (double u = std::max(v_yellow0, 0.0); u > cap_yellow; u -= kDv)
-    t_min += kDv / (limits.ggv.ax_brake(u) + limits.drag_per_mass * u * u);
+  const double t_min = std::max(on_grid(time, v_yellow0) - on_grid(time, cap_yellow), 0.0);
   s.set("yellow_cap_kph", cap_yellow * 3.6);
   s.set("yellow_speed_at_flag_kph", v_yellow0 * 3.6);
   s.set("yellow_reached_s", t_yellow_reached >= 0.0 ? t_yellow_reached - t_yellow : -1.0);

@@ -70,8 +70,14 @@ RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::
   DriverBundle driver = make_race_driver(*ctx);
   EstimatorBundle est;
   if (sc.estimator) est = attach_estimator(*ctx);
+  return drive_race(*ctx, driver, est, monitor, actuate);
+}
+
+RunResult drive_race(RaceContext& ctx, DriverBundle& driver, EstimatorBundle& est,
+                     const std::function<void(const sim::EgoObservation&)>& monitor,
+                     const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate) {
   sim::EgoObservation seen;
-  const sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
+  const sim::RunStatus status = ctx.sim->run([&](const sim::EgoObservation& o) {
     if (monitor) monitor(o);
     if (!est.filter) return actuate ? actuate(driver.drive(o), o) : driver.drive(o);
     seen = o;
@@ -79,12 +85,12 @@ RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::
     const sim::Command c = driver.drive(seen);
     return actuate ? actuate(c, o) : c;  // the actuator path sees the truth, as a DBW would
   });
-  RunResult r = summarize(*ctx, status);
+  RunResult r = summarize(ctx, status);
   if (driver.finish) driver.finish(r.summary);
   if (est.finish) est.finish(r.summary);
-  r.ideal_lap_time_s = ctx->ideal_lap_time;
-  r.summary.set("ideal_lap_time_s", ctx->ideal_lap_time);
-  r.summary.set("planned_lap_time_s", ctx->line_profile.lap_time);
+  r.ideal_lap_time_s = ctx.ideal_lap_time;
+  r.summary.set("ideal_lap_time_s", ctx.ideal_lap_time);
+  r.summary.set("planned_lap_time_s", ctx.line_profile.lap_time);
   return r;
 }
 

@@ -120,6 +120,13 @@ struct EstimatorBundle {
   std::function<void(Summary&)> finish;
 };
 [[nodiscard]] EstimatorBundle attach_estimator(RaceContext& ctx);
+/// The loop of run_race on a context already prepared, with its driver and estimator (est may
+/// be empty): `monitor` sees the ground truth every control tick before the driver runs (a
+/// kind's runner sets the driver's speed cap there), the driver sees the estimate, `actuate`
+/// the truth. The summary gets the driver's and estimator's keys, the ideal and planned laps.
+[[nodiscard]] RunResult drive_race(RaceContext& ctx, DriverBundle& driver, EstimatorBundle& est,
+                                   const std::function<void(const sim::EgoObservation&)>& monitor = {},
+                                   const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate = {});
 /// The estimator configuration a race run's scenario asks for (its params), as attach_estimator
 /// uses it: the DDS simulator bridge builds the same sensors from it.
 [[nodiscard]] sim::SimEstimatorConfig estimator_config(const sim::Scenario& sc);

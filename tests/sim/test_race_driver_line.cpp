@@ -79,19 +79,23 @@ TEST_CASE("grip adaptation plans at the highest scale the estimate reaches, neve
   const std::vector<double> scales{0.96, 0.92, 0.88, 0.84, 0.80, 0.76};
   std::vector<std::pair<double, int>> plans;
   for (const double k : scales) plans.emplace_back(k, 0);
+  const auto scale_of = [&](double est) {
+    const long i = sim::grip_plan_index(plans, est);
+    return i < 0 ? 1.0 : plans[static_cast<std::size_t>(i)].first;
+  };
   // Hand values at and around the breakpoints.
-  CHECK(sim::grip_plan_scale(plans, 1.0) == 1.0);
-  CHECK(sim::grip_plan_scale(plans, 0.999) == 0.96);  // the main plan needs the full estimate
-  CHECK(sim::grip_plan_scale(plans, 0.96) == 0.96);
-  CHECK(sim::grip_plan_scale(plans, 0.9599) == 0.92);
-  CHECK(sim::grip_plan_scale(plans, 0.90) == 0.88);
-  CHECK(sim::grip_plan_scale(plans, 0.5) == 0.76);  // below every plan: the most cautious one
-  CHECK(sim::grip_plan_scale(std::vector<std::pair<double, int>>{}, 0.7) == 1.0);
+  CHECK(sim::grip_plan_index(plans, 1.0) == -1);
+  CHECK(scale_of(0.999) == 0.96);  // the main plan needs the full estimate
+  CHECK(scale_of(0.96) == 0.96);
+  CHECK(scale_of(0.9599) == 0.92);
+  CHECK(scale_of(0.90) == 0.88);
+  CHECK(scale_of(0.5) == 0.76);  // below every plan: the most cautious one
+  CHECK(sim::grip_plan_index(std::vector<std::pair<double, int>>{}, 0.7) == -1);
   // Every estimate on a 0.001 grid: the choice is a plan, at or below the estimate, and no plan
   // between it and the estimate is skipped.
   for (int i = 500; i <= 1000; ++i) {
     const double est = i / 1000.0;
-    const double k = sim::grip_plan_scale(plans, est);
+    const double k = scale_of(est);
     double best = est >= 1.0 ? 1.0 : scales.back();
     for (const double s : scales)
       if (s <= est + 1e-9 && s > best && est < 1.0) best = s;

@@ -284,13 +284,15 @@ inline void SpeedProfileSettings::validate() const {
         // crossing in [0, the braking without the term], found by bisection (40 halvings).
         const double use = std::min(1.0, std::abs(ay_tyre(j, v)) / std::max(ay_lim(j, v), 1e-9));
         const double beta = std::max(0.0, st.brake_side_slip * use - st.rear_axle * std::abs(kappa[j]));
-        double lo = 0.0, hi = tyres;
-        for (int it = 0; it < 40 && beta > 0.0; ++it) {
-          const double mid = 0.5 * (lo + hi);
-          const double lim = g.ax_brake(v) * load_ratio(j, v) * g.ax_share(std::abs(ay_tyre(j, v)) + mid * beta, ay_lim(j, v));
-          if (mid <= lim) lo = mid; else hi = mid;
+        if (beta > 0.0) {
+          const double a_level = g.ax_brake(v) * load_ratio(j, v), ay = std::abs(ay_tyre(j, v)), lim = ay_lim(j, v);
+          double lo = 0.0, hi = tyres;
+          for (int it = 0; it < 40; ++it) {
+            const double mid = 0.5 * (lo + hi);
+            if (mid <= a_level * g.ax_share(ay + mid * beta, lim)) lo = mid; else hi = mid;
+          }
+          tyres = lo;
         }
-        if (beta > 0.0) tyres = lo;
       }
       const double a = tyres + st.drag_per_mass * v * v;
       p.v[i] = std::min(p.v[i], std::sqrt(v * v + 2.0 * a * ds));

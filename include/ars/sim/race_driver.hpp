@@ -77,7 +77,7 @@ struct RaceDriverSettings {
   double slip_feedforward_preview = 0.3;  ///< curvature taken this far ahead [s]
   /// Grip adaptation: estimate the road's friction relative to the tyre model online
   /// (estimation/grip.hpp) and drive the highest of the speed profiles given with
-  /// set_grip_profiles() whose scale the estimate reaches (grip_plan_scale). Without a cautious
+  /// set_grip_profiles() whose scale the estimate reaches (grip_plan_index). Without a cautious
   /// start (grip_start_scale 1) switches go one way only, to the more cautious; with one, up at
   /// once and down with grip_tolerance of hysteresis, so the lap never oscillates between plans.
   bool grip_adaptation = false;
@@ -131,19 +131,20 @@ struct RaceDriverSettings {
   return s;
 }
 
-/// The grip scale of the highest plan the estimate `est` reaches: 1 (the main profile) once the
-/// estimate is 1, else the largest scale of `plans` (sorted by falling scale) at or below it, or
-/// the lowest plan's when none is. Never above the estimate: below the tyres' peak the estimate
-/// mixes the peak with the cornering stiffness (estimation/grip.hpp), so a plant whose stiffness
-/// fell less than its peak reads a few per cent high until its tyres near the limit. The rule
-/// before it planned up to the estimate plus grip_tolerance and overdrove those plants by the
-/// tolerance on top (the 50-run mismatch sweep: 12 runs off the track, 9 with this rule).
+/// The highest plan the grip estimate `est` reaches: -1 for the main profile (scale 1) once the
+/// estimate is 1, else the index in `plans` (sorted by falling scale) of the largest scale at or
+/// below it, or the last (most cautious) plan when none is. Never above the estimate: below the
+/// tyres' peak the estimate mixes the peak with the cornering stiffness (estimation/grip.hpp),
+/// so a plant whose stiffness fell less than its peak reads a few per cent high until its tyres
+/// near the limit. The rule before it planned up to the estimate plus grip_tolerance and
+/// overdrove those plants by the tolerance on top (the 50-run mismatch sweep: 12 runs off the
+/// track, 9 with this rule).
 template <typename Plans>
-[[nodiscard]] double grip_plan_scale(const Plans& plans, double est) {
-  if (est >= 1.0 - 1e-9 || plans.empty()) return 1.0;
-  for (const auto& plan : plans)
-    if (plan.first <= est + 1e-9) return plan.first;
-  return plans.back().first;
+[[nodiscard]] long grip_plan_index(const Plans& plans, double est) {
+  if (est >= 1.0 - 1e-9 || plans.empty()) return -1;
+  for (std::size_t k = 0; k < plans.size(); ++k)
+    if (plans[k].first <= est + 1e-9) return static_cast<long>(k);
+  return static_cast<long>(plans.size()) - 1;
 }
 
 template <control::FollowablePath Path>
@@ -305,23 +306,17 @@ class RaceDriver {
     // Up, at once, to the highest plan the estimate reaches (only when started cautious: the main
     // plan is scale 1). Down, once the estimate is grip_tolerance below the plan (the hysteresis
     // against the way up), to the same: the highest plan the estimate reaches.
-    const double target = grip_plan_scale(grip_profiles_, est);
-    if (s_.grip_start_scale < 1.0 && target > active_scale_ + 1e-9) {
-      active_scale_ = target;
-      active_ = target >= 1.0 ? &profile_ : &profile_of(target);
+    const long target = grip_plan_index(grip_profiles_, est);
+    const double target_scale = target < 0 ? 1.0 : grip_profiles_[static_cast<std::size_t>(target)].first;
+    if (s_.grip_start_scale < 1.0 && target_scale > active_scale_ + 1e-9) {
+      active_scale_ = target_scale;
+      active_ = target < 0 ? &profile_ : &grip_profiles_[static_cast<std::size_t>(target)].second;
       pending_ = -1;
     }
     // The way down takes over on a straight (radius over 1 km for the next second), not in the
     // middle of a corner, where a sudden lower target would brake the car at full lateral load
-    // -- unless the estimate is grip_urgent below.
-    if (est < active_scale_ - s_.grip_tolerance) {
-      for (std::size_t k = 0; k < grip_profiles_.size(); ++k) {  // sorted by falling scale
-        if (grip_profiles_[k].first > target + 1e-9) continue;
-        if (pending_ < 0 || grip_profiles_[k].first < grip_profiles_[static_cast<std::size_t>(pending_)].first)
-          pending_ = static_cast<long>(k);
-        break;
-      }
-    }
+    // -- unless the estimate is grip_urgent below. A later, lower target replaces a pending one.
+    if (est < active_scale_ - s_.grip_tolerance && target >= 0 && target > pending_) pending_ = target;
     if (pending_ >= 0) {
       const double v = std::max(o.x[DynState::vx], 1.0);
       bool straight = true;
@@ -334,12 +329,6 @@ class RaceDriver {
         pending_ = -1;
       }
     }
-  }
-
-  [[nodiscard]] const planning::SpeedProfile& profile_of(double scale) const {
-    for (const auto& [k, prof] : grip_profiles_)
-      if (std::abs(k - scale) < 1e-12) return prof;
-    return profile_;
   }
 
   double lateral_lmpc(const EgoObservation& o, double delta_pp) {
