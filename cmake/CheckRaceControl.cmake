@@ -8,25 +8,8 @@
 #     ~4 m), with no track-limit violation;
 #   - it resumes on green and completes the lap (status completed, resumed_s >= 0);
 #   - two behaviour transitions (Follow -> Stop -> Follow): a yellow flag caps the speed only.
-execute_process(COMMAND ${TOOL} run race_control_flags --json OUTPUT_VARIABLE _json RESULT_VARIABLE _rc)
-if(NOT _rc EQUAL 0)
-  message(FATAL_ERROR "${TOOL} run race_control_flags failed (${_rc}):\n${_json}")
-endif()
-message("${_json}")
-set(_failed "")
-macro(_get var key)
-  string(JSON ${var} ERROR_VARIABLE _err GET "${_json}" ${key})
-  if(_err)
-    message(FATAL_ERROR "no key '${key}' in the run's JSON")
-  endif()
-endmacro()
-# _bound(KEY LESS_EQUAL|GREATER_EQUAL LIMIT): the figure against its bound.
-macro(_bound key cmp limit)
-  _get(_v ${key})
-  if(NOT _v ${cmp} ${limit})
-    string(APPEND _failed "\n  ${key} = ${_v}, not ${cmp} ${limit}")
-  endif()
-endmacro()
+set(SCENARIO race_control_flags)
+include(${CMAKE_CURRENT_LIST_DIR}/ScenarioJson.cmake)
 _get(_status status)
 if(NOT _status STREQUAL "completed")
   string(APPEND _failed "\n  status = ${_status}, not completed")

@@ -90,7 +90,7 @@ foreach(module estimation perception optim sim control planning model track core
   endif()
   file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/*.cpp)
   list(REMOVE_ITEM _srcs ${ARS_CLOSED_LOOP_SOURCES})
-  if(module MATCHES "^(control|estimation|perception)$")
+  if(module MATCHES "^(control|estimation|perception|planning)$")
     list(APPEND _srcs ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)  # its allocation tests count
   endif()
   if(_srcs)
@@ -307,6 +307,12 @@ if(TARGET ars-sim)
   # distance), so a script reads them from the JSON.
   add_test(NAME scenario:race_control_flags COMMAND ${CMAKE_COMMAND} -DTOOL=$<TARGET_FILE:ars-sim>
     -P ${PROJECT_SOURCE_DIR}/cmake/CheckRaceControl.cmake)
+  # Passing (issue 13): the Frenet planner in the loop on the tracker's opponents; the bounds
+  # need the JSON's nulls and a per-track speed bound, so a script reads them.
+  foreach(sc h2h_pass_lvms h2h_pass_road)
+    add_test(NAME scenario:${sc} COMMAND ${CMAKE_COMMAND} -DTOOL=$<TARGET_FILE:ars-sim> -DSCENARIO=${sc}
+      -P ${PROJECT_SOURCE_DIR}/cmake/CheckH2h.cmake)
+  endforeach()
   # Sweeps (issue 12): one seed whose drawn plant the stack keeps on track (seed 4 on LVMS, the
   # cheapest track), its summary line, and the bad arguments refused.
   add_test(NAME sweep:lvms_seed4 COMMAND ars-sim sweep time_trial_lvms --seeds 4 --threads 2 --shard 0/1 --json)

@@ -94,12 +94,15 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
 
 }  // namespace
 
-DriverBundle make_race_driver(RaceContext& ctx) {
+namespace {
+
+template <control::FollowablePath Path>
+DriverBundle driver_on(RaceContext& ctx, const Path& path) {
   const sim::Scenario& sc = ctx.scenario;
   if (sc.controller != "pp" && sc.controller != "lmpc")
     throw InputError("scenario '" + sc.name + "': unknown controller '" + sc.controller + "' (known: pp, lmpc)");
   const sim::RaceDriverSettings ds = driver_settings(ctx);
-  auto driver = std::make_shared<sim::RaceDriver<track::Track>>(ctx.path(), ctx.line_profile, ctx.model.params(), ds);
+  auto driver = std::make_shared<sim::RaceDriver<Path>>(path, ctx.line_profile, ctx.model.params(), ds);
   if (ds.grip_adaptation) driver->set_grip_profiles(grip_profiles(ctx));
   const bool adapt = ds.grip_adaptation;
   return {[driver](const sim::EgoObservation& o) { return (*driver)(o); },
@@ -112,6 +115,13 @@ DriverBundle make_race_driver(RaceContext& ctx) {
             }
           },
           [driver](double v) { driver->set_speed_cap(v); }};
+}
+
+}  // namespace
+
+DriverBundle make_race_driver(RaceContext& ctx) { return driver_on(ctx, ctx.path()); }
+DriverBundle make_race_driver(RaceContext& ctx, const planning::OffsetPath<track::Track>& path) {
+  return driver_on(ctx, path);
 }
 
 namespace {

@@ -82,26 +82,8 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   // are added before the perception task, so on a shared tick they have run first.
   EstimatorBundle est;
   if (sc.estimator) est = attach_estimator(*ctx);
-  auto perception = std::make_unique<sim::RadarPerception>(ctx->track, ps);
-  // The latest estimate the driver got: the simulator runs its tasks before the driver on a
-  // shared tick, so at a radar frame this is the estimate of the previous control tick, and it
-  // is moved forward to the frame's time (perception::predict_ego, one control period).
-  sim::EgoObservation seen;
-  bool have_estimate = false;
-  if (est.filter) {
-    perception->set_ego_source(
-        [&](const sim::Simulator& x, bool& fallback) {
-          if (!have_estimate) {
-            fallback = true;
-            return sim::ground_truth_ego(x);
-          }
-          return perception::predict_ego(sim::ego_kinematics(seen), x.time() - seen.t);
-        },
-        "estimate");
-  }
-  // Corner braking is not a stop: the braking the ego's own speed profile demands is expected.
-  perception->set_expected_braking(sim::profile_braking(ctx->path(), ctx->line_profile));
-  perception->attach(*ctx->sim);
+  PerceptionBundle per = attach_perception(*ctx, ps, bool(est.filter));
+  sim::RadarPerception* perception = per.perception.get();
   // ACC (Follow mode): the leader is the nearest confirmed track ahead on the ego's line, in the
   // track's Frenet frame; its speed is the track velocity along the track. The gap the ACC sees
   // is the tracker's; the one scored below is the truth's (centre to centre along the track).
@@ -203,11 +185,9 @@ RunResult run_radar(const sim::Scenario& sc_in) {
       if (use_acc) follow(o, o);
       return driver.drive(o);
     }
-    seen = o;
+    sim::EgoObservation seen = o;
     est.filter(seen);
-    // Before its first GNSS fix the estimator leaves the truth in the observation: not an estimate.
-    using S = model::DynState;
-    have_estimate = seen.x[S::X] != o.x[S::X] || seen.x[S::Y] != o.x[S::Y] || seen.x[S::psi] != o.x[S::psi];
+    per.observe(o, seen);
     if (use_acc) follow(seen, o);
     return driver.drive(seen);
   });
@@ -313,6 +293,42 @@ sim::OpponentSpec opponent(std::string name, double s0, double offset, double sc
 }
 
 }  // namespace
+
+PerceptionBundle attach_perception(RaceContext& ctx, const sim::RadarPerceptionSettings& ps, bool on_estimate) {
+  PerceptionBundle b;
+  b.perception = std::make_shared<sim::RadarPerception>(ctx.track, ps);
+  if (on_estimate) {
+    // The latest estimate the driver got: the simulator runs its tasks before the driver on a
+    // shared tick, so at a radar frame this is the estimate of the previous control tick, and it
+    // is moved forward to the frame's time (perception::predict_ego, one control period).
+    struct Seen {
+      sim::EgoObservation o;
+      bool valid = false;
+    };
+    auto seen = std::make_shared<Seen>();
+    b.perception->set_ego_source(
+        [seen](const sim::Simulator& x, bool& fallback) {
+          if (!seen->valid) {
+            fallback = true;
+            return sim::ground_truth_ego(x);
+          }
+          return perception::predict_ego(sim::ego_kinematics(seen->o), x.time() - seen->o.t);
+        },
+        "estimate");
+    b.observe = [seen](const sim::EgoObservation& truth, const sim::EgoObservation& est) {
+      seen->o = est;
+      // Before its first GNSS fix the estimator leaves the truth in the observation: not an estimate.
+      using S = model::DynState;
+      seen->valid = est.x[S::X] != truth.x[S::X] || est.x[S::Y] != truth.x[S::Y] || est.x[S::psi] != truth.x[S::psi];
+    };
+  } else {
+    b.observe = [](const sim::EgoObservation&, const sim::EgoObservation&) {};
+  }
+  // Corner braking is not a stop: the braking the ego's own speed profile demands is expected.
+  b.perception->set_expected_braking(sim::profile_braking(ctx.path(), ctx.line_profile));
+  b.perception->attach(*ctx.sim);
+  return b;
+}
 
 std::vector<ScenarioModule> perception_modules() {
   ScenarioModule m;

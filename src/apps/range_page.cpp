@@ -15,6 +15,7 @@
 #include "ars/optim/banded_ipm.hpp"
 #include "ars/perception/pipeline.hpp"
 #include "ars/perception/tracker.hpp"
+#include "ars/planning/frenet.hpp"
 #include "ars/planning/min_curvature.hpp"
 #include "ars/sim/race_driver.hpp"
 #include "ars/sim/radar.hpp"
@@ -213,6 +214,7 @@ std::string range_page() {
   lib("perception::TrackerSettings", range_table(perception::TrackerSettings{}));
   lib("planning::MinCurvatureSettings", range_table(planning::MinCurvatureSettings{}));
   lib("planning::SpeedProfileSettings", range_table(planning::SpeedProfileSettings{}));
+  lib("planning::FrenetSettings (the Frenet local planner)", range_table(planning::FrenetSettings{}));
   lib("control::AccSettings", range_table(control::AccSettings{}));
   lib("control::MppiSettings", range_table(control::MppiSettings{}));
   lib("control::RaceCostSettings (MPPI)", range_table(control::RaceCostSettings{}));

@@ -11,13 +11,16 @@
 #include <vector>
 
 #include "ars/planning/min_curvature.hpp"
+#include "ars/planning/offset_path.hpp"
 #include "ars/planning/speed_profile.hpp"
 #include "ars/sim/scenario.hpp"
 #include "ars/track/track.hpp"
 
 namespace ars::sim {
-struct SimEstimatorConfig;  // ars/sim/sim_estimator.hpp
-}
+struct SimEstimatorConfig;       // ars/sim/sim_estimator.hpp
+class RadarPerception;           // ars/sim/radar.hpp
+struct RadarPerceptionSettings;  // ars/sim/radar.hpp
+}  // namespace ars::sim
 
 namespace ars::apps {
 
@@ -96,6 +99,9 @@ struct DriverBundle {
 };
 /// The lateral and longitudinal driver named by scenario.controller (control module).
 [[nodiscard]] DriverBundle make_race_driver(RaceContext& ctx);
+/// The same driver on a local plan: ctx.path() shifted by the Frenet planner's offsets. `path`
+/// must outlive the bundle (the driver holds it by reference).
+[[nodiscard]] DriverBundle make_race_driver(RaceContext& ctx, const planning::OffsetPath<track::Track>& path);
 
 /// A race run (kind "race", and the base of the time trials): the driver of make_race_driver,
 /// the estimator when the scenario asks for it, and `monitor` (may be empty) called with the
@@ -127,6 +133,15 @@ struct EstimatorBundle {
 [[nodiscard]] RunResult drive_race(RaceContext& ctx, DriverBundle& driver, EstimatorBundle& est,
                                    const std::function<void(const sim::EgoObservation&)>& monitor = {},
                                    const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate = {});
+/// The simulated front and rear radars, the detection pipeline and the tracker of a race run
+/// (perception module), as a 20 Hz task of ctx.sim. On the estimate: the radar frames are placed
+/// from the estimate the driver got (the truth until the estimator's first fix).
+struct PerceptionBundle {
+  std::shared_ptr<sim::RadarPerception> perception;
+  /// Call every control tick with the ground truth and the estimate (after est.filter).
+  std::function<void(const sim::EgoObservation& truth, const sim::EgoObservation& seen)> observe;
+};
+[[nodiscard]] PerceptionBundle attach_perception(RaceContext& ctx, const sim::RadarPerceptionSettings& ps, bool on_estimate);
 /// The estimator configuration a race run's scenario asks for (its params), as attach_estimator
 /// uses it: the DDS simulator bridge builds the same sensors from it.
 [[nodiscard]] sim::SimEstimatorConfig estimator_config(const sim::Scenario& sc);
@@ -149,6 +164,7 @@ struct ScenarioModule {
 [[nodiscard]] std::vector<ScenarioModule> control_modules();
 [[nodiscard]] std::vector<ScenarioModule> estimation_modules();
 [[nodiscard]] std::vector<ScenarioModule> perception_modules();
+[[nodiscard]] std::vector<ScenarioModule> h2h_modules();  ///< head to head: the Frenet planner in the loop
 [[nodiscard]] std::vector<ScenarioModule> can_modules();  ///< empty without ars::can
 
 /// The ego's speed profile along path() re-planned at lower grip: scale x the scenario's margin

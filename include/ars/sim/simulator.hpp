@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "ars/core/oriented_box.hpp"
 #include "ars/core/range_check.hpp"
 #include "ars/core/rng.hpp"
 #include "ars/model/dynamic_single_track.hpp"
@@ -300,27 +301,11 @@ class Simulator {
     if (frenet_.d > track_.width_left(frenet_.s) + lost || frenet_.d < -track_.width_right(frenet_.s) - lost)
       status_ = RunStatus::LeftTrack;
     for (std::size_t i = 0; i < opps_.size(); ++i) {
-      const bool contact = boxes_overlap(position(), x_[DynState::psi], hl, hw, opps_[i].p, opps_[i].psi,
-                                         0.5 * opp_specs_[i].length, 0.5 * opp_specs_[i].width);
+      const bool contact = boxes_overlap({position(), x_[DynState::psi], hl, hw},
+                                         {opps_[i].p, opps_[i].psi, 0.5 * opp_specs_[i].length, 0.5 * opp_specs_[i].width});
       if (contact && !opp_contact_[i]) ++events_.collisions;
       opp_contact_[i] = contact;
     }
-  }
-
-  /// Separating-axis test of two oriented rectangles (centre, heading, half length, half width).
-  static bool boxes_overlap(const Eigen::Vector2d& ca, double pa, double la, double wa,
-                            const Eigen::Vector2d& cb, double pb, double lb, double wb) {
-    const std::array<Eigen::Vector2d, 4> axes{Eigen::Vector2d(std::cos(pa), std::sin(pa)),
-                                              Eigen::Vector2d(-std::sin(pa), std::cos(pa)),
-                                              Eigen::Vector2d(std::cos(pb), std::sin(pb)),
-                                              Eigen::Vector2d(-std::sin(pb), std::cos(pb))};
-    const Eigen::Vector2d d = cb - ca;
-    for (const auto& ax : axes) {
-      const double ra = la * std::abs(ax.dot(axes[0])) + wa * std::abs(ax.dot(axes[1]));
-      const double rb = lb * std::abs(ax.dot(axes[2])) + wb * std::abs(ax.dot(axes[3]));
-      if (std::abs(d.dot(ax)) > ra + rb) return false;
-    }
-    return true;
   }
 
   void place(OpponentState& o, const OpponentSpec& spec) const {

@@ -1,0 +1,21 @@
+# Runs ${TOOL} run ${SCENARIO} --json and gives the check scripts (cmake -P) two macros over
+# its JSON: _get(VAR KEY) and _bound(KEY LESS_EQUAL|GREATER_EQUAL LIMIT), which appends to
+# _failed what is out of bounds. A missing key is an error; a null figure fails its bound.
+execute_process(COMMAND ${TOOL} run ${SCENARIO} --json OUTPUT_VARIABLE _json RESULT_VARIABLE _rc)
+if(NOT _rc EQUAL 0)
+  message(FATAL_ERROR "${TOOL} run ${SCENARIO} failed (${_rc}):\n${_json}")
+endif()
+message("${_json}")
+set(_failed "")
+macro(_get var key)
+  string(JSON ${var} ERROR_VARIABLE _err GET "${_json}" ${key})
+  if(_err)
+    message(FATAL_ERROR "no key '${key}' in the run's JSON")
+  endif()
+endmacro()
+macro(_bound key cmp limit)
+  _get(_v ${key})
+  if(NOT _v ${cmp} ${limit})
+    string(APPEND _failed "\n  ${key} = ${_v}, not ${cmp} ${limit}")
+  endif()
+endmacro()

@@ -1,0 +1,331 @@
+// Head-to-head module of the scenario tool (kind "h2h", issue 13): the ego races opponents with
+// the whole ARS2/ARS3 layer in the loop, on what the car would have and nothing else:
+//   ESKF estimate -> radar detections -> tracker -> opponents in the Frenet frame of the ego's
+//   line -> behaviour planner (Follow / Attack / Defend / Stop) -> ACC on the leader ->
+//   opponent prediction -> Frenet planner (20 Hz) -> offset path + speed -> race driver.
+// The ground truth scores the run (passes, clearances, collisions, time behind a car) and
+// feeds nothing else.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "ars/control/acc.hpp"
+#include "ars/core/error.hpp"
+#include "ars/perception/prediction.hpp"
+#include "ars/planning/behaviour.hpp"
+#include "ars/planning/frenet.hpp"
+#include "ars/planning/offset_path.hpp"
+#include "ars/sim/radar.hpp"
+#include "scenario_runner.hpp"
+
+namespace ars::apps {
+
+namespace {
+
+double param_or(const sim::Scenario& sc, const char* key, double fallback) {
+  const auto it = sc.params.find(key);
+  return it == sc.params.end() ? fallback : it->second;
+}
+
+/// Truth-side scoring of one opponent: progress relative to the ego along the centreline.
+struct OppScore {
+  double rel = 0.0;     ///< [m] opponent minus ego, accumulated (not wrapped)
+  double s_prev = 0.0;  ///< [m] its centreline s at the last tick
+  bool ahead = false;
+};
+
+}  // namespace
+
+/// Params of kind "h2h" (all optional): attack [0/1] race control's permission; pass_offset [m]
+/// the passing line's offset from the ego's line; acc_d0, acc_k_d, acc_tau the ACC; lat_margin,
+/// lon_margin [m] the planner's safety box; plan_rate_hz; n_lateral, n_time, n_speed the
+/// candidate grid. The rest: the race driver's and the estimator's knobs.
+RunResult run_h2h(const sim::Scenario& sc) {
+  const bool attack = param_or(sc, "attack", 1.0) != 0.0;
+  const double d_pass = param_or(sc, "pass_offset", 4.5);
+  const double plan_rate = param_or(sc, "plan_rate_hz", 20.0);
+  control::AccSettings acc_s;
+  acc_s.d0 = param_or(sc, "acc_d0", acc_s.d0);
+  acc_s.k_d = param_or(sc, "acc_k_d", acc_s.k_d);
+  acc_s.tau_des = param_or(sc, "acc_tau", acc_s.tau_des);
+  auto ctx = prepare_race(sc);
+  const track::Track& ref = ctx->path();
+  const model::VehicleParams& p = ctx->model.params();
+  planning::FrenetSettings fs;
+  fs.set_limits(profile_limits(sc, p));
+  fs.v_max = sc.vmax_kph / 3.6;
+  fs.ego_length = p.length;
+  fs.ego_width = p.width;
+  // The steering's reach, with 10 % left for the lateral controller's corrections.
+  fs.kappa_max = 0.9 * std::tan(p.steering.delta_max) / p.wheelbase();
+  // The profile and the planner sample the line's curvature differently (2 m stations against
+  // the planner's cache and the Werling conversion); 3 % over the profile's diagram keeps a
+  // candidate on the line itself from failing on that difference. The diagram is at the
+  // scenario's grip margin already (0.9 for the head-to-head runs).
+  fs.grip_share = 1.03;
+  fs.lat_margin = param_or(sc, "lat_margin", 2.0);
+  fs.lon_margin = param_or(sc, "lon_margin", 10.0);
+  fs.n_lateral = static_cast<int>(param_or(sc, "n_lateral", fs.n_lateral));
+  fs.n_time = static_cast<int>(param_or(sc, "n_time", fs.n_time));
+  fs.n_speed = static_cast<int>(param_or(sc, "n_speed", fs.n_speed));
+  planning::BehaviourSettings bs;
+  bs.attack_gap = std::max(bs.attack_gap, acc_s.d0 + 40.0);
+  bs.attack_exit_gap = bs.attack_gap + 30.0;
+  try {
+    acc_s.validate();
+    fs.validate();
+    bs.validate();
+  } catch (const std::exception& e) {
+    throw InputError("scenario '" + sc.name + "': " + e.what());
+  }
+  EstimatorBundle est;
+  if (sc.estimator) est = attach_estimator(*ctx);
+  sim::RadarPerceptionSettings ps;
+  ps.radar.seed = sc.seed * 7919 + 17;
+  PerceptionBundle per = attach_perception(*ctx, ps, bool(est.filter));
+  planning::OffsetPath<track::Track> path(ref, 0.0);
+  DriverBundle inner = make_race_driver(*ctx, path);
+  auto planner = std::make_unique<planning::FrenetPlanner<track::Track>>(ref, fs);
+  auto plan = std::make_unique<planning::FrenetTrajectory>();  // the one being driven
+  planning::BehaviourPlanner behaviour(bs);
+  control::Acc acc(acc_s);
+  acc.reset(sc.start_speed_kph / 3.6);
+  planning::RaceControl rc;
+  rc.attack_allowed = attack;
+  perception::PredictionSettings pred_s;
+  pred_s.horizon = fs.horizon;
+  std::vector<perception::Prediction> preds(planning::FrenetSettings::kMaxOpponents);
+  std::vector<planning::OpponentFrenet> cars;
+  cars.reserve(planning::FrenetSettings::kMaxOpponents);
+  const double L = ref.length(), v_cap = sc.vmax_kph / 3.6, dt_plan = 1.0 / plan_rate;
+  double t_next_plan = 0.0, t_plan = 0.0, v_des = sc.start_speed_kph / 3.6;
+  bool have_plan = false, fallback = false, plan_for_traffic = false;
+  long plans = 0, fallbacks = 0, checked = 0;
+  double time_behind = 0.0, t_prev = 0.0;
+  std::optional<double> s_hint;
+  sim::EgoObservation truth;
+  planning::BehaviourDecision dec;
+  const auto plan_at = [&](double tau) -> const planning::FrenetPoint& {
+    const int k = std::clamp(static_cast<int>(std::lround(tau / fs.dt)), 0, plan->n - 1);
+    return plan->points[std::size_t(k)];
+  };
+  constexpr double kReinitOffset = 1.0;  // [m] off the plan by more: replan from the car
+  constexpr double kReinitSpeed = 2.0;   // [m/s]
+  constexpr double kCapPreview = 0.3;    // [s]
+  constexpr double kFallbackRange = 60.0;  // [m]
+  const double in_the_way = 0.5 * (fs.ego_width + fs.opp_width) + fs.lat_margin;  // [m] centre to centre
+  long dropped_tracks = 0;
+
+  DriverBundle h2h = inner;
+  h2h.drive = [&](const sim::EgoObservation& seen) {
+    using S = model::DynState;
+    per.observe(truth, seen);
+    const Eigen::Vector2d p_ego(seen.x[S::X], seen.x[S::Y]);
+    const track::FrenetPose fe = ref.project(p_ego, seen.x[S::psi], s_hint);
+    s_hint = fe.s;
+    const double v = std::hypot(seen.x[S::vx], seen.x[S::vy]);
+    const double v_line = std::min(v_cap, ctx->line_profile.speed_at(fe.s, L));
+    if (seen.t + 1e-9 >= t_next_plan) {
+      t_next_plan += dt_plan;
+      // Opponents from the tracker, in the Frenet frame of the ego's line.
+      cars.clear();
+      int n_pred = 0;
+      for (const auto& tr : per.perception->tracker().tracks()) {
+        if (!tr.confirmed()) continue;
+        if (n_pred >= planning::FrenetSettings::kMaxOpponents) {
+          ++dropped_tracks;  // counted in the summary: more cars than the planner holds
+          continue;
+        }
+        const track::FrenetPose ft = ref.project(tr.position(), 0.0);
+        const double h = ref.heading(ft.s);
+        const auto m = perception::frenet_motion(ft.s, ft.d, h, tr.velocity(), tr.acceleration(), tr.ukf.P());
+        cars.push_back({tr.id, ref.wrap_ds(ft.s - fe.s), ft.d, m.v});
+        perception::predict(m, perception::PredictionModel::ConstantSpeed, pred_s, preds[std::size_t(n_pred++)]);
+      }
+      dec = behaviour.step(seen.t, 0.0, d_pass, v_line, cars, rc);
+      const control::AccResult a = acc.step(dec.gap, dec.v_lead, v, v_line, dec.has_leader, dt_plan);
+      // The ACC's rate limits are for closing on a car; without one the profile sets the pace.
+      v_des = std::min({dec.has_leader ? a.v_des : v_cap, v_cap, dec.speed_cap});
+      // The velocity's direction, not the body's: heading error plus the side-slip angle.
+      const double beta = std::atan2(seen.x[S::vy], std::max(seen.x[S::vx], 1.0));
+      planning::FrenetStart x0 =
+          planning::frenet_start(fe.s, fe.d, fe.heading_error + beta, v, seen.out.ax, ref.curvature(fe.s));
+      if (have_plan) {
+        // Werling sec. IV: replan from the previous plan where the car tracks it, so the plan
+        // does not absorb the tracking error (a plan from the measured offset would follow the
+        // car wherever it drifts); from the measurement once the car is off it.
+        const planning::FrenetPoint& q = plan_at(seen.t - t_plan);
+        if (std::abs(q.d - fe.d) < kReinitOffset) {
+          x0.d = q.d;
+          x0.d_dot = q.d_dot;
+          x0.d_ddot = q.d_ddot;
+        }
+        if (std::abs(q.s_dot - x0.s_dot) < kReinitSpeed) {
+          x0.s_dot = q.s_dot;
+          x0.s_ddot = q.s_ddot;
+        }
+      }
+      const planning::FrenetGoal goal{dec.passing_line ? d_pass : 0.0, v_des, &ctx->line_profile};
+      const planning::FrenetResult r = planner->plan(x0, goal, std::span(preds.data(), std::size_t(n_pred)));
+      ++plans;
+      checked += r.counts.checked;
+      fallback = r.status != planning::FrenetStatus::Ok;
+      if (!fallback) {
+        *plan = planner->trajectory();
+        path.set(*plan);
+        have_plan = true;
+        t_plan = seen.t;
+        plan_for_traffic = r.counts.collision > 0;
+      } else {
+        ++fallbacks;  // no candidate clears: hold the offsets, slow to the car ahead
+      }
+    }
+    // The driver's own speed law drives toward v_des; the plan caps it only where it slows down
+    // for a car (cheaper candidates failed on a collision), at its speed a preview ahead. Where
+    // the tyres alone rule out the faster candidates, the profile brakes for the corner itself.
+    double cap = v_des;
+    if (have_plan && plan_for_traffic && plan->v_end < v_des - 0.5) cap = std::min(cap, plan_at(seen.t - t_plan + kCapPreview).v);
+    // No candidate clears: hold the offsets and drop to the slowest car just ahead on any line.
+    if (fallback)
+      for (const auto& c : cars)
+        if (c.ds > 0.0 && c.ds < kFallbackRange && std::abs(c.d - fe.d) < in_the_way) cap = std::min(cap, c.v);
+    inner.set_speed_cap(std::max(cap, 0.0));
+    if (dec.has_leader && v_des < v_line - 1.0) time_behind += seen.t - t_prev;
+    t_prev = seen.t;
+    return inner.drive(seen);
+  };
+
+  // Scoring on the truth.
+  std::vector<OppScore> score(ctx->sim->opponents().size());
+  const auto& specs = ctx->sim->opponent_specs();
+  double ego_s_prev = 0.0, ego_travel = 0.0;
+  bool first = true;
+  int passes = 0;
+  double t_first_pass = -1.0, pass_speed = -1.0, laps_at_pass = -1.0;
+  double min_clear_t = -1.0, min_clear_lon = 0.0;
+  double min_clear = std::numeric_limits<double>::infinity(), min_gap_ahead = std::numeric_limits<double>::infinity();
+  const auto monitor = [&](const sim::EgoObservation& o) {
+    using S = model::DynState;
+    truth = o;
+    const double s_e = o.frenet.s;
+    const auto& opps = ctx->sim->opponents();
+    if (first) {
+      for (std::size_t i = 0; i < opps.size(); ++i) {
+        score[i].rel = ctx->track.wrap_ds(opps[i].s - s_e);
+        score[i].s_prev = opps[i].s;
+        score[i].ahead = score[i].rel > 0.0;
+      }
+      ego_s_prev = s_e;
+      first = false;
+    }
+    const double de = ctx->track.wrap_ds(s_e - ego_s_prev);
+    ego_s_prev = s_e;
+    ego_travel += de;
+    const double v = std::hypot(o.x[S::vx], o.x[S::vy]);
+    for (std::size_t i = 0; i < opps.size(); ++i) {
+      OppScore& sc_i = score[i];
+      sc_i.rel += ctx->track.wrap_ds(opps[i].s - sc_i.s_prev) - de;
+      sc_i.s_prev = opps[i].s;
+      const double half_l = 0.5 * (p.length + specs[i].length);
+      if (sc_i.ahead && sc_i.rel < -half_l) {
+        sc_i.ahead = false;
+        ++passes;
+        if (t_first_pass < 0.0) {
+          t_first_pass = o.t;
+          pass_speed = v * 3.6;
+          laps_at_pass = ego_travel / ctx->track.length();
+        }
+      } else if (!sc_i.ahead && sc_i.rel > half_l) {
+        sc_i.ahead = true;  // it got back ahead (or passed us)
+      }
+      const double lon_gap = std::abs(sc_i.rel) - half_l;
+      const double lat_gap = std::abs(o.frenet.d - specs[i].lateral_offset) - 0.5 * (p.width + specs[i].width);
+      if (lon_gap < 10.0 && lat_gap < min_clear) {
+        min_clear = lat_gap;
+        min_clear_t = o.t;
+        min_clear_lon = lon_gap;
+      }
+      if (sc_i.rel > 0.0 && lat_gap < 0.0) min_gap_ahead = std::min(min_gap_ahead, sc_i.rel);
+    }
+  };
+  RunResult r = drive_race(*ctx, h2h, est, monitor);
+  Summary& s = r.summary;
+  s.set("ego_travel_m", ego_travel);
+  s.set_int("passes", passes);
+  s.set("time_to_pass_s", t_first_pass);
+  s.set("pass_speed_kph", pass_speed);
+  s.set("laps_at_first_pass", laps_at_pass);
+  s.set("min_clearance_m", min_clear);  // null: never alongside
+  s.set("min_clearance_t_s", min_clear_t);
+  s.set("min_clearance_lon_gap_m", min_clear_lon);
+  s.set("min_gap_m", min_gap_ahead);    // centre to centre behind a car on our line; null: never
+  s.set("time_behind_s", time_behind);
+  s.set_int("plans", plans);
+  s.set_int("plan_fallbacks", fallbacks);
+  s.set_int("tracks_beyond_planner", dropped_tracks);
+  s.set("plan_checked_mean", plans > 0 ? double(checked) / double(plans) : 0.0);
+  s.set_int("behaviour_transitions", static_cast<long long>(behaviour.transitions()));
+  std::ostringstream log;
+  log << "[";
+  for (std::size_t k = 0; k < behaviour.logged(); ++k) {
+    const planning::BehaviourTransition& t = behaviour.transition(k);
+    log << (k ? "," : "") << "{\"t\":" << json_number(t.t) << ",\"from\":\"" << planning::to_string(t.from)
+        << "\",\"to\":\"" << planning::to_string(t.to) << "\",\"reason\":\"" << t.reason << "\"}";
+  }
+  log << "]";
+  s.set_json("transitions", log.str());
+  return r;
+}
+
+std::vector<ScenarioModule> h2h_modules() {
+  ScenarioModule m;
+  m.kind = "h2h";
+  m.run = run_h2h;
+  m.params = driver_params({{"attack", 0.0, 1.0, "", "race control allows passing", ParamType::Flag},
+                            {"pass_offset", -20.0, 20.0, "m", "the passing line's offset from the ego's line, left positive"},
+                            {"plan_rate_hz", 1.0, 100.0, "Hz", "Frenet planner rate"},
+                            {"acc_d0", 1.0, 500.0, "m", "ACC target separation"},
+                            {"acc_k_d", 0.01, 5.0, "1/s", "ACC gap gain"},
+                            {"acc_tau", 0.0, 5.0, "s", "ACC time gap"},
+                            {"lat_margin", 0.0, 20.0, "m", "planner safety box around an opponent, sideways"},
+                            {"lon_margin", 0.0, 200.0, "m", "planner safety box, fore and aft"},
+                            {"n_lateral", 1.0, 64.0, "", "planner end offsets", ParamType::Integer},
+                            {"n_time", 1.0, 16.0, "", "planner durations", ParamType::Integer},
+                            {"n_speed", 1.0, 64.0, "", "planner end speeds", ParamType::Integer}});
+  for (const sim::ParamSpec& p : estimation_params()) m.params.push_back(p);
+  const auto h2h = [](std::string name, std::string description, std::string track, double vmax_kph, double start_kph,
+                      double s0, double scale) {
+    sim::Scenario s = make_scenario(std::move(name), std::move(description), std::move(track), 2, vmax_kph);
+    s.kind = "h2h";
+    s.line = "centre";
+    s.estimator = true;
+    s.grip_margin = 0.9;    // the tyres' own limits at 90 %, as the time trials plan at 97 %
+    s.controller = "lmpc";  // pure pursuit drifts 1 m off a line at 220 km/h; the plan needs it held
+    s.start_speed_kph = start_kph;
+    s.t_max = 300.0;
+    sim::OpponentSpec o;
+    o.name = "leader";
+    o.s0 = s0;
+    o.lateral_offset = 0.0;
+    o.speed_scale = scale;
+    s.opponents = {o};
+    // The radar scenarios' longitudinal law (perception_runs.cpp): the tracker's figures were
+    // set with it.
+    for (const auto& [k, v] : {std::pair<const char*, double>{"speed_preview", 0.5}, {"tc_fixed_slip", 0.03},
+                               {"abs", 0.0}, {"brake_on_profile", 0.0}})
+      s.params.emplace(k, v);
+    return s;
+  };
+  m.scenarios.push_back(h2h("h2h_pass_lvms", "Attack allowed: pass a car at 0.9 x the ego's speed on the parallel line, LVMS",
+                            "lvms", 240.0, 210.0, 120.0, 0.9));
+  m.scenarios.push_back(h2h("h2h_pass_road", "Attack allowed: the Frenet planner passes a car at 0.8 x speed on the road course",
+                            "road", 195.0, 120.0, 100.0, 0.8));
+  return {m};
+}
+
+}  // namespace ars::apps
