@@ -1,14 +1,18 @@
 // Race behaviour (issue 13): one ACC step, one behaviour-planner step against three tracked
-// cars, and one opponent prediction over the 4 s horizon with each motion model. Inputs move
-// every iteration, as in closed loop, so nothing is cached between them.
+// cars, one opponent prediction over the 4 s horizon with each motion model, and one Frenet
+// plan over the candidate count against three predicted cars on LVMS. Inputs move every
+// iteration, as in closed loop, so nothing is cached between them.
 #include <benchmark/benchmark.h>
 
 #include <array>
 #include <cmath>
+#include <memory>
 
 #include "ars/control/acc.hpp"
 #include "ars/perception/prediction.hpp"
 #include "ars/planning/behaviour.hpp"
+#include "ars/planning/frenet.hpp"
+#include "ars/track/embedded.hpp"
 
 namespace {
 using namespace ars;
@@ -65,5 +69,41 @@ void BM_Predict(benchmark::State& state) {
   state.SetLabel(state.range(0) == 0 ? "constant speed" : "constant acceleration");
 }
 BENCHMARK(BM_Predict)->Arg(0)->Arg(1);
+
+/// range(0): candidates (n_lateral x 5 durations x 10 speeds); range(1): 1 = check every
+/// candidate (the worst case: nothing feasible before the last), 0 = stop at the first feasible
+/// in cost order (the planner's mode). Three cars ahead on LVMS's front stretch at 220 km/h:
+/// one on the ego's line 60 m ahead, one on the passing line 120 m ahead, one beside.
+void BM_FrenetPlan(benchmark::State& state) {
+  static const track::Track trk = track::lvms();
+  planning::FrenetSettings fs;
+  fs.n_lateral = static_cast<int>(state.range(0) / 50);
+  fs.check_all = state.range(1) != 0;
+  fs.ggv.ay_max = planning::SpeedTable::constant(20.0);
+  auto planner = std::make_unique<planning::FrenetPlanner<track::Track>>(trk, fs);
+  perception::PredictionSettings ps;
+  std::array<perception::Prediction, 3> opp{};
+  const std::array<double, 3> ds{60.0, 120.0, 5.0}, d{0.0, 4.5, -4.5};
+  int i = 0, ok = 0;
+  for (auto _ : state) {
+    const double s0 = 100.0 + 0.5 * (i % 200);
+    for (std::size_t k = 0; k < 3; ++k) {
+      perception::FrenetMotion m;
+      m.s = s0 + ds[k];
+      m.d = d[k];
+      m.v = 55.0;
+      m.P_sva = Eigen::Matrix3d::Identity() * 0.1;
+      perception::predict(m, perception::PredictionModel::ConstantSpeed, ps, opp[k]);
+    }
+    const planning::FrenetStart x0{s0, 61.0, 0.0, 0.1 * std::sin(0.01 * i), 0.0, 0.0};
+    const auto r = planner->plan(x0, {4.5, 66.0}, opp);
+    ok += r.status == planning::FrenetStatus::Ok;
+    benchmark::DoNotOptimize(r.cost);
+    ++i;
+  }
+  state.counters["feasible_share"] = benchmark::Counter(double(ok) / std::max(i, 1));
+  state.SetLabel(fs.check_all ? "check all" : "first feasible");
+}
+BENCHMARK(BM_FrenetPlan)->Args({100, 1})->Args({250, 1})->Args({500, 1})->Args({1000, 1})->Args({500, 0})->Unit(benchmark::kMicrosecond);
 
 }  // namespace

@@ -318,12 +318,15 @@ class FrenetPlanner {
     double p, v, a;
     bool on_profile = false;  ///< the profile caps it: its deceleration is the profile's
   };
+  /// The reference at a station, with what the checks need of it precomputed: the unit
+  /// tangent (no trigonometry per candidate sample) and the bank's sine, cosine and tangent.
   struct RefSample {
-    double x, y, heading, kappa, w_left, w_right, bank;
+    double x, y, tx, ty, heading, kappa, w_left, w_right, bank, cos_b, sin_b, tan_b;
   };
   struct MapSample {
     FrenetPoint q;
-    double w_left, w_right, bank, dtheta;  ///< the reference's there, and the heading to it
+    double w_left, w_right, bank, cos_b, sin_b, tan_b;  ///< the reference's there (|bank| for sin, tan)
+    double cos_th, sin_th;  ///< of the heading to the reference
   };
   struct OppBox {
     OrientedBox box;
@@ -429,7 +432,9 @@ class FrenetPlanner {
       double h = ref_.heading(s);
       if (i > 0) h = prev_h + wrap_angle(h - prev_h);  // unwrapped: interpolated linearly below
       prev_h = h;
-      cache_[std::size_t(i)] = {p.x(), p.y(), h, ref_.curvature(s), ref_.width_left(s), ref_.width_right(s), ref_.bank(s)};
+      const double b = ref_.bank(s);
+      cache_[std::size_t(i)] = {p.x(), p.y(), std::cos(h), std::sin(h), h, ref_.curvature(s), ref_.width_left(s),
+                                ref_.width_right(s), b, std::cos(b), std::sin(std::abs(b)), std::tan(std::abs(b))};
       if (cache_s0_ + i * cache_step_ > s_end + kCacheBehind) {
         cache_n_ = i + 1;
         return;
@@ -446,10 +451,11 @@ class FrenetPlanner {
     const RefSample& a = cache_[i];
     const RefSample& b = cache_[i + 1];
     dkappa = (b.kappa - a.kappa) / cache_step_;
-    return {a.x + w * (b.x - a.x),         a.y + w * (b.y - a.y),
-            a.heading + w * (b.heading - a.heading), a.kappa + w * (b.kappa - a.kappa),
-            a.w_left + w * (b.w_left - a.w_left),   a.w_right + w * (b.w_right - a.w_right),
-            a.bank + w * (b.bank - a.bank)};
+    const auto lerp = [w](double u, double v) { return u + w * (v - u); };
+    const double tx = lerp(a.tx, b.tx), ty = lerp(a.ty, b.ty), tn = 1.0 / std::sqrt(tx * tx + ty * ty);
+    return {lerp(a.x, b.x),         lerp(a.y, b.y),         tx * tn,                ty * tn,
+            lerp(a.heading, b.heading), lerp(a.kappa, b.kappa), lerp(a.w_left, b.w_left), lerp(a.w_right, b.w_right),
+            lerp(a.bank, b.bank),   lerp(a.cos_b, b.cos_b), lerp(a.sin_b, b.sin_b), lerp(a.tan_b, b.tan_b)};
   }
 
   void place_opponents(double s0, std::span<const perception::Prediction> opps) {
@@ -484,7 +490,8 @@ class FrenetPlanner {
     if (one < 0.05) return false;  // beyond the reference's centre of curvature
     const double sd = std::max(lo.v, 1e-3);
     const double d1 = la.v / sd, d2 = (la.a - d1 * lo.a) / (sd * sd);
-    const double dth = std::atan2(d1, one), c = std::cos(dth), tn = std::tan(dth);
+    // The heading to the reference, dtheta = atan2(d1, one), by its sine and cosine only.
+    const double hyp = std::sqrt(one * one + d1 * d1), c = one / hyp, sn = d1 / hyp, tn = d1 / one;
     out.t = t;
     out.s = lo.p;
     out.s_dot = lo.v;
@@ -492,9 +499,8 @@ class FrenetPlanner {
     out.d = la.p;
     out.d_dot = la.v;
     out.d_ddot = la.a;
-    const Eigen::Vector2d n(-std::sin(r.heading), std::cos(r.heading));
-    out.p = Eigen::Vector2d(r.x, r.y) + la.p * n;
-    out.heading = r.heading + dth;
+    out.p = Eigen::Vector2d(r.x - la.p * r.ty, r.y + la.p * r.tx);
+    out.heading = r.heading;  // + dtheta: heading() adds it where it is needed
     out.kappa = ((d2 + (dk * la.p + r.kappa * d1) * tn) * c * c / one + r.kappa) * c / one;
     out.v = lo.v * one / c;
     out.a_lon = lo.a * one / c;
@@ -502,7 +508,11 @@ class FrenetPlanner {
     m.w_left = r.w_left;
     m.w_right = r.w_right;
     m.bank = r.bank;
-    m.dtheta = dth;
+    m.cos_b = r.cos_b;
+    m.sin_b = r.sin_b;
+    m.tan_b = r.tan_b;
+    m.cos_th = c;
+    m.sin_th = sn;
     return true;
   }
 
@@ -521,13 +531,14 @@ class FrenetPlanner {
       if (!now && std::abs(q.kappa) > s_.kappa_max) return Verdict::Curvature;
       // The tyres' share as in compute_speed_profile: gravity carries g sin(bank) of the
       // lateral acceleration, drag part of the braking; the limits scale with the normal load.
-      const double phi_in = q.kappa * m.bank < 0 ? std::abs(m.bank) : -std::abs(m.bank);
-      const double ay_tyre = std::abs(q.a_lat) - kGravity * std::sin(phi_in);
+      // phi_in = +|bank| when the bank tilts toward the turn's inside, -|bank| otherwise.
+      const double in = q.kappa * m.bank < 0 ? 1.0 : -1.0;
+      const double ay_tyre = std::abs(q.a_lat) - kGravity * in * m.sin_b;
       const double v = std::abs(q.v);
-      double load = std::cos(m.bank);
+      double load = m.cos_b;
       if (s_.bank_normal_load) {
         const double aero = s_.downforce_per_mass * v * v;
-        load = (kGravity * std::cos(m.bank) + std::abs(q.a_lat) * std::tan(phi_in) + aero) / (kGravity + aero);
+        load = (kGravity * m.cos_b + std::abs(q.a_lat) * in * m.tan_b + aero) / (kGravity + aero);
       }
       const double ax_tyre = q.a_lon + s_.drag_per_mass * v * v;
       const double ay_lim = s_.grip_share * g.ay_max(v) * load;
@@ -535,23 +546,32 @@ class FrenetPlanner {
       // Where the profile caps the speed, its deceleration was planned inside the same diagram
       // on this line (compute_speed_profile): only the side load is checked, which an offset
       // from the line changes.
-      const bool lon_over = !lo[i].on_profile && std::abs(ax_tyre) > ax_lim * g.ax_share(ay_tyre, ay_lim) + 1e-9;
+      const bool lon_over = !lo[i].on_profile && std::abs(ax_tyre) > ax_lim * share(ay_tyre, ay_lim) + 1e-9;
       if (!now && (ay_tyre > ay_lim || lon_over)) {
         return Verdict::Grip;
       }
-      const double extent = hl * std::abs(std::sin(m.dtheta)) + hw * std::abs(std::cos(m.dtheta));
+      const double extent = hl * std::abs(m.sin_th) + hw * std::abs(m.cos_th);
       if (q.d + extent > m.w_left - s_.edge_margin || q.d - extent < -m.w_right + s_.edge_margin) return Verdict::Bounds;
-      const OrientedBox ego{q.p, q.heading, hl, hw};
       for (int o = 0; o < n_opp_; ++o) {
         const OppBox& b = opp_[std::size_t(o * K_ + i)];
         const double grow = 0.5 * std::abs(q.v - b.v) * s_.dt;  // the swept length between checks
-        if ((b.box.centre - q.p).norm() > r_ego + b.radius + grow) continue;
+        const double reach = r_ego + b.radius + grow;
+        if ((b.box.centre - q.p).squaredNorm() > reach * reach) continue;
         OrientedBox swept = b.box;
         swept.half_length += grow;
-        if (boxes_overlap(ego, swept)) return Verdict::Collision;
+        if (boxes_overlap({q.p, heading(m), hl, hw}, swept)) return Verdict::Collision;
       }
     }
     return Verdict::Ok;
+  }
+
+  /// The map-frame heading of a sample: the reference's plus dtheta.
+  static double heading(const MapSample& m) { return m.q.heading + std::atan2(m.sin_th, m.cos_th); }
+  /// ggv.ax_share, with the ellipse (exponent 2) by a square root instead of two powers.
+  [[nodiscard]] double share(double ay_tyre, double ay_lim) const {
+    if (s_.ggv.exponent != 2.0) return s_.ggv.ax_share(ay_tyre, ay_lim);
+    const double r = std::min(std::abs(ay_tyre) / std::max(ay_lim, 1e-9), 1.0);
+    return std::sqrt(1.0 - r * r);
   }
 
   void fill(int k, FrenetTrajectory& out) const {
@@ -563,6 +583,7 @@ class FrenetPlanner {
       MapSample m;
       if (!to_map(la[i], lo[i], i * s_.dt, m)) break;
       out.points[std::size_t(i)] = m.q;
+      out.points[std::size_t(i)].heading = heading(m);
       out.n = i + 1;
     }
     out.d_end = lat_end_[std::size_t(c.t)][std::size_t(c.d)];
