@@ -2,7 +2,7 @@
 //   ars-sim list
 //   ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]
 //   ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]
-//   ars-sim sweep NAME|time_trial --seeds A-B [--threads N] [--shard I/N] [--json]
+//   ars-sim sweep NAME|time_trial|h2h --seeds A-B [--threads N] [--shard I/N] [--json]
 //   ars-sim sweep merge FILE...
 #include <cmath>
 #include <filesystem>
@@ -35,6 +35,18 @@ int usage(std::ostream& os, int code) {
 /// without a track-limit violation or a spin.
 int sweep(const ars::apps::SimArgs& a) {
   using namespace ars::apps;
+  if (a.command == "sweep" && a.sweep.target == "h2h") {
+    // Head to head: one JSON line per run (--json), the summary always; exit 0 when every run
+    // completed without a contact or a track-limit violation.
+    const std::vector<H2hRun> runs = run_h2h_sweep(a.sweep);
+    bool ok = true;
+    for (const auto& r : runs) {
+      if (a.json) std::cout << to_json_line(r) << "\n";
+      ok = ok && r.status == "completed" && r.collisions == 0 && r.track_limit_violations == 0;
+    }
+    std::cout << summary_json(runs) << "\n";
+    return ok ? 0 : 1;
+  }
   std::vector<SweepRun> runs;
   bool json = a.json;
   if (a.command == "sweep-merge") {

@@ -114,7 +114,7 @@ DriverBundle driver_on(RaceContext& ctx, const Path& path) {
               s.set("profile_grip_scale", driver->profile_scale());
             }
           },
-          [driver](double v) { driver->set_speed_cap(v); }};
+          [driver](double v) { driver->set_speed_cap(v); }, [driver]() { return driver->profile_scale(); }};
 }
 
 }  // namespace

@@ -6,6 +6,8 @@
 // The ground truth scores the run (passes, clearances, collisions, time behind a car) and
 // feeds nothing else.
 #include <algorithm>
+#include <cstdio>
+#include <cstdlib>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -105,7 +107,7 @@ RunResult run_h2h(const sim::Scenario& sc) {
   const double L = ref.length(), v_cap = sc.vmax_kph / 3.6, dt_plan = 1.0 / plan_rate;
   double t_next_plan = 0.0, t_plan = 0.0, v_des = sc.start_speed_kph / 3.6;
   bool have_plan = false, fallback = false, plan_for_traffic = false;
-  long plans = 0, fallbacks = 0, checked = 0;
+  long plans = 0, fallbacks = 0, checked = 0, reduced = 0;
   double time_behind = 0.0, t_prev = 0.0;
   std::optional<double> s_hint;
   sim::EgoObservation truth;
@@ -118,6 +120,8 @@ RunResult run_h2h(const sim::Scenario& sc) {
   constexpr double kReinitSpeed = 2.0;   // [m/s]
   constexpr double kCapPreview = 0.3;    // [s]
   constexpr double kFallbackRange = 60.0;  // [m]
+  constexpr double kFallbackDecel = 6.0;   // [m/s^2], about half the tyres' braking
+  double fallback_t0 = -1.0, fallback_v0 = 0.0;
   const double in_the_way = 0.5 * (fs.ego_width + fs.opp_width) + fs.lat_margin;  // [m] centre to centre
   long dropped_tracks = 0;
 
@@ -170,17 +174,21 @@ RunResult run_h2h(const sim::Scenario& sc) {
           x0.s_ddot = q.s_ddot;
         }
       }
-      const planning::FrenetGoal goal{dec.passing_line ? d_pass : 0.0, v_des, &ctx->line_profile};
+      const planning::FrenetGoal goal{dec.passing_line ? d_pass : 0.0, v_des, &ctx->line_profile, inner.grip_scale()};
       const planning::FrenetResult r = planner->plan(x0, goal, std::span(preds.data(), std::size_t(n_pred)));
       ++plans;
       checked += r.counts.checked;
       fallback = r.status != planning::FrenetStatus::Ok;
+      if (std::getenv("ARS_H2H_DEBUG") && seen.t > std::atof(std::getenv("ARS_H2H_DEBUG")) && seen.t < std::atof(std::getenv("ARS_H2H_DEBUG")) + 3.0)
+        std::fprintf(stderr, "plan t=%.2f mode=%s pass=%d x0 d=%.2f dd=%.2f v=%.1f vdes=%.1f goal=%.1f st=%d red=%d chosen d_end=%.2f v_end=%.1f T=%.1f cnt c%d g%d b%d x%d\n", seen.t, planning::to_string(dec.mode), int(dec.passing_line), x0.d, x0.d_dot, x0.s_dot, v_des, goal.d_target, int(r.status), int(r.reduced_margin),
+                     r.status == planning::FrenetStatus::Ok ? planner->trajectory().d_end : -99.0, r.status == planning::FrenetStatus::Ok ? planner->trajectory().v_end : -99.0, r.status == planning::FrenetStatus::Ok ? planner->trajectory().duration : -99.0, r.counts.curvature, r.counts.grip, r.counts.bounds, r.counts.collision);
       if (!fallback) {
         *plan = planner->trajectory();
         path.set(*plan);
         have_plan = true;
         t_plan = seen.t;
         plan_for_traffic = r.counts.collision > 0;
+        reduced += r.reduced_margin;
       } else {
         ++fallbacks;  // no candidate clears: hold the offsets, slow to the car ahead
       }
@@ -190,10 +198,21 @@ RunResult run_h2h(const sim::Scenario& sc) {
     // the tyres alone rule out the faster candidates, the profile brakes for the corner itself.
     double cap = v_des;
     if (have_plan && plan_for_traffic && plan->v_end < v_des - 0.5) cap = std::min(cap, plan_at(seen.t - t_plan + kCapPreview).v);
-    // No candidate clears: hold the offsets and drop to the slowest car just ahead on any line.
-    if (fallback)
+    // No candidate clears: hold the offsets and slow toward the slowest car just ahead in the
+    // way, at kFallbackDecel from the speed the fallback began at (a step to its speed would
+    // brake at the tyres' limit and, in a turn, slide the car wide into it).
+    if (fallback) {
+      if (fallback_t0 < 0.0) {
+        fallback_t0 = seen.t;
+        fallback_v0 = v;
+      }
+      double v_car = v_cap;
       for (const auto& c : cars)
-        if (c.ds > 0.0 && c.ds < kFallbackRange && std::abs(c.d - fe.d) < in_the_way) cap = std::min(cap, c.v);
+        if (c.ds > 0.0 && c.ds < kFallbackRange && std::abs(c.d - fe.d) < in_the_way) v_car = std::min(v_car, c.v);
+      if (v_car < v_cap) cap = std::min(cap, std::max(v_car, fallback_v0 - kFallbackDecel * (seen.t - fallback_t0)));
+    } else {
+      fallback_t0 = -1.0;
+    }
     inner.set_speed_cap(std::max(cap, 0.0));
     if (dec.has_leader && v_des < v_line - 1.0) time_behind += seen.t - t_prev;
     t_prev = seen.t;
@@ -245,6 +264,11 @@ RunResult run_h2h(const sim::Scenario& sc) {
       }
       const double lon_gap = std::abs(sc_i.rel) - half_l;
       const double lat_gap = std::abs(o.frenet.d - specs[i].lateral_offset) - 0.5 * (p.width + specs[i].width);
+      if (std::getenv("ARS_H2H_DEBUG") && lon_gap < 3.0 && lat_gap < 0.5 && int(o.t * 100) % 10 == 0) {
+        std::fprintf(stderr, "t=%.2f opp%zu rel=%.1f lane=%.1f ego d=%.2f v=%.1f mode=%s pass=%d lat_gap=%.2f tracks:", o.t, i, sc_i.rel, specs[i].lateral_offset, o.frenet.d, v, planning::to_string(dec.mode), int(dec.passing_line), lat_gap);
+        for (const auto& c : cars) std::fprintf(stderr, " [id%d ds=%.1f d=%.2f v=%.1f]", c.id, c.ds, c.d, c.v);
+        std::fprintf(stderr, "\n");
+      }
       if (lon_gap < 10.0 && lat_gap < min_clear) {
         min_clear = lat_gap;
         min_clear_t = o.t;
@@ -267,6 +291,7 @@ RunResult run_h2h(const sim::Scenario& sc) {
   s.set("time_behind_s", time_behind);
   s.set_int("plans", plans);
   s.set_int("plan_fallbacks", fallbacks);
+  s.set_int("plans_reduced_margin", reduced);
   s.set_int("tracks_beyond_planner", dropped_tracks);
   s.set("plan_checked_mean", plans > 0 ? double(checked) / double(plans) : 0.0);
   s.set_int("behaviour_transitions", static_cast<long long>(behaviour.transitions()));
@@ -307,18 +332,19 @@ std::vector<ScenarioModule> h2h_modules() {
     s.grip_margin = 0.9;    // the tyres' own limits at 90 %, as the time trials plan at 97 %
     s.controller = "lmpc";  // pure pursuit drifts 1 m off a line at 220 km/h; the plan needs it held
     s.start_speed_kph = start_kph;
-    s.t_max = 300.0;
+    // Two laps behind a car at 0.7 of the line's pace, without permission to pass, and a start.
+    s.t_max = 2.0 * (s.track == "road" ? 125.0 : 38.0) / 0.7 + 30.0;
     sim::OpponentSpec o;
     o.name = "leader";
     o.s0 = s0;
     o.lateral_offset = 0.0;
     o.speed_scale = scale;
     s.opponents = {o};
-    // The radar scenarios' longitudinal law (perception_runs.cpp): the tracker's figures were
-    // set with it.
-    for (const auto& [k, v] : {std::pair<const char*, double>{"speed_preview", 0.5}, {"tc_fixed_slip", 0.03},
-                               {"abs", 0.0}, {"brake_on_profile", 0.0}})
-      s.params.emplace(k, v);
+    // The racing longitudinal law (ABS, traction control at the slip peak), not the radar
+    // scenarios' cautious one: braking for a car in a banked turn must keep the side grip. Grip
+    // adaptation as in the time trials (control_runs.cpp): the sweep's plants are unknown.
+    s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}, {"grip_start_scale", 0.88}, {"grip_urgent", 0.03},
+                {"grip_excitation", 0.45}};
     return s;
   };
   m.scenarios.push_back(h2h("h2h_pass_lvms", "Attack allowed: pass a car at 0.9 x the ego's speed on the parallel line, LVMS",

@@ -96,6 +96,7 @@ struct DriverBundle {
   std::function<sim::Command(const sim::EgoObservation&)> drive;
   std::function<void(Summary&)> finish;
   std::function<void(double)> set_speed_cap;  ///< [m/s], the longitudinal controller's cap (ACC, race control)
+  std::function<double()> grip_scale;  ///< the grip scale of the profile being driven (1: the main one)
 };
 /// The lateral and longitudinal driver named by scenario.controller (control module).
 [[nodiscard]] DriverBundle make_race_driver(RaceContext& ctx);

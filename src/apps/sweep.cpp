@@ -93,51 +93,173 @@ bool extra_true(const Summary& s, const char* key) {
 
 }  // namespace
 
-std::vector<SweepRun> run_sweep(const SweepSettings& s) {
+namespace {
+
+/// This shard's seeds, in list order.
+std::vector<std::uint64_t> shard_seeds(const SweepSettings& s) {
   if (!(s.threads >= 1 && s.threads <= 256)) throw InputError("sweep: threads must be in [1, 256]");
   if (!(s.shard_count >= 1 && s.shard_index >= 0 && s.shard_index < s.shard_count))
     throw InputError("sweep: shard must be I/N with 0 <= I < N");
-  const std::vector<sim::Scenario> targets = sweep_targets(s.target);
   std::vector<std::uint64_t> seeds;
   for (std::size_t i = 0; i < s.seeds.size(); ++i)
     if (static_cast<int>(i % static_cast<std::size_t>(s.shard_count)) == s.shard_index) seeds.push_back(s.seeds[i]);
-  std::vector<SweepRun> runs(seeds.size());
+  return seeds;
+}
+
+/// run(i) for i in [0, n) on `threads` workers; the first exception stops the rest and is
+/// rethrown here.
+template <class Fn>
+void parallel_runs(std::size_t n, int threads, const Fn& run) {
   std::atomic<std::size_t> next{0};
   std::exception_ptr error;
   std::mutex error_mutex;
   const auto work = [&]() {
-    for (std::size_t i = next++; i < seeds.size(); i = next++) {
+    for (std::size_t i = next++; i < n; i = next++) {
       try {
-        const std::uint64_t seed = seeds[i];
-        sim::Scenario sc = targets[seed % targets.size()];
-        sc.seed = seed;
-        for (const auto& [k, v] : s.params) sc.params[k] = v;
-        sc.plant = draw_plant(seed, s.ranges, load_vehicle(sc.vehicle).steering.delta_max);
-        const RunResult r = run_scenario(sc);
-        SweepRun& o = runs[i];
-        o.seed = seed;
-        o.scenario = sc.name;
-        o.plant = sc.plant;
-        o.status = r.summary.status;
-        o.track_limit_violations = r.summary.track_limit_violations;
-        o.spun = extra_true(r.summary, "spun");
-        o.cte_abs_max_m = std::max(std::abs(r.summary.cte_min_m), std::abs(r.summary.cte_max_m));
-        o.lap_time_s = r.summary.lap_times_s.empty() ? std::numeric_limits<double>::infinity() : r.summary.lap_times_s.back();
-        o.ideal_lap_time_s = r.ideal_lap_time_s;
+        run(i);
       } catch (...) {
         const std::lock_guard<std::mutex> lock(error_mutex);
         if (!error) error = std::current_exception();
-        next = seeds.size();
+        next = n;
       }
     }
   };
   std::vector<std::thread> pool;
-  const int n_threads = static_cast<int>(std::min<std::size_t>(static_cast<std::size_t>(s.threads), std::max<std::size_t>(seeds.size(), 1)));
+  const int n_threads = static_cast<int>(std::min<std::size_t>(static_cast<std::size_t>(threads), std::max<std::size_t>(n, 1)));
   for (int t = 1; t < n_threads; ++t) pool.emplace_back(work);
   work();
   for (auto& t : pool) t.join();
   if (error) std::rethrow_exception(error);
+}
+
+}  // namespace
+
+std::vector<SweepRun> run_sweep(const SweepSettings& s) {
+  const std::vector<std::uint64_t> seeds = shard_seeds(s);
+  const std::vector<sim::Scenario> targets = sweep_targets(s.target);
+  std::vector<SweepRun> runs(seeds.size());
+  parallel_runs(seeds.size(), s.threads, [&](std::size_t i) {
+    const std::uint64_t seed = seeds[i];
+    sim::Scenario sc = targets[seed % targets.size()];
+    sc.seed = seed;
+    for (const auto& [k, v] : s.params) sc.params[k] = v;
+    sc.plant = draw_plant(seed, s.ranges, load_vehicle(sc.vehicle).steering.delta_max);
+    const RunResult r = run_scenario(sc);
+    SweepRun& o = runs[i];
+    o.seed = seed;
+    o.scenario = sc.name;
+    o.plant = sc.plant;
+    o.status = r.summary.status;
+    o.track_limit_violations = r.summary.track_limit_violations;
+    o.spun = extra_true(r.summary, "spun");
+    o.cte_abs_max_m = std::max(std::abs(r.summary.cte_min_m), std::abs(r.summary.cte_max_m));
+    o.lap_time_s = r.summary.lap_times_s.empty() ? std::numeric_limits<double>::infinity() : r.summary.lap_times_s.back();
+    o.ideal_lap_time_s = r.ideal_lap_time_s;
+  });
   return runs;
+}
+
+sim::Scenario h2h_sweep_scenario(std::uint64_t seed, const PlantRanges& ranges) {
+  // A generator of its own, apart from the plant's: the traffic does not shift with the ranges.
+  Rng rng(seed * 0xD1B54A32D192ED03ULL + 0x2A2A);
+  sim::Scenario sc = find_scenario(seed % 2 == 0 ? "h2h_pass_lvms" : "h2h_pass_road");
+  sc.name = std::string(seed % 2 == 0 ? "h2h_sweep_lvms" : "h2h_sweep_road");
+  sc.seed = seed;
+  const int n = 1 + static_cast<int>(rng.uniform(0.0, 3.0 - 1e-9));
+  // One car per lane (0, +4, -4 m from the ego's line: the simulator's cars do not interact, so
+  // two on one lane at different speeds would drive through each other), the first on ours.
+  const double lanes[3] = {0.0, 4.0, -4.0};
+  const bool swap = rng.uniform(0.0, 1.0) < 0.5;
+  double s0 = rng.uniform(60.0, 150.0);
+  sc.opponents.clear();
+  for (int k = 0; k < n; ++k) {
+    sim::OpponentSpec o;
+    o.name = "car" + std::to_string(k);
+    o.s0 = s0;
+    o.lateral_offset = lanes[k == 0 ? 0 : (swap ? 3 - k : k)];
+    o.speed_scale = rng.uniform(0.70, 0.95);
+    sc.opponents.push_back(o);
+    s0 += rng.uniform(40.0, 150.0);
+  }
+  sc.params["attack"] = rng.uniform(0.0, 1.0) < 0.75 ? 1.0 : 0.0;
+  // Room for two laps behind the slowest car (no permission: no pass), and the approach.
+  double slowest = 1.0;
+  for (const auto& o : sc.opponents) slowest = std::min(slowest, o.speed_scale);
+  sc.t_max = std::max(sc.t_max, 2.0 * (sc.track == "road" ? 125.0 : 40.0) / slowest + 60.0);
+  sc.plant = draw_plant(seed, ranges, load_vehicle(sc.vehicle).steering.delta_max);
+  return sc;
+}
+
+namespace {
+
+double extra_number(const Summary& s, const char* key) {
+  for (const auto& [k, v] : s.extra)
+    if (k == key) return v == "null" ? std::numeric_limits<double>::infinity() : std::stod(v);
+  throw InputError(std::string("sweep: the run's summary has no '") + key + "'");
+}
+
+}  // namespace
+
+std::vector<H2hRun> run_h2h_sweep(const SweepSettings& s) {
+  const std::vector<std::uint64_t> seeds = shard_seeds(s);
+  std::vector<H2hRun> runs(seeds.size());
+  parallel_runs(seeds.size(), s.threads, [&](std::size_t i) {
+    sim::Scenario sc = h2h_sweep_scenario(seeds[i], s.ranges);
+    for (const auto& [k, v] : s.params) sc.params[k] = v;
+    const RunResult r = run_scenario(sc);
+    H2hRun& o = runs[i];
+    o.seed = seeds[i];
+    o.scenario = sc.name;
+    o.opponents = static_cast<int>(sc.opponents.size());
+    o.attack = sc.params.at("attack") != 0.0;
+    o.min_speed_scale = 1.0;
+    for (const auto& op : sc.opponents) o.min_speed_scale = std::min(o.min_speed_scale, op.speed_scale);
+    o.status = r.summary.status;
+    o.collisions = r.summary.collisions;
+    o.track_limit_violations = r.summary.track_limit_violations;
+    o.passes = static_cast<int>(extra_number(r.summary, "passes"));
+    o.laps_at_first_pass = extra_number(r.summary, "laps_at_first_pass");
+    o.min_clearance_m = extra_number(r.summary, "min_clearance_m");
+    o.time_behind_s = extra_number(r.summary, "time_behind_s");
+  });
+  return runs;
+}
+
+std::string to_json_line(const H2hRun& r) {
+  std::ostringstream o;
+  o << "{\"seed\":" << r.seed << ",\"scenario\":\"" << r.scenario << "\",\"status\":\"" << r.status
+    << "\",\"opponents\":" << r.opponents << ",\"attack\":" << (r.attack ? "true" : "false")
+    << ",\"slowest_speed_scale\":" << json_number(r.min_speed_scale) << ",\"collisions\":" << r.collisions
+    << ",\"track_limit_violations\":" << r.track_limit_violations << ",\"passes\":" << r.passes
+    << ",\"laps_at_first_pass\":" << json_number(r.laps_at_first_pass) << ",\"min_clearance_m\":" << json_number(r.min_clearance_m)
+    << ",\"time_behind_s\":" << json_number(r.time_behind_s) << "}";
+  return o.str();
+}
+
+std::string summary_json(const std::vector<H2hRun>& runs) {
+  int failed = 0, collisions = 0, violations = 0, allowed = 0, passed = 0, clearance_under = 0;
+  double time_behind = 0.0, min_clear = std::numeric_limits<double>::infinity();
+  for (const auto& r : runs) {
+    failed += r.status != "completed";
+    collisions += r.collisions;
+    violations += r.track_limit_violations;
+    if (r.attack) {
+      ++allowed;
+      passed += r.passes >= 1 && r.laps_at_first_pass <= 2.0;
+    }
+    if (std::isfinite(r.min_clearance_m)) {
+      min_clear = std::min(min_clear, r.min_clearance_m);
+      clearance_under += r.min_clearance_m < 1.5;
+    }
+    time_behind += r.time_behind_s;
+  }
+  std::ostringstream o;
+  o << "{\"summary\":true,\"runs\":" << runs.size() << ",\"not_completed\":" << failed << ",\"collisions\":" << collisions
+    << ",\"track_limit_violations\":" << violations << ",\"attack_allowed\":" << allowed << ",\"passed_within_2_laps\":" << passed
+    << ",\"pass_rate\":" << json_number(allowed > 0 ? double(passed) / allowed : 0.0)
+    << ",\"min_clearance_m\":" << json_number(min_clear) << ",\"runs_under_1_5m\":" << clearance_under
+    << ",\"time_behind_mean_s\":" << json_number(runs.empty() ? 0.0 : time_behind / double(runs.size())) << "}";
+  return o.str();
 }
 
 std::string to_json_line(const SweepRun& r) {

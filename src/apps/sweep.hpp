@@ -69,6 +69,30 @@ struct SweepRun {
 /// Whether a line is a summary line (merge skips them).
 [[nodiscard]] bool is_summary_line(const std::string& line);
 
+/// Head to head (issue 13): seed k races on LVMS (even k) or the road course (odd k) against
+/// 1-3 cars, one per lane (the first on the ego's line), 60-150 m ahead and 40-150 m apart, at
+/// 0.70-0.95 of the centreline's speed, with passing allowed in 3 of 4 runs, on a plant drawn as
+/// in the time-trial sweep. Perception and estimation are in the loop (kind h2h).
+[[nodiscard]] sim::Scenario h2h_sweep_scenario(std::uint64_t seed, const PlantRanges& ranges);
+
+struct H2hRun {
+  std::uint64_t seed = 0;
+  std::string scenario;
+  int opponents = 0;
+  bool attack = false;
+  double min_speed_scale = 1.0;  ///< of the slowest car
+  std::string status;
+  int collisions = 0, track_limit_violations = 0, passes = 0;
+  double laps_at_first_pass = -1.0;  ///< of the ego's own travel; -1 without a pass
+  double min_clearance_m = 0.0;      ///< lateral, edge to edge, while under 10 m apart; +inf: never alongside
+  double time_behind_s = 0.0;        ///< behind a car below the line's speed
+};
+/// The head-to-head sweep of target "h2h" (settings as run_sweep's).
+[[nodiscard]] std::vector<H2hRun> run_h2h_sweep(const SweepSettings& s);
+[[nodiscard]] std::string to_json_line(const H2hRun& r);
+/// Collisions, violations, passes completed within 2 laps of those allowed, clearances, time behind.
+[[nodiscard]] std::string summary_json(const std::vector<H2hRun>& runs);
+
 /// The summary line: runs, failures, violations, spins, the worst |CTE| and the lap-ratio
 /// distribution (min, median, 90th percentile, max over the runs with a flying lap).
 [[nodiscard]] std::string summary_json(const std::vector<SweepRun>& runs);

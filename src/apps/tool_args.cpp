@@ -106,7 +106,7 @@ const char* const kSimUsage =
     "usage: ars-sim list\n"
     "       ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]\n"
     "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n"
-    "       ars-sim sweep NAME|time_trial --seeds A-B[,C...] [--threads N] [--shard I/N]\n"
+    "       ars-sim sweep NAME|time_trial|h2h --seeds A-B[,C...] [--threads N] [--shard I/N]\n"
     "                     [--param KNOB=VALUE ...] [--json]\n"
     "       ars-sim sweep merge FILE...\n"
     "       ars-sim ranges        (the accepted range of every key and option, as docs/ranges.md)\n";
@@ -114,7 +114,7 @@ const char* const kSimUsage =
 namespace {
 
 void parse_sweep(Args& args, SimArgs& r) {
-  if (args.empty()) throw std::invalid_argument("sweep needs a time-trial scenario, 'time_trial' or 'merge'");
+  if (args.empty()) throw std::invalid_argument("sweep needs a time-trial scenario, 'time_trial', 'h2h' or 'merge'");
   const std::string target = args.name("sweep's scenario");
   if (target == "merge") {
     r.command = "sweep-merge";
@@ -151,7 +151,7 @@ void parse_sweep(Args& args, SimArgs& r) {
   if (s.seeds.empty()) throw std::invalid_argument("sweep needs --seeds (e.g. 1-50)");
   // The knobs' ranges, before any run starts (run_scenario would refuse each run alike).
   sim::Scenario probe;
-  probe.kind = "time_trial";
+  probe.kind = target == "h2h" ? "h2h" : "time_trial";
   probe.params = s.params;
   if (const std::string p = scenario_param_problems(probe); !p.empty()) throw std::invalid_argument("--param: " + p);
 }

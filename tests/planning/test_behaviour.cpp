@@ -2,6 +2,7 @@
 // give, by hand; plus hysteresis (no chattering on a gap that hovers at a threshold).
 #include <catch2/catch.hpp>
 
+#include <string>
 #include <vector>
 
 #include "ars/planning/behaviour.hpp"
@@ -63,6 +64,45 @@ TEST_CASE("behaviour: scripted race against the transition table", "[behaviour]"
   CHECK(std::string(bp.transition(3).reason) == "leader ahead");
   CHECK(bp.transition(4).to == BehaviourMode::Stop);
   CHECK(bp.transition(4).t == 7.7);
+}
+
+TEST_CASE("behaviour: a pass must end before the next car on the passing line", "[behaviour]") {
+  BehaviourPlanner bp;  // pass_done_gap 15 m, pass_clear_ahead 40 m, dwell 1 s
+  const double v_line = 60.0;
+  // The leader 60 m ahead at 50 m/s: the pass takes (60 + 15) / (60 - 50) = 7.5 s. A car on the
+  // passing line 100 m ahead at 50 m/s is caught by 10 m/s * 7.5 s = 75 m, 25 m left >= 15 m:
+  // the pass is on. At 52 m/s it would be 100 - 8 * 7.5 = 40 m: also on. 90 m ahead at 47 m/s:
+  // 90 - 13 * 7.5 = -7.5 m, caught before the pass ends: refused.
+  const OpponentFrenet leader{1, 60.0, 0.0, 50.0};
+  const std::vector<OpponentFrenet> far_ok{leader, {2, 100.0, 4.0, 50.0}};
+  const std::vector<OpponentFrenet> caught{leader, {2, 90.0, 4.0, 47.0}};
+  CHECK(bp.step(0.0, 0.0, 4.0, v_line, caught, green(true)).mode == BehaviourMode::Follow);
+  CHECK(bp.step(0.1, 0.0, 4.0, v_line, far_ok, green(true)).mode == BehaviourMode::Attack);
+  // In the attack a slower car appears 30 m ahead on the passing line: after the dwell it is
+  // aborted (the pass would run into it), and the car stays the leader on the passing line.
+  const std::vector<OpponentFrenet> blocked{{1, 10.0, 0.0, 50.0}, {3, 30.0, 4.0, 45.0}};
+  CHECK(bp.step(0.5, 0.0, 4.0, v_line, blocked, green(true)).mode == BehaviourMode::Attack);  // dwell
+  const BehaviourDecision d = bp.step(1.2, 0.0, 4.0, v_line, blocked, green(true));
+  CHECK(d.mode == BehaviourMode::Follow);
+  CHECK(d.passing_line);
+  CHECK(d.leader_id == 3);
+  CHECK(std::string(bp.transition(bp.logged() - 1).reason).find("blocked") != std::string::npos);
+}
+
+TEST_CASE("behaviour: without permission a car on any lane ahead is the leader", "[behaviour]") {
+  BehaviourPlanner bp;
+  const std::vector<OpponentFrenet> beside{{4, 50.0, -4.0, 45.0}};  // on the other lane
+  const BehaviourDecision no = bp.step(0.0, 0.0, 4.0, 60.0, beside, green(false));
+  CHECK(no.has_leader);
+  CHECK(no.leader_id == 4);
+  CHECK(no.gap == 50.0);
+  // With permission it is not on our line: no leader (the Frenet planner keeps the clearance).
+  BehaviourPlanner bp2;
+  CHECK_FALSE(bp2.step(0.0, 0.0, 4.0, 60.0, beside, green(true)).has_leader);
+  BehaviourSettings lanes;
+  lanes.no_pass_without_permission = false;
+  BehaviourPlanner bp3(lanes);
+  CHECK_FALSE(bp3.step(0.0, 0.0, 4.0, 60.0, beside, green(false)).has_leader);
 }
 
 TEST_CASE("behaviour: no chattering on a gap hovering at the attack threshold", "[behaviour]") {

@@ -235,6 +235,26 @@ TEST_CASE("frenet: the chosen plan clears a slower car and stays inside the trac
     for (int k = 0; k < all.candidates(); ++k) feasible += std::string(fa->verdict(k)) == "ok";
     CHECK(feasible == r.counts.checked - r.counts.curvature - r.counts.grip - r.counts.bounds - r.counts.collision);
   }
+  SECTION("a car inside the safety box already: the fallback margins, clear of contact") {
+    // Level with us, 1 m to the left edge to edge: inside the 1.5 m box, outside the 0.3 m one.
+    const std::array<perception::Prediction, 1> beside{constant_speed(100.0, 1.93 + 1.0, 60.0)};
+    const FrenetResult r = fp->plan(x0, {0.0, 60.0}, beside);
+    REQUIRE(r.status == FrenetStatus::Ok);
+    CHECK(r.reduced_margin);
+    const FrenetTrajectory& tr = fp->trajectory();
+    for (int i = 0; i < tr.n; ++i) {
+      const FrenetPoint& p = tr.points[std::size_t(i)];
+      const perception::PredictedPoint o = beside[0].at(p.t);
+      const OrientedBox contact{{o.s, o.d}, 0.0, 0.5 * s.opp_length + s.fallback_lon_margin, 0.5 * s.opp_width + s.fallback_lat_margin};
+      CHECK_FALSE(polygons_meet({p.p, p.heading, 0.5 * s.ego_length, 0.5 * s.ego_width}, contact));
+    }
+    // Without the second pass nothing is found.
+    FrenetSettings strict = s;
+    strict.fallback_lat_margin = s.lat_margin;
+    strict.fallback_lon_margin = s.lon_margin;
+    auto fs = std::make_unique<FrenetPlanner<TestRef>>(ref, strict);
+    CHECK(fs->plan(x0, {0.0, 60.0}, beside).status == FrenetStatus::NoFeasible);
+  }
   SECTION("plan() does not allocate") {
     (void)fp->plan(x0, {4.0, 60.0}, opp);
     const long long a0 = ars::test::allocation_count();

@@ -64,6 +64,9 @@ struct BehaviourSettings {
   double pass_done_gap = 15.0;       ///< the pass is done when the car is this far behind [m], 0..200
   double defend_range = 40.0;        ///< a car this close behind: defend [m], 0..500
   double min_dwell = 1.0;            ///< least time in a mode before the next change [s], 0..30
+  /// Without attack permission the leader is the nearest car ahead on any lane, not only on
+  /// ours: the IAC passes only with permission, whichever lane the other car holds.
+  bool no_pass_without_permission = true;
 
   void validate() const {
     RangeCheck()("follow_range", follow_range, 10, 1000, "[m]")("line_halfwidth", line_halfwidth, 0.5, 5, "[m]")(
@@ -106,7 +109,7 @@ class BehaviourPlanner {
     out.speed_cap = rc.speed_cap;
     const bool dwell_over = t - t_mode_ >= s_.min_dwell;
     const double d_own = passing_ ? d_pass : d_line;
-    const Nearest ahead_own = nearest_ahead(cars, d_own);
+    const Nearest ahead_own = nearest_ahead(cars, d_own, !rc.attack_allowed);
     const Nearest ahead_racing = nearest_ahead(cars, d_line);
 
     // Red flag first, at once, from any mode; Stop is left on green only.
@@ -117,6 +120,8 @@ class BehaviourPlanner {
     } else if (mode_ == BehaviourMode::Attack) {
       if (!rc.attack_allowed || rc.flag != TrackFlag::Green) {
         go(BehaviourMode::Follow, t, rc.flag != TrackFlag::Green ? "yellow flag: attack aborted" : "attack permission withdrawn");
+      } else if (target_seen(cars) && !target_passed(cars) && dwell_over && passing_line_blocked(cars, d_pass, v_line)) {
+        go(BehaviourMode::Follow, t, "passing line blocked ahead: attack aborted");
       } else if (target_passed(cars)) {
         if (dwell_over && line_clear(cars, d_line)) {
           passing_ = false;
@@ -128,7 +133,7 @@ class BehaviourPlanner {
     } else if (dwell_over) {
       const bool can_attack = rc.attack_allowed && rc.flag == TrackFlag::Green && ahead_racing.found &&
                               ahead_racing.gap < s_.attack_gap && v_line - ahead_racing.v > s_.attack_speed_margin &&
-                              line_clear(cars, d_pass);
+                              line_clear(cars, d_pass) && pass_completes(cars, d_pass, ahead_racing.gap, ahead_racing.v, v_line);
       if (can_attack) {
         target_ = ahead_racing.id;
         passing_ = true;
@@ -145,7 +150,7 @@ class BehaviourPlanner {
     if (rc.flag == TrackFlag::Yellow) out.speed_cap = std::min(out.speed_cap, rc.speed_cap);
     out.mode = mode_;
     out.passing_line = passing_;
-    const Nearest lead = nearest_ahead(cars, passing_ ? d_pass : d_line);
+    const Nearest lead = nearest_ahead(cars, passing_ ? d_pass : d_line, !rc.attack_allowed);
     out.has_leader = lead.found;
     out.leader_id = lead.id;
     out.gap = lead.gap;
@@ -168,12 +173,36 @@ class BehaviourPlanner {
     int id = -1;
     double gap = 0.0, v = 0.0;
   };
-  Nearest nearest_ahead(std::span<const OpponentFrenet> cars, double d) const {
+  /// The nearest car ahead on the line at d, or on any lane when `any_lane` and the settings
+  /// forbid passing without permission.
+  Nearest nearest_ahead(std::span<const OpponentFrenet> cars, double d, bool any_lane = false) const {
+    const bool all = any_lane && s_.no_pass_without_permission;
     Nearest n;
     for (const auto& c : cars)
-      if (c.ds > 0.0 && c.ds <= s_.follow_range && std::abs(c.d - d) < s_.line_halfwidth && (!n.found || c.ds < n.gap))
+      if (c.ds > 0.0 && c.ds <= s_.follow_range && (all || std::abs(c.d - d) < s_.line_halfwidth) && (!n.found || c.ds < n.gap))
         n = {true, c.id, c.ds, c.v};
     return n;
+  }
+  /// Whether a pass of the car `gap` ahead at speed v_lead, at the line's speed, ends before we
+  /// catch a car on the passing line: the pass takes T = (gap + pass_done_gap) / (v_line -
+  /// v_lead); each car ahead on the passing line must still be pass_done_gap ahead after it.
+  bool pass_completes(std::span<const OpponentFrenet> cars, double d_pass, double gap, double v_lead, double v_line) const {
+    const double closing = v_line - v_lead;
+    if (!(closing > 0.0)) return false;
+    const double T = (std::max(gap, 0.0) + s_.pass_done_gap) / closing;
+    for (const auto& c : cars)
+      if (c.ds > 0.0 && c.ds <= s_.follow_range && std::abs(c.d - d_pass) < s_.line_halfwidth &&
+          c.ds - std::max(0.0, v_line - c.v) * T < s_.pass_done_gap)
+        return false;
+    return true;
+  }
+  /// A car on the passing line within pass_clear_ahead that the line's speed would run into.
+  bool passing_line_blocked(std::span<const OpponentFrenet> cars, double d_pass, double v_line) const {
+    for (const auto& c : cars)
+      if (c.id != target_ && c.ds > 0.0 && c.ds < s_.pass_clear_ahead && std::abs(c.d - d_pass) < s_.line_halfwidth &&
+          c.v < v_line - s_.attack_speed_margin)
+        return true;
+    return false;
   }
   bool line_clear(std::span<const OpponentFrenet> cars, double d) const {
     for (const auto& c : cars)

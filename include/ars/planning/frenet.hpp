@@ -119,6 +119,10 @@ struct FrenetSettings {
   double lat_margin = 1.5;  ///< [m] opponent's safety box, sideways, 0..20
   double lon_margin = 10.0;  ///< [m] ... fore and aft, 0..200
   double sigma_scale = 1.0;  ///< prediction standard deviations added to the box, 0..10
+  /// When no candidate keeps the safety box (a car already inside it: cut in on, or squeezed
+  /// beside), the cheapest one that keeps these tighter margins instead [m], 0..20; the
+  /// result says so (reduced_margin). Both 0 with the box: no second pass.
+  double fallback_lat_margin = 0.3, fallback_lon_margin = 1.0;
   double ego_length = 4.9, ego_width = 1.93;  ///< [m] 0.1..30 (the IAC AV-21 footprint)
   double opp_length = 4.9, opp_width = 1.93;  ///< [m] 0.1..30
   double kappa_max = 0.09;  ///< [1/m] path curvature the steering reaches, 1e-3..2
@@ -152,6 +156,7 @@ struct FrenetSettings {
         "t_max", t_max, t_min, 20, "s")("horizon", horizon, t_max, 20, "s")("dt", dt, 0.01, 1, "s")(
         "speed_band", speed_band, 0, 100, "m/s")("v_max", v_max, 1, 150, "m/s")("edge_margin", edge_margin, 0, 10, "m")(
         "lat_margin", lat_margin, 0, 20, "m")("lon_margin", lon_margin, 0, 200, "m")("sigma_scale", sigma_scale, 0, 10)(
+        "fallback_lat_margin", fallback_lat_margin, 0, lat_margin, "m")("fallback_lon_margin", fallback_lon_margin, 0, lon_margin, "m")(
         "ego_length", ego_length, 0.1, 30, "m")("ego_width", ego_width, 0.1, 30, "m")("opp_length", opp_length, 0.1, 30, "m")(
         "opp_width", opp_width, 0.1, 30, "m")("kappa_max", kappa_max, 1e-3, 2, "1/m")("grip_share", grip_share, 0.05, 2)(
         "k_jerk", k_jerk, 0, 1e6)("k_time", k_time, 0, 1e6)("k_offset", k_offset, 0, 1e6)("k_speed", k_speed, 0, 1e6)(
@@ -193,6 +198,10 @@ struct FrenetGoal {
   /// is capped by it, the way the driver drives min(profile, cap), so the candidates brake for
   /// the corners the profile brakes for instead of holding v_end into them.
   const SpeedProfile* profile = nullptr;
+  /// The grip the car is planned for now, relative to the settings' diagram (a driver that
+  /// adapts to the road's grip drives a lower profile): the limits scale by it, the profile's
+  /// speeds by its square root (cornering at v^2 kappa = grip). (0, 1].
+  double grip_scale = 1.0;
 };
 
 enum class FrenetStatus : unsigned char { Ok, NoFeasible };
@@ -225,6 +234,7 @@ struct FrenetResult {
   int chosen = -1;  ///< candidate index: (time * n_lateral + lateral) * n_speed + speed
   double cost = 0.0;
   FrenetCounts counts{};
+  bool reduced_margin = false;  ///< chosen with the fallback margins (nothing kept the full box)
 };
 
 template <FrenetReference Ref>
@@ -248,9 +258,10 @@ class FrenetPlanner {
   [[nodiscard]] FrenetResult plan(const FrenetStart& x0, const FrenetGoal& goal,
                                   std::span<const perception::Prediction> opponents) {
     check_inputs(x0, goal, opponents);
+    grip_ = s_.grip_share * goal.grip_scale;
     sample(x0, goal);
     cache_reference(x0.s);
-    place_opponents(x0.s, opponents);
+    place_opponents(x0.s, opponents, s_.lat_margin, s_.lon_margin);
     const int n = s_.candidates();
     for (int k = 0; k < n; ++k) {
       const Index c = unpack(k);
@@ -259,6 +270,27 @@ class FrenetPlanner {
     }
     std::iota(order_.begin(), order_.end(), 0);
     std::sort(order_.begin(), order_.end(), [&](int a, int b) { return cost_[std::size_t(a)] < cost_[std::size_t(b)]; });
+    FrenetResult r = check_in_order();
+    if (r.status != FrenetStatus::Ok && r.counts.collision > 0 && !opponents.empty()) {
+      place_opponents(x0.s, opponents, s_.fallback_lat_margin, s_.fallback_lon_margin);
+      const FrenetCounts first = r.counts;
+      r = check_in_order();
+      r.reduced_margin = r.status == FrenetStatus::Ok;
+      // Both passes' work: every check of either counts once.
+      r.counts.checked += first.checked;
+      r.counts.curvature += first.curvature;
+      r.counts.grip += first.grip;
+      r.counts.bounds += first.bounds;
+      r.counts.collision += first.collision;
+    }
+    if (r.status == FrenetStatus::Ok) fill(r.chosen, best_);
+    return r;
+  }
+
+  /// The chosen trajectory of the last plan() that found one.
+  [[nodiscard]] const FrenetTrajectory& trajectory() const { return best_; }
+ private:
+  FrenetResult check_in_order() const {
     FrenetResult r;
     for (int k : order_) {
       const Verdict v = check(k);
@@ -278,19 +310,18 @@ class FrenetPlanner {
       }
       if (r.status == FrenetStatus::Ok && !s_.check_all) break;
     }
-    if (r.status == FrenetStatus::Ok) fill(r.chosen, best_);
     return r;
   }
 
-  /// The chosen trajectory of the last plan() that found one.
-  [[nodiscard]] const FrenetTrajectory& trajectory() const { return best_; }
+ public:
 
   /// Candidate k of the last plan, sampled (tests, plots); allocation-free, k in [0, candidates).
   void candidate(int k, FrenetTrajectory& out) const {
     if (k < 0 || k >= s_.candidates()) throw InputError("FrenetPlanner::candidate: index " + std::to_string(k) + " out of range");
     fill(k, out);
   }
-  /// Whether candidate k of the last plan passes every check, and the first it fails.
+  /// Whether candidate k of the last plan passes every check, and the first it fails (with the
+  /// margins of that plan's last pass: the fallback's where it took one).
   [[nodiscard]] const char* verdict(int k) const {
     if (k < 0 || k >= s_.candidates()) throw InputError("FrenetPlanner::verdict: index " + std::to_string(k) + " out of range");
     switch (check(k)) {
@@ -341,6 +372,8 @@ class FrenetPlanner {
     const double v[] = {x0.s, x0.s_dot, x0.s_ddot, x0.d, x0.d_dot, x0.d_ddot, g.d_target, g.v_des};
     for (double x : v)
       if (!std::isfinite(x)) throw InputError("FrenetPlanner::plan: non-finite start state or goal");
+    if (!(g.grip_scale > 0.0 && g.grip_scale <= 1.0))
+      throw InputError("FrenetPlanner::plan: grip_scale = " + std::to_string(g.grip_scale) + " is outside (0, 1]");
     if (opps.size() > std::size_t(FrenetSettings::kMaxOpponents))
       throw InputError("FrenetPlanner::plan: " + std::to_string(opps.size()) + " opponents; the limit is " +
                        std::to_string(FrenetSettings::kMaxOpponents));
@@ -383,24 +416,24 @@ class FrenetPlanner {
           // A car does not reverse: a quartic that dips below zero speed stops there.
           if (out[k].v < 0.0 || (k > 0 && out[k].p < out[k - 1].p)) out[k] = {k > 0 ? out[k - 1].p : x0.s, 0.0, 0.0};
         }
-        if (g.profile != nullptr) cap_by_profile(*g.profile, out);
+        if (g.profile != nullptr) cap_by_profile(*g.profile, std::sqrt(g.grip_scale), out);
       }
     }
   }
 
   /// min(candidate, profile) speeds, integrated again for s (trapezoidal), the acceleration
   /// the profile's where it caps.
-  void cap_by_profile(const SpeedProfile& prof, Sample* out) const {
+  void cap_by_profile(const SpeedProfile& prof, double scale, Sample* out) const {
     const double L = ref_.length(), dt = s_.dt;
     double s = out[0].p;
-    double v_prev = std::min(out[0].v, prof.speed_at(wrap(s), L));
-    out[0] = {s, v_prev, out[0].v > v_prev ? prof.accel_at(wrap(s), L) : out[0].a, out[0].v > v_prev};
+    double v_prev = std::min(out[0].v, scale * prof.speed_at(wrap(s), L));
+    out[0] = {s, v_prev, out[0].v > v_prev ? scale * scale * prof.accel_at(wrap(s), L) : out[0].a, out[0].v > v_prev};
     for (int k = 1; k < K_; ++k) {
       const double raw_v = out[k].v, raw_a = out[k].a;
       const double s_guess = s + v_prev * dt;
-      double v = std::min(raw_v, prof.speed_at(wrap(s_guess), L));
+      double v = std::min(raw_v, scale * prof.speed_at(wrap(s_guess), L));
       s += 0.5 * (v_prev + v) * dt;
-      v = std::min(raw_v, prof.speed_at(wrap(s), L));
+      v = std::min(raw_v, scale * prof.speed_at(wrap(s), L));
       out[k] = {s, v, v < raw_v ? (v - v_prev) / dt : raw_a, v < raw_v};
       v_prev = v;
     }
@@ -458,7 +491,7 @@ class FrenetPlanner {
             lerp(a.bank, b.bank),   lerp(a.cos_b, b.cos_b), lerp(a.sin_b, b.sin_b), lerp(a.tan_b, b.tan_b)};
   }
 
-  void place_opponents(double s0, std::span<const perception::Prediction> opps) {
+  void place_opponents(double s0, std::span<const perception::Prediction> opps, double lat_margin, double lon_margin) {
     n_opp_ = int(opps.size());
     const double L = ref_.length();
     for (int o = 0; o < n_opp_; ++o) {
@@ -473,8 +506,8 @@ class FrenetPlanner {
         OppBox& b = opp_[std::size_t(o * K_ + k)];
         b.box.centre = ref_.position(s) + q.d * Eigen::Vector2d(-std::sin(ref_.heading(s)), std::cos(ref_.heading(s)));
         b.box.heading = ref_.heading(s);
-        b.box.half_length = 0.5 * s_.opp_length + s_.lon_margin + s_.sigma_scale * q.sigma_s;
-        b.box.half_width = 0.5 * s_.opp_width + s_.lat_margin + s_.sigma_scale * q.sigma_d;
+        b.box.half_length = 0.5 * s_.opp_length + lon_margin + s_.sigma_scale * q.sigma_s;
+        b.box.half_width = 0.5 * s_.opp_width + lat_margin + s_.sigma_scale * q.sigma_d;
         b.v = q.v;
         b.radius = bounding_radius(b.box);
       }
@@ -541,8 +574,8 @@ class FrenetPlanner {
         load = (kGravity * m.cos_b + std::abs(q.a_lat) * in * m.tan_b + aero) / (kGravity + aero);
       }
       const double ax_tyre = q.a_lon + s_.drag_per_mass * v * v;
-      const double ay_lim = s_.grip_share * g.ay_max(v) * load;
-      const double ax_lim = s_.grip_share * (ax_tyre >= 0 ? g.ax_max(v) : g.ax_brake(v)) * (s_.bank_normal_load ? load : 1.0);
+      const double ay_lim = grip_ * g.ay_max(v) * load;
+      const double ax_lim = grip_ * (ax_tyre >= 0 ? g.ax_max(v) : g.ax_brake(v)) * (s_.bank_normal_load ? load : 1.0);
       // Where the profile caps the speed, its deceleration was planned inside the same diagram
       // on this line (compute_speed_profile): only the side load is checked, which an offset
       // from the line changes.
@@ -602,6 +635,7 @@ class FrenetPlanner {
   std::vector<double> cost_;
   std::vector<OppBox> opp_;
   int n_opp_ = 0;
+  double grip_ = 1.0;  ///< grip_share times the plan's grip_scale
   std::array<double, 16> t_{};
   std::array<std::array<Polynomial5, 64>, 16> lat_poly_{}, lon_poly_{};
   std::array<std::array<double, 64>, 16> lat_end_{}, lon_end_{};
