@@ -6,8 +6,7 @@
 // The ground truth scores the run (passes, clearances, collisions, time behind a car) and
 // feeds nothing else.
 #include <algorithm>
-#include <cstdio>
-#include <cstdlib>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -112,6 +111,12 @@ RunResult run_h2h(const sim::Scenario& sc) {
   std::optional<double> s_hint;
   sim::EgoObservation truth;
   planning::BehaviourDecision dec;
+  struct Memory {
+    int id = -1;
+    double t = 0.0, s = 0.0, d = 0.0, v = 0.0;  ///< the track's last measured Frenet state
+  };
+  std::array<Memory, 64> memory{};
+  constexpr double kFreshUpdate = 0.15;  // [s] three radar frames
   const auto plan_at = [&](double tau) -> const planning::FrenetPoint& {
     const int k = std::clamp(static_cast<int>(std::lround(tau / fs.dt)), 0, plan->n - 1);
     return plan->points[std::size_t(k)];
@@ -147,8 +152,21 @@ RunResult run_h2h(const sim::Scenario& sc) {
         }
         const track::FrenetPose ft = ref.project(tr.position(), 0.0);
         const double h = ref.heading(ft.s);
-        const auto m = perception::frenet_motion(ft.s, ft.d, h, tr.velocity(), tr.acceleration(), tr.ukf.P());
-        cars.push_back({tr.id, ref.wrap_ds(ft.s - fe.s), ft.d, m.v});
+        auto m = perception::frenet_motion(ft.s, ft.d, h, tr.velocity(), tr.acceleration(), tr.ukf.P());
+        // A coasting track (no detection lately: beside us, between the radars' fields of view)
+        // moves on in the map frame at constant velocity, which leaves a turn by v^2 t^2 / 2R
+        // (5 m after 1 s at 48 m/s on LVMS's 232 m). Along the track, from its last measured
+        // Frenet state, it stays in its lane.
+        Memory& mem = memory[std::size_t(tr.id) % memory.size()];
+        if (seen.t - tr.t_update < kFreshUpdate || mem.id != tr.id) {
+          mem = {tr.id, seen.t, m.s, m.d, m.v};
+        } else {
+          m.s = ref.wrap_s(mem.s + mem.v * (seen.t - mem.t));
+          m.d = mem.d;
+          m.v = mem.v;
+          m.a = 0.0;
+        }
+        cars.push_back({tr.id, ref.wrap_ds(m.s - fe.s), m.d, m.v});
         perception::predict(m, perception::PredictionModel::ConstantSpeed, pred_s, preds[std::size_t(n_pred++)]);
       }
       dec = behaviour.step(seen.t, 0.0, d_pass, v_line, cars, rc);
@@ -179,9 +197,6 @@ RunResult run_h2h(const sim::Scenario& sc) {
       ++plans;
       checked += r.counts.checked;
       fallback = r.status != planning::FrenetStatus::Ok;
-      if (std::getenv("ARS_H2H_DEBUG") && seen.t > std::atof(std::getenv("ARS_H2H_DEBUG")) && seen.t < std::atof(std::getenv("ARS_H2H_DEBUG")) + 3.0)
-        std::fprintf(stderr, "plan t=%.2f mode=%s pass=%d x0 d=%.2f dd=%.2f v=%.1f vdes=%.1f goal=%.1f st=%d red=%d chosen d_end=%.2f v_end=%.1f T=%.1f cnt c%d g%d b%d x%d\n", seen.t, planning::to_string(dec.mode), int(dec.passing_line), x0.d, x0.d_dot, x0.s_dot, v_des, goal.d_target, int(r.status), int(r.reduced_margin),
-                     r.status == planning::FrenetStatus::Ok ? planner->trajectory().d_end : -99.0, r.status == planning::FrenetStatus::Ok ? planner->trajectory().v_end : -99.0, r.status == planning::FrenetStatus::Ok ? planner->trajectory().duration : -99.0, r.counts.curvature, r.counts.grip, r.counts.bounds, r.counts.collision);
       if (!fallback) {
         *plan = planner->trajectory();
         path.set(*plan);
@@ -197,7 +212,8 @@ RunResult run_h2h(const sim::Scenario& sc) {
     // for a car (cheaper candidates failed on a collision), at its speed a preview ahead. Where
     // the tyres alone rule out the faster candidates, the profile brakes for the corner itself.
     double cap = v_des;
-    if (have_plan && plan_for_traffic && plan->v_end < v_des - 0.5) cap = std::min(cap, plan_at(seen.t - t_plan + kCapPreview).v);
+    if (have_plan && plan_for_traffic && !fallback && plan->v_end < v_des - 0.5)
+      cap = std::min(cap, plan_at(seen.t - t_plan + kCapPreview).v);
     // No candidate clears: hold the offsets and slow toward the slowest car just ahead in the
     // way, at kFallbackDecel from the speed the fallback began at (a step to its speed would
     // brake at the tyres' limit and, in a turn, slide the car wide into it).
@@ -264,11 +280,6 @@ RunResult run_h2h(const sim::Scenario& sc) {
       }
       const double lon_gap = std::abs(sc_i.rel) - half_l;
       const double lat_gap = std::abs(o.frenet.d - specs[i].lateral_offset) - 0.5 * (p.width + specs[i].width);
-      if (std::getenv("ARS_H2H_DEBUG") && lon_gap < 3.0 && lat_gap < 0.5 && int(o.t * 100) % 10 == 0) {
-        std::fprintf(stderr, "t=%.2f opp%zu rel=%.1f lane=%.1f ego d=%.2f v=%.1f mode=%s pass=%d lat_gap=%.2f tracks:", o.t, i, sc_i.rel, specs[i].lateral_offset, o.frenet.d, v, planning::to_string(dec.mode), int(dec.passing_line), lat_gap);
-        for (const auto& c : cars) std::fprintf(stderr, " [id%d ds=%.1f d=%.2f v=%.1f]", c.id, c.ds, c.d, c.v);
-        std::fprintf(stderr, "\n");
-      }
       if (lon_gap < 10.0 && lat_gap < min_clear) {
         min_clear = lat_gap;
         min_clear_t = o.t;

@@ -185,7 +185,7 @@ sim::Scenario h2h_sweep_scenario(std::uint64_t seed, const PlantRanges& ranges) 
   // Room for two laps behind the slowest car (no permission: no pass), and the approach.
   double slowest = 1.0;
   for (const auto& o : sc.opponents) slowest = std::min(slowest, o.speed_scale);
-  sc.t_max = std::max(sc.t_max, 2.0 * (sc.track == "road" ? 125.0 : 40.0) / slowest + 60.0);
+  sc.t_max = std::max(sc.t_max, 1.25 * 2.0 * (sc.track == "road" ? 125.0 : 40.0) / slowest + 60.0);
   sc.plant = draw_plant(seed, ranges, load_vehicle(sc.vehicle).steering.delta_max);
   return sc;
 }

@@ -323,6 +323,6 @@ TEST_CASE("offset path: a shifted circle and a planned lane change", "[frenet]")
     if (i > 0 && i + 1 < tr.n) CHECK(slope == Approx(p.d_dot / p.s_dot).margin(1e-6));
   }
   CHECK(path.offset(tr.points[0].s - 30.0) == tr.points[0].d);  // held before the plan
-  CHECK(path.offset(tr.points[std::size_t(tr.n - 1)].s + 30.0) == Approx(3.0).margin(1e-9));  // and after it
+  CHECK(path.offset(tr.points[std::size_t(tr.n - 1)].s + 30.0) == Approx(tr.d_end).margin(1e-9));  // and after it
   CHECK_THROWS_WITH(path.set_constant(NAN), Catch::Contains("non-finite"));
 }

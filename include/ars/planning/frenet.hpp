@@ -106,7 +106,7 @@ concept FrenetReference = requires(const R& r, double s) {
 };
 
 struct FrenetSettings {
-  int n_lateral = 10;       ///< end offsets: the target's and n_lateral - 1 across the track, 1..64
+  int n_lateral = 10;       ///< end offsets: the target's, the one held now, n_lateral - 2 across the track, 1..64
   int n_time = 5;           ///< manoeuvre durations in [t_min, t_max], 1..16
   int n_speed = 10;         ///< end speeds in [v_des - speed_band, v_des], 1..64
   double t_min = 2.0;       ///< [s] 0.2..20
@@ -392,9 +392,13 @@ class FrenetPlanner {
       const double T = s_.n_time == 1 ? s_.t_max : s_.t_min + (s_.t_max - s_.t_min) * i / (s_.n_time - 1);
       t_[std::size_t(i)] = T;
       for (int j = 0; j < s_.n_lateral; ++j) {
-        // The target line first; the rest spread evenly across the track at the start.
+        // The target line first, then the offset the car holds now (the one lateral move that
+        // stays regular at a standstill, where d' = d_dot / s_dot is not), the rest spread
+        // evenly across the track at the start.
         double d_end = g.d_target;
-        if (j > 0 && d_hi > d_lo) d_end = s_.n_lateral == 2 ? 0.5 * (d_lo + d_hi) : d_lo + (d_hi - d_lo) * (j - 1) / (s_.n_lateral - 2);
+        const int spread = s_.n_lateral - 2;
+        if (j == 1) d_end = x0.d;
+        if (j > 1 && d_hi > d_lo) d_end = spread == 1 ? 0.5 * (d_lo + d_hi) : d_lo + (d_hi - d_lo) * (j - 2) / (spread - 1);
         const Polynomial5 q = quintic(x0.d, x0.d_dot, x0.d_ddot, d_end, 0.0, 0.0, T);
         lat_poly_[std::size_t(i)][std::size_t(j)] = q;
         lat_end_[std::size_t(i)][std::size_t(j)] = d_end;
