@@ -4,12 +4,7 @@
 #   - alongside a car (under 10 m apart fore and aft, edge to edge) the lateral gap stays >= 1.5 m;
 #   - on LVMS the pass is made at >= 200 km/h.
 include(${CMAKE_CURRENT_LIST_DIR}/ScenarioJson.cmake)
-_get(_status status)
-if(NOT _status STREQUAL "completed")
-  string(APPEND _failed "\n  status = ${_status}, not completed")
-endif()
-_bound(collisions LESS_EQUAL 0)
-_bound(track_limit_violations LESS_EQUAL 0)
+_clean_run()
 _bound(passes GREATER_EQUAL 1)
 _bound(laps_at_first_pass GREATER_EQUAL 0.0)
 _bound(laps_at_first_pass LESS_EQUAL 1.0)

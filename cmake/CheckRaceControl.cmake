@@ -10,12 +10,7 @@
 #   - two behaviour transitions (Follow -> Stop -> Follow): a yellow flag caps the speed only.
 set(SCENARIO race_control_flags)
 include(${CMAKE_CURRENT_LIST_DIR}/ScenarioJson.cmake)
-_get(_status status)
-if(NOT _status STREQUAL "completed")
-  string(APPEND _failed "\n  status = ${_status}, not completed")
-endif()
-_bound(track_limit_violations LESS_EQUAL 0)
-_bound(collisions LESS_EQUAL 0)
+_clean_run()
 _bound(yellow_late_s LESS_EQUAL 1.0)
 _bound(yellow_max_over_cap_kph LESS_EQUAL 0.5)
 _bound(stop_ratio GREATER_EQUAL 0.0)

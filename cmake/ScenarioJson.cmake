@@ -1,6 +1,6 @@
-# Runs ${TOOL} run ${SCENARIO} --json and gives the check scripts (cmake -P) two macros over
-# its JSON: _get(VAR KEY) and _bound(KEY LESS_EQUAL|GREATER_EQUAL LIMIT), which appends to
-# _failed what is out of bounds. A missing key is an error; a null figure fails its bound.
+# Runs ${TOOL} run ${SCENARIO} --json and gives the check scripts (cmake -P) three macros over
+# its JSON: _get(VAR KEY), _bound(KEY LESS_EQUAL|GREATER_EQUAL LIMIT) and _clean_run(), which
+# append to _failed what is out of bounds. A missing key is an error; a null figure fails its bound.
 execute_process(COMMAND ${TOOL} run ${SCENARIO} --json OUTPUT_VARIABLE _json RESULT_VARIABLE _rc)
 if(NOT _rc EQUAL 0)
   message(FATAL_ERROR "${TOOL} run ${SCENARIO} failed (${_rc}):\n${_json}")
@@ -18,4 +18,13 @@ macro(_bound key cmp limit)
   if(NOT _v ${cmp} ${limit})
     string(APPEND _failed "\n  ${key} = ${_v}, not ${cmp} ${limit}")
   endif()
+endmacro()
+# _clean_run(): the run completed, with no contact and no track-limit violation.
+macro(_clean_run)
+  _get(_status status)
+  if(NOT _status STREQUAL "completed")
+    string(APPEND _failed "\n  status = ${_status}, not completed")
+  endif()
+  _bound(collisions LESS_EQUAL 0)
+  _bound(track_limit_violations LESS_EQUAL 0)
 endmacro()

@@ -318,6 +318,11 @@ if(TARGET ars-sim)
   add_test(NAME sweep:lvms_seed4 COMMAND ars-sim sweep time_trial_lvms --seeds 4 --threads 2 --shard 0/1 --json)
   set_tests_properties(sweep:lvms_seed4 PROPERTIES PASS_REGULAR_EXPRESSION
     "\"seed\":4,\"scenario\":\"time_trial_lvms\",\"status\":\"completed\".*\n{\"summary\":true,\"runs\":1,\"not_completed\":0,\"track_limit_violations\":0,")
+  # The head-to-head sweep (issue 13): seed 2, two cars on LVMS with passing allowed, on a drawn
+  # plant, with perception and estimation in the loop: both passed, no contact, no violation.
+  add_test(NAME sweep:h2h_seed2 COMMAND ars-sim sweep h2h --seeds 2 --threads 1)
+  set_tests_properties(sweep:h2h_seed2 PROPERTIES PASS_REGULAR_EXPRESSION
+    "\"runs\":1,\"not_completed\":0,\"collisions\":0,\"track_limit_violations\":0,\"attack_allowed\":1,\"passed_within_2_laps\":1,")
   add_test(NAME sweep:bad_seeds COMMAND ars-sim sweep time_trial --seeds 9-1)
   add_test(NAME sweep:bad_shard COMMAND ars-sim sweep time_trial --seeds 1-3 --shard 3/3)
   add_test(NAME sweep:not_time_trial COMMAND ars-sim sweep abs_straight --seeds 1)

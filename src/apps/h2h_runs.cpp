@@ -192,7 +192,10 @@ RunResult run_h2h(const sim::Scenario& sc) {
           x0.s_ddot = q.s_ddot;
         }
       }
-      const planning::FrenetGoal goal{dec.passing_line ? d_pass : 0.0, v_des, &ctx->line_profile, inner.grip_scale()};
+      // Only an attack explores the track's width; otherwise the car keeps its line (or the
+      // passing line it is on) and the profile and the ACC set its speed.
+      const planning::FrenetGoal goal{dec.passing_line ? d_pass : 0.0, v_des, &ctx->line_profile, inner.grip_scale(),
+                                      dec.mode == planning::BehaviourMode::Attack};
       const planning::FrenetResult r = planner->plan(x0, goal, std::span(preds.data(), std::size_t(n_pred)));
       ++plans;
       checked += r.counts.checked;

@@ -202,6 +202,10 @@ struct FrenetGoal {
   /// adapts to the road's grip drives a lower profile): the limits scale by it, the profile's
   /// speeds by its square root (cornering at v^2 kappa = grip). (0, 1].
   double grip_scale = 1.0;
+  /// false: end offsets only at the target and where the car is (the other lateral samples
+  /// repeat the target): a car that is not overtaking keeps its line rather than drifting
+  /// across the track to where a corner's curvature is lower.
+  bool explore = true;
 };
 
 enum class FrenetStatus : unsigned char { Ok, NoFeasible };
@@ -398,7 +402,8 @@ class FrenetPlanner {
         double d_end = g.d_target;
         const int spread = s_.n_lateral - 2;
         if (j == 1) d_end = x0.d;
-        if (j > 1 && d_hi > d_lo) d_end = spread == 1 ? 0.5 * (d_lo + d_hi) : d_lo + (d_hi - d_lo) * (j - 2) / (spread - 1);
+        if (j > 1 && d_hi > d_lo && g.explore)
+          d_end = spread == 1 ? 0.5 * (d_lo + d_hi) : d_lo + (d_hi - d_lo) * (j - 2) / (spread - 1);
         const Polynomial5 q = quintic(x0.d, x0.d_dot, x0.d_ddot, d_end, 0.0, 0.0, T);
         lat_poly_[std::size_t(i)][std::size_t(j)] = q;
         lat_end_[std::size_t(i)][std::size_t(j)] = d_end;
