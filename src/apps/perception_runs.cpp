@@ -92,6 +92,10 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   const double v_cap = sc.vmax_kph / 3.6, L = ctx->track.length();
   auto wrap_ds = [L](double ds) { return ds - L * std::floor(ds / L + 0.5); };
   double min_gap = std::numeric_limits<double>::infinity(), err_sq = 0.0, acc_time = 0.0;
+  // The gap over time for the ACC plot, at the control rate (sized by t_max, which the
+  // scenario loader bounds; capped all the same).
+  constexpr std::size_t kMaxAccSamples = 1u << 20;
+  std::vector<double> acc_t, acc_gap;
   long long err_n = 0, acc_cycles = 0, cycles = 0;
   auto follow = [&](const sim::EgoObservation& ego, const sim::EgoObservation& truth) {
     using S = model::DynState;
@@ -122,6 +126,10 @@ RunResult run_radar(const sim::Scenario& sc_in) {
       if (ds > -5.0) true_gap = std::min(true_gap, std::abs(ds));
     }
     if (std::isfinite(true_gap)) {
+      if (acc_t.size() < kMaxAccSamples) {
+        acc_t.push_back(truth.t);
+        acc_gap.push_back(true_gap);
+      }
       min_gap = std::min(min_gap, true_gap);
       if (truth.t >= settle_s) {
         err_sq += (true_gap - acc_s.d0) * (true_gap - acc_s.d0);
@@ -204,6 +212,9 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   }
   s.set_int("pred_samples_3s", pred_n[2]);
   if (use_acc) {
+    r.acc_t = std::move(acc_t);
+    r.acc_gap_m = std::move(acc_gap);
+    r.acc_d0_m = acc_s.d0;
     s.set("acc_d0_m", acc_s.d0);
     s.set("min_gap_m", min_gap);
     s.set("gap_rms_err_m", err_n > 0 ? std::sqrt(err_sq / double(err_n)) : -1.0);

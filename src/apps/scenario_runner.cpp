@@ -498,6 +498,27 @@ std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::
     f.save_svg(add(dir / "cte_vs_speed.svg"));
   }
   scatter("g-g diagram", "a_y [m/s^2]", "a_x [m/s^2]", ay, ax, "driven", true, "gg.svg");
+  if (!r.acc_t.empty()) {
+    // The paper's ACC figure: the gap to the leader, and the normalised throttle and brake.
+    plot::Figure g;
+    g.title = "ACC: gap to the leader";
+    g.xlabel = "t [s]";
+    g.ylabel = "gap [m]";
+    g.line(r.acc_t, r.acc_gap_m, "gap (centre to centre)");
+    g.line({r.acc_t.front(), r.acc_t.back()}, {r.acc_d0_m, r.acc_d0_m}, "d_0", "#d62728");
+    g.save_svg(add(dir / "acc_gap.svg"));
+    const auto t = r.log.column("t"), thr = r.log.column("throttle"), brk = r.log.column("brake_pa");
+    std::vector<double> brake_n(brk.size());
+    const double p_max = std::max(1.0, *std::max_element(brk.begin(), brk.end()));
+    for (std::size_t i = 0; i < brk.size(); ++i) brake_n[i] = brk[i] / p_max;
+    plot::Figure c;
+    c.title = "ACC: normalised throttle and brake";
+    c.xlabel = "t [s]";
+    c.ylabel = "command [-] (brake over the run's peak pressure)";
+    c.line(t, thr, "throttle");
+    c.line(t, brake_n, "brake", "#d62728");
+    c.save_svg(add(dir / "acc_commands.svg"));
+  }
   return files;
 }
 

@@ -64,6 +64,10 @@ struct RunResult {
   /// The ego's planned speed profile along its line: s [m] and v [km/h].
   std::vector<double> profile_s, profile_kph;
   double ideal_lap_time_s = 0.0;  ///< RaceContext::ideal_lap_time of a race run; 0 for other kinds
+  /// The ACC's gap to its leader over time (radar runs with acc): t [s], gap [m] (truth, centre
+  /// to centre along the track), and the target separation d_0 [m]; plotted with the commands.
+  std::vector<double> acc_t, acc_gap_m;
+  double acc_d0_m = 0.0;
 };
 
 /// Everything a closed-loop run on a track needs, built from a scenario: the track, the model, the
