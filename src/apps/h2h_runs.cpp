@@ -339,7 +339,8 @@ std::vector<ScenarioModule> h2h_modules() {
   for (const sim::ParamSpec& p : estimation_params()) m.params.push_back(p);
   const auto h2h = [](std::string name, std::string description, std::string track, double vmax_kph, double start_kph,
                       double s0, double scale) {
-    sim::Scenario s = make_scenario(std::move(name), std::move(description), std::move(track), 2, vmax_kph);
+    // One lap: the pass is due within it (the sweep runs two, sweep.cpp).
+    sim::Scenario s = make_scenario(std::move(name), std::move(description), std::move(track), 1, vmax_kph);
     s.kind = "h2h";
     s.line = "centre";
     s.estimator = true;

@@ -165,6 +165,7 @@ sim::Scenario h2h_sweep_scenario(std::uint64_t seed, const PlantRanges& ranges) 
   sim::Scenario sc = find_scenario(seed % 2 == 0 ? "h2h_pass_lvms" : "h2h_pass_road");
   sc.name = std::string(seed % 2 == 0 ? "h2h_sweep_lvms" : "h2h_sweep_road");
   sc.seed = seed;
+  sc.laps = 2;  // passes are scored within two laps
   const int n = 1 + static_cast<int>(rng.uniform(0.0, 3.0 - 1e-9));
   // One car per lane (0, +4, -4 m from the ego's line: the simulator's cars do not interact, so
   // two on one lane at different speeds would drive through each other), the first on ours.
