@@ -89,6 +89,24 @@ TEST_CASE("behaviour: a pass must end before the next car on the passing line", 
   CHECK(std::string(bp.transition(bp.logged() - 1).reason).find("blocked") != std::string::npos);
 }
 
+TEST_CASE("behaviour: no merge back between a faster car behind and a slower one ahead", "[behaviour]") {
+  BehaviourPlanner bp;
+  const double v_line = 60.0;
+  const std::vector<OpponentFrenet> start{{1, 60.0, 0.0, 50.0}};
+  REQUIRE(bp.step(0.0, 0.0, 4.0, v_line, start, green(true)).mode == BehaviourMode::Attack);
+  // Passed (20 m behind at 50 m/s), but a car 60 m ahead on the line at 45 m/s: merging would
+  // put us in front of a faster car while we slow for the slower one. Stay on the passing line.
+  const std::vector<OpponentFrenet> sandwich{{1, -20.0, 0.0, 50.0}, {2, 60.0, 0.0, 45.0}};
+  const BehaviourDecision d = bp.step(2.0, 0.0, 4.0, v_line, sandwich, green(true));
+  CHECK(d.mode == BehaviourMode::Attack);
+  CHECK(d.passing_line);
+  // The car ahead at 55 m/s, faster than the one behind: merging is safe.
+  const std::vector<OpponentFrenet> safe{{1, -20.0, 0.0, 50.0}, {2, 60.0, 0.0, 55.0}};
+  const BehaviourDecision e = bp.step(2.1, 0.0, 4.0, v_line, safe, green(true));
+  CHECK(e.mode == BehaviourMode::Follow);
+  CHECK_FALSE(e.passing_line);
+}
+
 TEST_CASE("behaviour: without permission a car on any lane ahead is the leader", "[behaviour]") {
   BehaviourPlanner bp;
   const std::vector<OpponentFrenet> beside{{4, 50.0, -4.0, 45.0}};  // on the other lane

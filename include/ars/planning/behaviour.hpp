@@ -123,7 +123,7 @@ class BehaviourPlanner {
       } else if (target_seen(cars) && !target_passed(cars) && dwell_over && passing_line_blocked(cars, d_pass, v_line)) {
         go(BehaviourMode::Follow, t, "passing line blocked ahead: attack aborted");
       } else if (target_passed(cars)) {
-        if (dwell_over && line_clear(cars, d_line)) {
+        if (dwell_over && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
           passing_ = false;
           go(BehaviourMode::Follow, t, "pass complete, back on the racing line");
         }
@@ -194,6 +194,16 @@ class BehaviourPlanner {
       if (c.ds > 0.0 && c.ds <= s_.follow_range && std::abs(c.d - d_pass) < s_.line_halfwidth &&
           c.ds - std::max(0.0, v_line - c.v) * T < s_.pass_done_gap)
         return false;
+    return true;
+  }
+  /// Merging onto the line at d is safe from behind: no car behind on it within defend_range is
+  /// faster than the car ahead on it (within follow_range) that we would then follow. Else the
+  /// car behind closes on us once we slow to the one ahead.
+  bool no_sandwich(std::span<const OpponentFrenet> cars, double d) const {
+    const Nearest ahead = nearest_ahead(cars, d);
+    if (!ahead.found) return true;
+    for (const auto& c : cars)
+      if (c.ds < 0.0 && c.ds > -s_.defend_range && std::abs(c.d - d) < s_.line_halfwidth && c.v > ahead.v) return false;
     return true;
   }
   /// A car on the passing line within pass_clear_ahead that the line's speed would run into.
