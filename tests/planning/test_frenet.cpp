@@ -170,6 +170,22 @@ TEST_CASE("frenet: map-frame curvature and speed on a circle and through a lane 
       CHECK(std::abs((p.p - Eigen::Vector2d(0, 100)).norm() - 97.0) < 2e-3);
     }
   }
+  SECTION("a lane change on a circle: kappa against the circle through three map points") {
+    const TestRef ref{150.0, 8.0};
+    auto fp = std::make_unique<FrenetPlanner<TestRef>>(ref, s);
+    REQUIRE(fp->plan({0.0, 25.0, 0.0, -3.0, 0.0, 0.0}, {3.0, 25.0}, {}).status == FrenetStatus::Ok);
+    const FrenetTrajectory& tr = fp->trajectory();
+    REQUIRE(tr.d_end != -3.0);  // it moves across
+    for (int i = 1; i + 1 < tr.n; ++i) {
+      const Eigen::Vector2d a = tr.points[std::size_t(i - 1)].p, b = tr.points[std::size_t(i)].p, c = tr.points[std::size_t(i + 1)].p;
+      const double k3 = 2.0 * cross(b - a, c - a) / ((b - a).norm() * (c - b).norm() * (c - a).norm());
+      // 2.5 m chords: the three-point circle is off by O(h^2 kappa'') and the cache's linear
+      // interpolation by (0.5 m)^2 / 8R; 2e-4 1/m is 3 % of the 1/150 base curvature. It
+      // catches errors in the base curvature and the d'' term, not in the small
+      // kappa_r d' tan(dtheta) one (7e-5 1/m here), which three points cannot resolve.
+      CHECK(tr.points[std::size_t(i)].kappa == Approx(k3).margin(2e-4));
+    }
+  }
   SECTION("a lane change on a straight: kappa of the curve (s(t), d(t))") {
     const TestRef ref{0.0, 8.0};
     auto fp = std::make_unique<FrenetPlanner<TestRef>>(ref, s);
@@ -197,7 +213,7 @@ TEST_CASE("frenet: the chosen plan clears a slower car and stays inside the trac
   SECTION("toward the target line, around the car") {
     const FrenetResult r = fp->plan(x0, {4.0, 60.0}, opp);
     REQUIRE(r.status == FrenetStatus::Ok);
-    CHECK(r.counts.checked >= 1);
+    CHECK(r.counts.collision > 0);  // the cheapest candidates run into the car
     const FrenetTrajectory& tr = fp->trajectory();
     const double hl = 0.5 * s.ego_length, hw = 0.5 * s.ego_width;
     for (int i = 0; i < tr.n; ++i) {
@@ -227,13 +243,27 @@ TEST_CASE("frenet: the chosen plan clears a slower car and stays inside the trac
     const FrenetResult r = fa->plan(x0, {4.0, 60.0}, opp);
     REQUIRE(r.status == FrenetStatus::Ok);
     CHECK(r.counts.checked == all.candidates());
-    // Brute force over the candidates' verdicts and costs: nothing feasible is cheaper.
+    // Brute force over the candidates: each cost recomputed from its polynomials by the cost
+    // formula (not the planner's table); nothing feasible is cheaper than the choice, and the
+    // choice's own cost is the one reported.
+    const double d_target = 4.0, v_des = 60.0;
+    int feasible = 0;
+    for (int k = 0; k < all.candidates(); ++k) {
+      const auto [lat, lon] = fa->polynomials(k);
+      const double T = fa->duration(k);
+      FrenetTrajectory tr;
+      fa->candidate(k, tr);
+      const double cost = all.k_lat * (all.k_jerk * jerk_cost(lat, T) + all.k_time * T + all.k_offset * std::pow(lat.p(T) - d_target, 2)) +
+                          all.k_lon * (all.k_jerk * jerk_cost(lon, T) + all.k_time * T + all.k_speed * std::pow(lon.v(T) - v_des, 2));
+      if (k == r.chosen) CHECK(cost == Approx(r.cost).epsilon(1e-9));
+      if (std::string(fa->verdict(k)) != "ok") continue;
+      ++feasible;
+      CHECK(cost >= r.cost - 1e-9 * std::abs(r.cost));
+    }
+    CHECK(feasible > 0);
+    CHECK(feasible < all.candidates());  // the car rules some out
     const FrenetResult first = fp->plan(x0, {4.0, 60.0}, opp);
     CHECK(first.chosen == r.chosen);
-    CHECK(first.cost == r.cost);
-    int feasible = 0;
-    for (int k = 0; k < all.candidates(); ++k) feasible += std::string(fa->verdict(k)) == "ok";
-    CHECK(feasible == r.counts.checked - r.counts.curvature - r.counts.grip - r.counts.bounds - r.counts.collision);
   }
   SECTION("a car inside the safety box already: the fallback margins, clear of contact") {
     // Level with us, 1 m to the left edge to edge: inside the 1.5 m box, outside the 0.3 m one.

@@ -138,7 +138,7 @@ class BehaviourPlanner {
         target_ = ahead_racing.id;
         passing_ = true;
         go(BehaviourMode::Attack, t, "leader within attack gap, passing line clear, attack allowed");
-      } else if (passing_ && line_clear(cars, d_line)) {
+      } else if (passing_ && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
         passing_ = false;  // an aborted attack returns to the racing line once it is free
       } else if (mode_ == BehaviourMode::Follow && !ahead_own.found && car_behind(cars, d_own)) {
         go(BehaviourMode::Defend, t, "car close behind");

@@ -241,6 +241,8 @@ struct FrenetResult {
   bool reduced_margin = false;  ///< chosen with the fallback margins (nothing kept the full box)
 };
 
+/// The planner holds its candidates, the reference cache and the chosen trajectory inline,
+/// about 350 kB: keep it on the heap (std::make_unique), not on a real-time thread's stack.
 template <FrenetReference Ref>
 class FrenetPlanner {
  public:
@@ -435,8 +437,8 @@ class FrenetPlanner {
   void cap_by_profile(const SpeedProfile& prof, double scale, Sample* out) const {
     const double L = ref_.length(), dt = s_.dt;
     double s = out[0].p;
-    double v_prev = std::min(out[0].v, scale * prof.speed_at(wrap(s), L));
-    out[0] = {s, v_prev, out[0].v > v_prev ? scale * scale * prof.accel_at(wrap(s), L) : out[0].a, out[0].v > v_prev};
+    // Sample 0 is the car as it is, even above the profile: the cap starts at the next one.
+    double v_prev = out[0].v;
     for (int k = 1; k < K_; ++k) {
       const double raw_v = out[k].v, raw_a = out[k].a;
       const double s_guess = s + v_prev * dt;
@@ -545,7 +547,10 @@ class FrenetPlanner {
     out.heading = r.heading;  // + dtheta: heading() adds it where it is needed
     out.kappa = ((d2 + (dk * la.p + r.kappa * d1) * tn) * c * c / one + r.kappa) * c / one;
     out.v = lo.v * one / c;
-    out.a_lon = lo.a * one / c;
+    // Werling sec. IV: a_x = s'' (1 - kappa d) / cos + s'^2 / cos ((1 - kappa d) tan dtheta
+    // dtheta' - (kappa' d + kappa d')), with dtheta' = kappa_x (1 - kappa d) / cos - kappa.
+    const double dth1 = out.kappa * one / c - r.kappa;
+    out.a_lon = lo.a * one / c + lo.v * lo.v / c * (one * tn * dth1 - (dk * la.p + r.kappa * d1));
     out.a_lat = out.v * out.v * out.kappa;
     m.w_left = r.w_left;
     m.w_right = r.w_right;
@@ -593,7 +598,7 @@ class FrenetPlanner {
         return Verdict::Grip;
       }
       const double extent = hl * std::abs(m.sin_th) + hw * std::abs(m.cos_th);
-      if (q.d + extent > m.w_left - s_.edge_margin || q.d - extent < -m.w_right + s_.edge_margin) return Verdict::Bounds;
+      if (!now && (q.d + extent > m.w_left - s_.edge_margin || q.d - extent < -m.w_right + s_.edge_margin)) return Verdict::Bounds;
       for (int o = 0; o < n_opp_; ++o) {
         const OppBox& b = opp_[std::size_t(o * K_ + i)];
         const double grow = 0.5 * std::abs(q.v - b.v) * s_.dt;  // the swept length between checks
