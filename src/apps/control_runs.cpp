@@ -484,6 +484,11 @@ sim::Scenario time_trial(std::string name, std::string description, std::string 
   s.grip_margin = 0.97;
   s.start_speed_kph = 330.0;  // capped at the profile's speed at the start: a flying start
   s.t_max = 400.0;
+  s.params = grip_adaptive_params();
+  return s;
+}
+
+std::map<std::string, double> grip_adaptive_params() {
   // The LMPC's grip-aware linearisation holds the corner exits at 90 % of the slip peak, which
   // the default (75 %, for pure pursuit) leaves on the table.
   // Grip adaptation starts on the plan for 12 % less grip than the model and moves up as soon as
@@ -492,9 +497,8 @@ sim::Scenario time_trial(std::string name, std::string description, std::string 
   // 0.35: less of the cornering stiffness in the estimate (a plant whose peak fell more than its
   // stiffness reads high), while the cautious start plan still excites the tyres that far
   // (0.4 and 0.45 keep the 50-run mismatch sweep clean; 0.5 costs LVMS 0.8 % of lap).
-  s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}, {"grip_start_scale", 0.88}, {"grip_urgent", 0.03},
-              {"grip_excitation", 0.45}};
-  return s;
+  return {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}, {"grip_start_scale", 0.88}, {"grip_urgent", 0.03},
+          {"grip_excitation", 0.45}};
 }
 
 std::vector<ScenarioModule> control_modules() {

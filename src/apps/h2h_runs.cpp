@@ -28,11 +28,6 @@ namespace ars::apps {
 
 namespace {
 
-double param_or(const sim::Scenario& sc, const char* key, double fallback) {
-  const auto it = sc.params.find(key);
-  return it == sc.params.end() ? fallback : it->second;
-}
-
 /// Truth-side scoring of one opponent: progress relative to the ego along the centreline.
 struct OppScore {
   double rel = 0.0;     ///< [m] opponent minus ego, accumulated (not wrapped)
@@ -47,13 +42,13 @@ struct OppScore {
 /// lon_margin [m] the planner's safety box; plan_rate_hz; n_lateral, n_time, n_speed the
 /// candidate grid. The rest: the race driver's and the estimator's knobs.
 RunResult run_h2h(const sim::Scenario& sc) {
-  const bool attack = param_or(sc, "attack", 1.0) != 0.0;
-  const double d_pass = param_or(sc, "pass_offset", 4.5);
-  const double plan_rate = param_or(sc, "plan_rate_hz", 20.0);
+  const bool attack = param(sc, "attack", 1.0) != 0.0;
+  const double d_pass = param(sc, "pass_offset", 4.5);
+  const double plan_rate = param(sc, "plan_rate_hz", 20.0);
   control::AccSettings acc_s;
-  acc_s.d0 = param_or(sc, "acc_d0", acc_s.d0);
-  acc_s.k_d = param_or(sc, "acc_k_d", acc_s.k_d);
-  acc_s.tau_des = param_or(sc, "acc_tau", acc_s.tau_des);
+  acc_s.d0 = param(sc, "acc_d0", acc_s.d0);
+  acc_s.k_d = param(sc, "acc_k_d", acc_s.k_d);
+  acc_s.tau_des = param(sc, "acc_tau", acc_s.tau_des);
   auto ctx = prepare_race(sc);
   const track::Track& ref = ctx->path();
   const model::VehicleParams& p = ctx->model.params();
@@ -69,11 +64,11 @@ RunResult run_h2h(const sim::Scenario& sc) {
   // candidate on the line itself from failing on that difference. The diagram is at the
   // scenario's grip margin already (0.9 for the head-to-head runs).
   fs.grip_share = 1.03;
-  fs.lat_margin = param_or(sc, "lat_margin", 2.0);
-  fs.lon_margin = param_or(sc, "lon_margin", 10.0);
-  fs.n_lateral = static_cast<int>(param_or(sc, "n_lateral", fs.n_lateral));
-  fs.n_time = static_cast<int>(param_or(sc, "n_time", fs.n_time));
-  fs.n_speed = static_cast<int>(param_or(sc, "n_speed", fs.n_speed));
+  fs.lat_margin = param(sc, "lat_margin", 2.0);
+  fs.lon_margin = param(sc, "lon_margin", 10.0);
+  fs.n_lateral = static_cast<int>(param(sc, "n_lateral", fs.n_lateral));
+  fs.n_time = static_cast<int>(param(sc, "n_time", fs.n_time));
+  fs.n_speed = static_cast<int>(param(sc, "n_speed", fs.n_speed));
   planning::BehaviourSettings bs;
   bs.attack_gap = std::max(bs.attack_gap, acc_s.d0 + 40.0);
   bs.attack_exit_gap = bs.attack_gap + 30.0;
@@ -347,8 +342,9 @@ std::vector<ScenarioModule> h2h_modules() {
     s.grip_margin = 0.9;    // the tyres' own limits at 90 %, as the time trials plan at 97 %
     s.controller = "lmpc";  // pure pursuit drifts 1 m off a line at 220 km/h; the plan needs it held
     s.start_speed_kph = start_kph;
-    // Two laps behind a car at 0.7 of the line's pace, without permission to pass, and a start.
-    s.t_max = 2.0 * (s.track == "road" ? 125.0 : 38.0) / 0.7 + 30.0;
+    // The lap behind a car at 0.7 of the line's pace, should the pass not come, and the start
+    // (the sweep sets its own for two laps).
+    s.t_max = (s.track == "road" ? 125.0 : 38.0) / 0.7 + 30.0;
     sim::OpponentSpec o;
     o.name = "leader";
     o.s0 = s0;
@@ -357,9 +353,8 @@ std::vector<ScenarioModule> h2h_modules() {
     s.opponents = {o};
     // The racing longitudinal law (ABS, traction control at the slip peak), not the radar
     // scenarios' cautious one: braking for a car in a banked turn must keep the side grip. Grip
-    // adaptation as in the time trials (control_runs.cpp): the sweep's plants are unknown.
-    s.params = {{"tc_peak_share", 0.9}, {"grip_adaptation", 1.0}, {"grip_start_scale", 0.88}, {"grip_urgent", 0.03},
-                {"grip_excitation", 0.45}};
+    // adaptation as in the time trials: the sweep's plants are unknown.
+    s.params = grip_adaptive_params();
     return s;
   };
   m.scenarios.push_back(h2h("h2h_pass_lvms", "Attack allowed: pass a car at 0.9 x the ego's speed on the parallel line, LVMS",

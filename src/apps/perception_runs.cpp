@@ -96,6 +96,11 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   // scenario loader bounds; capped all the same).
   constexpr std::size_t kMaxAccSamples = 1u << 20;
   std::vector<double> acc_t, acc_gap;
+  if (use_acc) {
+    const auto n = std::min<std::size_t>(kMaxAccSamples, static_cast<std::size_t>(sc.t_max * sc.control_rate_hz) + 1);
+    acc_t.reserve(n);
+    acc_gap.reserve(n);
+  }
   long long err_n = 0, acc_cycles = 0, cycles = 0;
   auto follow = [&](const sim::EgoObservation& ego, const sim::EgoObservation& truth) {
     using S = model::DynState;

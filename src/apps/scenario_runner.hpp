@@ -115,6 +115,11 @@ struct DriverBundle {
                                  const std::function<void(const sim::EgoObservation&)>& monitor = {},
                                  const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate = {});
 
+/// sc.params[key], or `fallback` where the scenario does not set it (control_runs.cpp).
+[[nodiscard]] double param(const sim::Scenario& sc, const char* key, double fallback);
+/// The race driver's knobs for racing a plant it does not know: the LMPC's traction control at
+/// 90 % of the slip peak and grip adaptation from a cautious start (the time trials', issue 12).
+[[nodiscard]] std::map<std::string, double> grip_adaptive_params();
 /// Whether `key` is one of the race driver's tuning knobs in scenario.params (control_runs.cpp).
 [[nodiscard]] bool is_driver_knob(const std::string& key);
 using ParamType = sim::ParamSpec::Type;
