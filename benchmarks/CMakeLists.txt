@@ -33,3 +33,12 @@ endif()
 if(TARGET bench_smoother)
   target_link_libraries(bench_smoother PRIVATE ars::smoother)
 endif()
+
+# The MPPI benchmark once more, compiled for AVX2 + FMA (x86-64-v3): the packs switch to 32-byte
+# vectors there (ars/control/mppi_kernels.hpp). It runs only on a CPU with those extensions.
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-march=x86-64-v3 ARS_HAVE_MARCH_X86_64_V3)
+if(ARS_HAVE_MARCH_X86_64_V3 AND TARGET bench_mppi)
+  ars_add_benchmark(bench_mppi_avx2 ${CMAKE_CURRENT_SOURCE_DIR}/bench_mppi.cpp)
+  target_compile_options(bench_mppi_avx2 PRIVATE -march=x86-64-v3)
+endif()

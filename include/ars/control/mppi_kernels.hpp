@@ -36,32 +36,47 @@
 #include "ars/model/kinematic_single_track.hpp"
 #include "ars/model/params.hpp"
 
-#if defined(__SSE2__)
+#if (defined(__AVX2__) && defined(__FMA__)) || defined(__AVX512F__)
+#include <immintrin.h>
+#elif defined(__SSE2__)
 #include <emmintrin.h>
 #endif
 
 namespace ars::simd {
 
-/// Lanes per pack for a real type: two SSE registers' worth (8 floats, 4 doubles).
+/// Bytes per vector: one AVX register where the code is compiled for AVX2 and FMA (for example
+/// -march=x86-64-v3 or -march=native), one SSE register on the x86-64 baseline. The choice is
+/// made at compile time, as Eigen makes its own: the same source runs 4 or 8 float lanes per
+/// instruction depending on the flags of the translation unit that instantiates the controller.
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+inline constexpr int kVectorBytes = 64;
+#elif defined(__AVX2__) && defined(__FMA__)
+inline constexpr int kVectorBytes = 32;
+#else
+inline constexpr int kVectorBytes = 16;
+#endif
+
+/// Lanes per pack for a real type: two vectors' worth (SSE2: 8 floats, 4 doubles; AVX2: 16 and 8).
+/// Two independent vectors per operation give the out-of-order core a second chain to overlap.
 template <typename T>
-inline constexpr int kLanes = 32 / static_cast<int>(sizeof(T));
+inline constexpr int kLanes = 2 * kVectorBytes / static_cast<int>(sizeof(T));
 
 namespace detail {
-// 16-byte vectors (GCC/Clang vector extensions): one SSE register on the x86-64 baseline. A pack
+// kVectorBytes-byte vectors (GCC/Clang vector extensions): one SSE or AVX register. A pack
 // is an array of them, so its values stay in registers and every operation is a vector
 // instruction (plain arrays of lanes left GCC storing and reloading every temporary).
 template <typename T> struct Vec;
 template <> struct Vec<float> {
-  typedef float V __attribute__((vector_size(16)));
-  typedef std::int32_t I __attribute__((vector_size(16)));
-  typedef std::uint32_t U __attribute__((vector_size(16)));
-  static constexpr int L = 4;
+  typedef float V __attribute__((vector_size(kVectorBytes)));
+  typedef std::int32_t I __attribute__((vector_size(kVectorBytes)));
+  typedef std::uint32_t U __attribute__((vector_size(kVectorBytes)));
+  static constexpr int L = kVectorBytes / 4;
 };
 template <> struct Vec<double> {
-  typedef double V __attribute__((vector_size(16)));
-  typedef std::int64_t I __attribute__((vector_size(16)));
-  typedef std::uint64_t U __attribute__((vector_size(16)));
-  static constexpr int L = 2;
+  typedef double V __attribute__((vector_size(kVectorBytes)));
+  typedef std::int64_t I __attribute__((vector_size(kVectorBytes)));
+  typedef std::uint64_t U __attribute__((vector_size(kVectorBytes)));
+  static constexpr int L = kVectorBytes / 8;
 };
 /// Bit select: m lanes all ones pick a, all zeros b.
 template <typename V, typename I>
@@ -71,7 +86,7 @@ template <typename V, typename I>
 }  // namespace detail
 
 template <typename T, int W>
-struct alignas(16) Pack {
+struct alignas(kVectorBytes) Pack {
   static_assert(std::is_floating_point_v<T>, "Pack holds float or double lanes");
   using value_type = T;
   using VT = detail::Vec<T>;
@@ -79,7 +94,7 @@ struct alignas(16) Pack {
   using I = typename VT::I;
   static constexpr int L = VT::L;  ///< lanes per vector
   static constexpr int N = W / L;  ///< vectors per pack
-  static_assert(W % L == 0, "a pack is whole 16-byte vectors");
+  static_assert(W % L == 0, "a pack is whole vectors");
   static constexpr int size = W;
   V v[N];
 
@@ -189,7 +204,7 @@ template <typename T, int W, typename L, typename H>
   return r;
 }
 
-// ---- float elementary functions on one 16-byte vector, branch-free ----------------------------
+// ---- float elementary functions on one vector, branch-free ----------------------------
 namespace detail {
 using VF = Vec<float>::V;
 using VI = Vec<float>::I;
@@ -322,8 +337,20 @@ ARS_PACK_UNARY(tanh, tanh_v)
 template <typename T, int W>
 [[nodiscard]] inline Pack<T, W> sqrt(const Pack<T, W>& a) noexcept {
   Pack<T, W> r;
-#if defined(__SSE2__)
   // std::sqrt keeps errno semantics and does not vectorise; the instruction is IEEE sqrt.
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+  if constexpr (std::is_same_v<T, float>) {
+    ARS_PACK_MAP(r, std::bit_cast<typename Pack<T, W>::V>(_mm512_sqrt_ps(std::bit_cast<__m512>(a.v[n]))))
+  } else {
+    ARS_PACK_MAP(r, std::bit_cast<typename Pack<T, W>::V>(_mm512_sqrt_pd(std::bit_cast<__m512d>(a.v[n]))))
+  }
+#elif defined(__AVX2__) && defined(__FMA__)
+  if constexpr (std::is_same_v<T, float>) {
+    ARS_PACK_MAP(r, std::bit_cast<typename Pack<T, W>::V>(_mm256_sqrt_ps(std::bit_cast<__m256>(a.v[n]))))
+  } else {
+    ARS_PACK_MAP(r, std::bit_cast<typename Pack<T, W>::V>(_mm256_sqrt_pd(std::bit_cast<__m256d>(a.v[n]))))
+  }
+#elif defined(__SSE2__)
   if constexpr (std::is_same_v<T, float>) {
     ARS_PACK_MAP(r, std::bit_cast<typename Pack<T, W>::V>(_mm_sqrt_ps(std::bit_cast<__m128>(a.v[n]))))
   } else {
@@ -385,7 +412,7 @@ inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, Pack<T, W>& z
   if constexpr (std::is_same_v<T, float>) {
     for (int n = 0; n < Pack<T, W>::N; ++n) {
       detail::VU b;
-      std::memcpy(&b, bits + 4 * n, sizeof(b));
+      std::memcpy(&b, bits + Pack<T, W>::L * n, sizeof(b));
       u1.v[n] = __builtin_convertvector(std::bit_cast<detail::VI>((b >> 16) + 1u), detail::VF) * detail::splat(1.0f / 65536.0f);
       u2.v[n] = __builtin_convertvector(std::bit_cast<detail::VI>(b & 0xffffu), detail::VF) * detail::splat(1.0f / 65536.0f);
     }
