@@ -26,6 +26,7 @@ option(ARS_UNIT_TESTS_AT_O0 "The asan preset: tests, tools and the fast examples
 option(ARS_WITH_CAN "Build ars::can (DBC codec, SocketCAN transport, DBW watchdogs) and ars-dbw-node (Linux)" ON)
 option(ARS_WITH_CERES "Enable ceres::Jet checks in the tests (needs Ceres)" ON)
 option(ARS_WITH_SMOOTHER "Build ars::smoother (the fixed-lag smoother, needs Ceres)" ON)
+option(ARS_WITH_TUNE "Build ars::tune (derivative-free tuning on NLopt) and ars-tune" ON)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 

@@ -5,10 +5,10 @@ set -euo pipefail
 
 # Core build: compiler, CMake, Ninja, Eigen. Tests: Catch2 v2, and clang 14 with its sanitizer
 # runtimes (the asan preset: it compiles the test build in less than half GCC's time).
-# Components: yaml-cpp (ars::io), Ceres (ceres::Jet checks of the models). Benchmarks: Google
-# Benchmark. DDS nodes: Cyclone DDS (C API, and idlc to generate the message types).
+# Components: yaml-cpp (ars::io), Ceres (ceres::Jet checks of the models), NLopt (ars::tune).
+# Benchmarks: Google Benchmark. DDS nodes: Cyclone DDS (C API, and idlc to generate the message types).
 packages=(g++ clang libclang-rt-14-dev cmake ninja-build pkg-config libeigen3-dev catch2 libyaml-cpp-dev libceres-dev
-  libbenchmark-dev cyclonedds-dev cyclonedds-tools)
+  libnlopt-cxx-dev libbenchmark-dev cyclonedds-dev cyclonedds-tools)
 
 missing=()
 for p in "${packages[@]}"; do

@@ -34,6 +34,30 @@ if(ARS_WITH_SMOOTHER)
   endif()
 endif()
 
+# ars::tune: derivative-free tuning (BOBYQA, SBPLX) on NLopt (its public header needs std only).
+if(ARS_WITH_TUNE)
+  # Debian's libnlopt-dev and libnlopt-cxx-dev each install an NLoptConfig.cmake (cmake/nlopt:
+  # NLopt::nlopt, cmake/nlopt_cxx: NLopt::nlopt_cxx); which one an unsorted search finds first
+  # depends on the directory order. Sorted by name, it is the C library's, as in arsConfig.cmake.
+  set(_ars_sort_order "${CMAKE_FIND_PACKAGE_SORT_ORDER}")
+  set(_ars_sort_direction "${CMAKE_FIND_PACKAGE_SORT_DIRECTION}")
+  set(CMAKE_FIND_PACKAGE_SORT_ORDER NAME)
+  set(CMAKE_FIND_PACKAGE_SORT_DIRECTION ASC)
+  find_package(NLopt QUIET)
+  set(CMAKE_FIND_PACKAGE_SORT_ORDER "${_ars_sort_order}")
+  set(CMAKE_FIND_PACKAGE_SORT_DIRECTION "${_ars_sort_direction}")
+  if(TARGET NLopt::nlopt)
+    add_library(ars_tune tune/tune.cpp)
+    add_library(ars::tune ALIAS ars_tune)
+    set_target_properties(ars_tune PROPERTIES EXPORT_NAME tune POSITION_INDEPENDENT_CODE ON)
+    target_link_libraries(ars_tune PUBLIC ars::core PRIVATE NLopt::nlopt)
+    ars_set_warnings(ars_tune)
+    ars_export_component(tune TARGETS ars_tune DEPENDENCIES NLopt)
+  else()
+    message(STATUS "ars: NLopt not found, ars::tune (tuning) and ars-tune are not built")
+  endif()
+endif()
+
 # Plot writer (SVG, no dependencies) used by the demo and ars-sim.
 add_library(ars_plot STATIC plot/svg_plot.cpp)
 target_include_directories(ars_plot PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/plot)
@@ -72,4 +96,19 @@ if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
   ars_use_apps_code_at_o1(ars-sim)
   ars_use_apps_code_at_o1(ars-raceline)
   install(TARGETS ars-sim ars-raceline RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()
+
+# ars-tune: the scenario runner's knobs tuned on ars::tune (needs ars::io for its YAML files).
+# ars_tune_app (src/tune/tune_app.cpp) holds its job file, objective and result file, for the
+# tool and tests/tune; it is not installed.
+if(TARGET ars_tune AND TARGET ars_io AND TARGET ars_apps)
+  add_library(ars_tune_app STATIC tune/tune_app.cpp)
+  target_include_directories(ars_tune_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/tune)
+  target_link_libraries(ars_tune_app PUBLIC ars_tune ars_apps PRIVATE ars_io yaml-cpp)
+  ars_set_warnings(ars_tune_app)
+  add_executable(ars-tune apps/ars_tune.cpp)
+  target_link_libraries(ars-tune PRIVATE ars_tune_app)
+  ars_set_warnings(ars-tune)
+  ars_use_apps_code_at_o1(ars-tune)
+  install(TARGETS ars-tune RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()

@@ -77,7 +77,7 @@ endif()
 
 # One program per module: every other .cpp in tests/<module>/ belongs to test_<module>.
 # Longest compiles first (see the top-level CMakeLists.txt on the job order).
-foreach(module estimation perception optim sim control planning model track core plot io can dds smoother)
+foreach(module estimation perception optim sim control planning model track core plot io can dds smoother tune)
   if(module STREQUAL "io" AND NOT TARGET ars_io)
     message(STATUS "ars: no ars::io (yaml-cpp), its tests are not built")
     continue()
@@ -89,6 +89,9 @@ foreach(module estimation perception optim sim control planning model track core
     continue()
   endif()
   if(module STREQUAL "smoother" AND NOT TARGET ars_smoother)
+    continue()
+  endif()
+  if(module STREQUAL "tune" AND NOT TARGET ars_tune)
     continue()
   endif()
   file(GLOB _srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/*.cpp)
@@ -193,6 +196,23 @@ if(TARGET test_smoother)
   if(ARS_UNIT_TESTS_AT_O0)
     target_link_options(test_smoother PRIVATE $<TARGET_OBJECTS:ars_smoother>)
   endif()
+endif()
+
+if(TARGET test_tune)
+  # ars::tune on analytic objectives; with ars-tune's job library (ars::io and the scenario
+  # runner) also its YAML reader and one short closed-loop tuning.
+  target_link_libraries(test_tune PRIVATE ars::tune)
+  if(TARGET ars_tune_app)
+    target_link_libraries(test_tune PRIVATE ars_tune_app)
+  else()
+    set_source_files_properties(tune/test_tune_app.cpp PROPERTIES HEADER_FILE_ONLY ON)
+  endif()
+endif()
+if(TARGET ars-tune)
+  # The tool refuses a bad tune file before any run, naming the file, the key and its line.
+  add_test(NAME tune:bad_job COMMAND ars-tune ${CMAKE_CURRENT_SOURCE_DIR}/tune/bad_job.yaml
+    --out ${CMAKE_CURRENT_BINARY_DIR}/tune_bad_job_result.yaml)
+  set_tests_properties(tune:bad_job PROPERTIES PASS_REGULAR_EXPRESSION "bad_job.yaml: unknown key 'algoritm' \\(line 3\\)")
 endif()
 
 # Closed-loop regression runs: every built-in scenario must complete (exit 0) in the test build.

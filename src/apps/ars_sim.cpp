@@ -1,6 +1,6 @@
 // ars-sim: the scenario runner, the regression harness for the paper's experiments.
 //   ars-sim list
-//   ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]
+//   ars-sim run NAME|FILE.yaml [--seed N] [--params FILE.yaml] [--json] [--out DIR]
 //   ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]
 //   ars-sim sweep NAME|time_trial|h2h --seeds A-B [--threads N] [--shard I/N] [--json]
 //   ars-sim sweep merge FILE...
@@ -199,6 +199,7 @@ int main(int argc, char** argv) {
     if (a.command == "sweep" || a.command == "sweep-merge") return sweep(a);
     ars::sim::Scenario sc = find_scenario(a.target);
     if (a.seed) sc.seed = *a.seed;
+    if (!a.params_file.empty()) apply_params_file(sc, a.params_file);
     const RunResult r = run_scenario(sc);
     print_summary(r.summary, a.json);
     if (!a.out.empty()) {

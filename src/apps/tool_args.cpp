@@ -6,7 +6,11 @@
 #include <thread>
 #include <tuple>
 
+#include "ars/core/error.hpp"
 #include "scenario_runner.hpp"
+#ifdef ARS_HAVE_IO
+#include "ars/io/params_yaml.hpp"
+#endif
 
 namespace ars::apps {
 
@@ -80,7 +84,8 @@ RaceDemoArgs parse_race_demo_args(Args& args, sim::Scenario base) {
       sc.seed = static_cast<std::uint64_t>(num(a));
     } else if (a == "--controller") {
       sc.controller = args.value(a);
-      if (sc.controller != "pp" && sc.controller != "lmpc") throw std::invalid_argument("--controller must be pp or lmpc");
+      if (sc.controller != "pp" && sc.controller != "lmpc" && sc.controller != "mppi")
+        throw std::invalid_argument("--controller must be pp, lmpc or mppi");
     } else if (a == "--estimator") {
       const std::string v = args.value(a);
       if (v != "on" && v != "off") throw std::invalid_argument("--estimator must be on or off");
@@ -104,7 +109,7 @@ RaceDemoArgs parse_race_demo_args(Args& args, sim::Scenario base) {
 
 const char* const kSimUsage =
     "usage: ars-sim list\n"
-    "       ars-sim run NAME|FILE.yaml [--seed N] [--json] [--out DIR]\n"
+    "       ars-sim run NAME|FILE.yaml [--seed N] [--params FILE.yaml] [--json] [--out DIR]\n"
     "       ars-sim export-sensors NAME|FILE.yaml --out DIR [--seed N] [--duration S]\n"
     "       ars-sim sweep NAME|time_trial|h2h --seeds A-B[,C...] [--threads N] [--shard I/N]\n"
     "                     [--param KNOB=VALUE ...] [--out DIR] [--json]\n"
@@ -191,6 +196,8 @@ SimArgs parse_sim_args(Args& args) {
       r.out = args.value(a);
     } else if (run && a == "--json") {
       r.json = true;
+    } else if (run && a == "--params") {
+      r.params_file = args.value(a);
     } else if (!run && a == "--duration") {
       r.duration = args.number(option(kSimOptions, a));
     } else {
@@ -199,6 +206,15 @@ SimArgs parse_sim_args(Args& args) {
   }
   if (!run && r.out.empty()) throw std::invalid_argument("export-sensors needs --out DIR");
   return r;
+}
+
+void apply_params_file(sim::Scenario& sc, const std::string& file) {
+#ifdef ARS_HAVE_IO
+  for (const auto& [key, v] : io::load_scenario(file).params) sc.params[key] = v;
+#else
+  (void)sc;
+  throw InputError("--params " + file + ": reading YAML needs ars::io (yaml-cpp), which this build lacks");
+#endif
 }
 
 }  // namespace ars::apps

@@ -77,11 +77,17 @@ struct SimArgs {
   std::optional<std::uint64_t> seed;
   std::optional<double> duration;  ///< [s]
   std::string out;
+  std::string params_file;  ///< run: a scenario-format YAML whose params are set over the scenario's
   bool json = false;
   SweepSettings sweep{};
   std::vector<std::string> merge_files;
 };
 [[nodiscard]] SimArgs parse_sim_args(Args& args);
 extern const char* const kSimUsage;
+/// ars-sim run --params FILE: the `params` of FILE, a scenario-format YAML file (the params overlay
+/// ars-tune writes, or any scenario file), set over sc.params; every other key of FILE is read and
+/// checked but not applied. Throws InputError naming the file (and without ars::io). The knobs are
+/// checked against sc's kind when the scenario runs.
+void apply_params_file(sim::Scenario& sc, const std::string& file);
 
 }  // namespace ars::apps
