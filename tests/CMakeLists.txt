@@ -248,6 +248,24 @@ if(TARGET ars-sim)
   set_tests_properties(scenario:mpc_failover PROPERTIES PASS_REGULAR_EXPRESSION
     "${_ok}.*\"controller_switches\":[1-9][0-9]*,\"max_cte_step_m\":(0\\.[0-2][0-9]*${_e}),")
   set_tests_properties(scenario:lvrc_spin_ars2 PROPERTIES PASS_REGULAR_EXPRESSION "${_ok}.*\"spun\":true")
+  # MPPI (issue 14): the dynamic MPPI's closed-loop runs, 1024 rollouts at 100 Hz, take minutes
+  # under the sanitizers, so they are registered in an optimised build only (label mppi:
+  # `ctest --test-dir build/release -L mppi`); the test build covers the MPPI in closed loop in
+  # test_closed_loop (512 rollouts, 7 s of LVMS). Road: completed, peak >= 200 km/h, no
+  # violation, the lap within 2 % of the LMPC's on the same line and profile; LVMS: |CTE| <
+  # 0.5 m; failover: a handover with a CTE step < 0.3 m.
+  if(NOT ARS_UNIT_TESTS_AT_O0)
+    foreach(sc mppi_road mppi_lvms_260 mppi_failover)
+      add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
+      set_tests_properties(scenario:${sc} PROPERTIES LABELS mppi)
+    endforeach()
+    set_tests_properties(scenario:mppi_road PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"top_speed_kph\":(2[0-9][0-9])[.,].*\"track_limit_violations\":0,.*\"lap_time_ratio\":(0\\.9[89][0-9]*|1\\.0[01][0-9]*|1\\.02|1),")
+    set_tests_properties(scenario:mppi_lvms_260 PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"cte_min_m\":${_f05},\"cte_max_m\":${_f05},.*\"track_limit_violations\":0,")
+    set_tests_properties(scenario:mppi_failover PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"controller_switches\":[1-9][0-9]*,\"max_cte_step_m\":(0\\.[0-2][0-9]*${_e}),")
+  endif()
   # Time trials (issue 12): the flying lap within 3 % of the ideal lap on the same line at the
   # plant's tyre peak, no track-limit violation, no spin, estimator in the loop.
   foreach(sc time_trial_road time_trial_lvms time_trial_ims)
@@ -400,6 +418,16 @@ if(TARGET ars-raceline)
     add_test(NAME raceline:bad_option:${_name} COMMAND ars-raceline ims ${_rl_out} ${_parts})
     set_tests_properties(raceline:bad_option:${_name} PROPERTIES PASS_REGULAR_EXPRESSION "${_regex}" TIMEOUT 20)
   endforeach()
+endif()
+# The LiDAR map builder (issue 17): 0.3 s of the road course with 8-line sensors writes a map
+# (0.4 s under the sanitizers); a bad option is refused by name and range.
+if(TARGET ars-lidar-map)
+  add_test(NAME lidar_map:road_short COMMAND ars-lidar-map --track road --duration 0.3 --lines 8
+    --out ${CMAKE_CURRENT_BINARY_DIR}/lidar_map_road_short.pcd)
+  set_tests_properties(lidar_map:road_short PROPERTIES PASS_REGULAR_EXPRESSION
+    "map points   [1-9][0-9]* at a 0.250 m voxel.*written .*lidar_map_road_short.pcd \\(PCD v0.7, DATA binary")
+  add_test(NAME lidar_map:bad_voxel COMMAND ars-lidar-map --voxel 0)
+  set_tests_properties(lidar_map:bad_voxel PROPERTIES PASS_REGULAR_EXPRESSION "option --voxel = 0 is outside \\[0.05, 5\\] m")
 endif()
 add_subdirectory(fp_contract)
 

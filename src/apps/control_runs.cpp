@@ -60,6 +60,48 @@ const DriverKnob kDriverKnobs[] = {
      [](sim::RaceDriverSettings& d, double v) { d.grip_urgent = v; }},
     {{"grip_start_scale", 0.5, 1.0, "", "grip scale of the profile the run starts on"},
      [](sim::RaceDriverSettings& d, double v) { d.grip_start_scale = v; }},
+    {{"mppi_rollouts", 64.0, 65536.0, "", "MPPI rollouts K", ParamType::Integer},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.rollouts = static_cast<int>(std::lround(v)); }},
+    {{"mppi_horizon", 5.0, 200.0, "", "MPPI horizon steps T", ParamType::Integer},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.horizon = static_cast<int>(std::lround(v)); }},
+    {{"mppi_dt", 0.005, 0.05, "s", "MPPI prediction step"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.dt = v; }},
+    {{"mppi_iterations", 1.0, 10.0, "", "MPPI iterations per control step", ParamType::Integer},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.iterations = static_cast<int>(std::lround(v)); }},
+    {{"mppi_threads", 1.0, 64.0, "", "MPPI thread pool size", ParamType::Integer},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.threads = static_cast<int>(std::lround(v)); }},
+    {{"mppi_lambda", 1e-3, 1e6, "", "MPPI temperature lambda [cost units]"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.lambda = v; }},
+    {{"mppi_control_cost_scale", 0.0, 1.0, "", "MPPI control-cost term gamma / lambda"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.control_cost_scale = v; }},
+    {{"mppi_sigma_steer", 1e-5, 0.2, "rad", "MPPI steering noise"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.sigma[0] = v; }},
+    {{"mppi_sigma_pedal", 1e-4, 1.0, "", "MPPI signed-pedal noise"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.sigma[1] = v; }},
+    {{"mppi_w_cte", 0.0, 1e6, "1/m^2", "MPPI weight on the distance to the line"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_cte = v; }},
+    {{"mppi_w_speed", 0.0, 1e6, "s^2/m^2", "MPPI weight on the speed error"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_speed = v; }},
+    {{"mppi_w_bound", 0.0, 1e9, "1/m^2", "MPPI soft track-bound barrier weight"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_bound = v; }},
+    {{"mppi_steer_noise_lat_acc", 0.0, 100.0, "m/s^2", "MPPI steering noise as lateral acceleration (0: fixed)"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.steer_noise_lat_acc = v; }},
+    {{"mppi_bound_margin", 0.0, 10.0, "m", "MPPI soft track-bound zone inside the hard limit"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.bound_margin = v; }},
+    {{"mppi_car_half_width", 0.0, 5.0, "m", "MPPI hard limit: the track edge moved in by this"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.car_half_width = v; }},
+    {{"mppi_w_rate_steer", 0.0, 1e6, "s^2/rad^2", "MPPI weight on the steering rate"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_rate[0] = v; }},
+    {{"mppi_w_rate_throttle", 0.0, 1e6, "s^2", "MPPI weight on the pedal rate"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_rate[1] = v; }},
+    {{"mppi_w_slip", 0.0, 1e12, "", "MPPI weight on slip angle and ratio beyond their limits"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_slip_angle = d.mppi_settings.cost.w_slip_ratio = v; }},
+    {{"mppi_slip_peak_share", 0.1, 2.0, "", "MPPI slip limits as a share of the tyres' peak slips"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.slip_peak_share = v; }},
+    {{"mppi_steer_noise_max", 1e-4, 0.3, "rad", "MPPI steering noise schedule's cap"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.steer_noise_max = v; }},
+    {{"mppi_terminal_scale", 0.0, 1e3, "", "MPPI terminal weight in steps"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.terminal_scale = v; }},
     // Simulated time is not wall time: a solve that the shared CI machine preempts would count
     // as a deadline miss and make runs irreproducible. The deadline check is exercised with
     // injected solve times (tests/control/test_manager.cpp); lmpc_wall_deadline = 1 turns it on.
@@ -85,7 +127,10 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   sim::RaceDriverSettings ds;
   ds.control_dt = 1.0 / sc.control_rate_hz;
   ds.longitudinal.v_max = sc.vmax_kph / 3.6;
-  ds.lmpc = sc.controller == "lmpc";
+  // The MPPI drives with the LMPC (and pure pursuit behind it) as its backup.
+  ds.lmpc = sc.controller == "lmpc" || sc.controller == "mppi";
+  ds.mppi = sc.controller == "mppi";
+  ds.mppi_settings.mppi.seed = sc.seed;
   ds.lmpc_settings.delay = sc.actuation_latency + ctx.model.params().steering.dead_time;
   ds.measure_solve_time = false;  // deterministic runs unless lmpc_wall_deadline says otherwise
   // Other modules' params are left alone; the settings' own constructors range-check these.
@@ -98,11 +143,24 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
 
 namespace {
 
+/// The MPPI's figures of a run: its handovers, failed steps by status and solve times.
+template <typename Driver>
+void mppi_keys(const Driver& d, Summary& s) {
+  s.set_int("mppi_switches", d.mppi_manager()->switches());
+  std::map<std::string, long long> fails;
+  for (const control::MppiStatus st : {control::MppiStatus::NonFiniteState, control::MppiStatus::AllRolloutsInfeasible,
+                                       control::MppiStatus::DeadlineOverrun})
+    fails[control::to_string(st)] = d.mppi_failures(st);
+  s.set_counts("mppi_failures", fails);
+  s.set("mppi_mean_solve_ms", 1e3 * d.mppi_mean_solve_time());
+  s.set("mppi_max_solve_ms", 1e3 * d.mppi_max_solve_time());
+}
+
 template <control::FollowablePath Path>
 DriverBundle driver_on(RaceContext& ctx, const Path& path) {
   const sim::Scenario& sc = ctx.scenario;
-  if (sc.controller != "pp" && sc.controller != "lmpc")
-    throw InputError("scenario '" + sc.name + "': unknown controller '" + sc.controller + "' (known: pp, lmpc)");
+  if (sc.controller != "pp" && sc.controller != "lmpc" && sc.controller != "mppi")
+    throw InputError("scenario '" + sc.name + "': unknown controller '" + sc.controller + "' (known: pp, lmpc, mppi)");
   const sim::RaceDriverSettings ds = driver_settings(ctx);
   auto driver = std::make_shared<sim::RaceDriver<Path>>(path, ctx.line_profile, ctx.model.params(), ds);
   if (ds.grip_adaptation) driver->set_grip_profiles(grip_profiles(ctx));
@@ -111,6 +169,7 @@ DriverBundle driver_on(RaceContext& ctx, const Path& path) {
           [driver, adapt](Summary& s) {
             s.set_int("controller_switches", driver->manager().switches());
             if (driver->lmpc() != nullptr) s.set_int("lmpc_failures", driver->lmpc_failures());
+            if (driver->mppi() != nullptr) mppi_keys(*driver, s);
             if (adapt) {
               s.set("grip_estimate", driver->grip_estimate());
               s.set("profile_grip_scale", driver->profile_scale());
@@ -152,12 +211,14 @@ RunResult run_failover(const sim::Scenario& sc) {
   ds.measure_solve_time = false;  // the failure is the injected one, not the machine's load
   sim::RaceDriver<track::Track> driver(ctx->path(), ctx->line_profile, ctx->model.params(), ds);
   driver.inject_primary_failure(param(sc, "fail_from", 12.0), param(sc, "fail_to", 14.0));
+  // The primary's manager: the MPPI's over its backup where it drives, else the LMPC's.
+  const control::ControlManager& manager = driver.mppi_manager() != nullptr ? *driver.mppi_manager() : driver.manager();
   double d_switch = 0.0, t_switch = -1e9, max_step = 0.0;
   long seen = 0;
   const sim::RunStatus st = ctx->sim->run([&](const sim::EgoObservation& o) {
     const sim::Command c = driver(o);
-    if (driver.manager().switches() != seen) {
-      seen = driver.manager().switches();
+    if (manager.switches() != seen) {
+      seen = manager.switches();
       d_switch = o.frenet.d;
       t_switch = o.t;
     }
@@ -165,9 +226,32 @@ RunResult run_failover(const sim::Scenario& sc) {
     return c;
   });
   RunResult r = summarize(*ctx, st);
-  r.summary.set_int("controller_switches", driver.manager().switches());
+  r.summary.set_int("controller_switches", manager.switches());
   r.summary.set("max_cte_step_m", max_step);
   r.summary.set_int("lmpc_failures", driver.lmpc_failures());
+  if (driver.mppi() != nullptr) mppi_keys(driver, r.summary);
+  return r;
+}
+
+// MPPI race (kind "mppi", issue 14): a race run with the dynamic MPPI as the primary (the LMPC
+// and pure pursuit behind it), then, unless compare_lmpc = 0, the same scenario under the LMPC
+// for the lap-time comparison on the same line and profile. lap_time_ratio is the MPPI's last
+// lap over the LMPC's.
+RunResult run_mppi(const sim::Scenario& sc) {
+  if (sc.controller != "mppi") throw InputError("scenario '" + sc.name + "': kind mppi needs controller: mppi");
+  RunResult r = run_race(sc);
+  if (param(sc, "compare_lmpc", 1.0) != 0.0) {
+    sim::Scenario ref = sc;
+    ref.controller = "lmpc";
+    const RunResult l = run_race(ref);
+    const auto& mine = r.summary.lap_times_s;
+    const auto& theirs = l.summary.lap_times_s;
+    r.summary.set_json("lmpc_status", "\"" + l.summary.status + "\"");
+    r.summary.set("lmpc_lap_time_s", theirs.empty() ? -1.0 : theirs.back());
+    r.summary.set("lmpc_cte_max_abs_m", std::max(std::abs(l.summary.cte_min_m), std::abs(l.summary.cte_max_m)));
+    r.summary.set("lap_time_ratio", mine.empty() || theirs.empty() ? -1.0 : mine.back() / theirs.back());
+  }
+  r.summary.set("cte_max_abs_m", std::max(std::abs(r.summary.cte_min_m), std::abs(r.summary.cte_max_m)));
   return r;
 }
 
@@ -588,6 +672,43 @@ std::vector<ScenarioModule> control_modules() {
     m.plant.steering_offset = 0.01 * model::av24().steering.delta_max;
     tt.scenarios.push_back(m);
   }
+  std::vector<sim::ParamSpec> mppi_params = estimation_params();
+  mppi_params.push_back({"compare_lmpc", 0.0, 1.0, "", "also run the LMPC for the lap-time ratio", ParamType::Flag});
+  ScenarioModule mppi_mod{"mppi", {}, run_mppi, driver_params(mppi_params)};
+  {
+    sim::Scenario m = race("mppi_road",
+                           "ARS3: the dynamic MPPI (LMPC backup) on the road course's raceline with the estimator, one "
+                           "lap at up to 200 km/h (issue 14: peak >= 200 km/h, 0 violations, lap within 2% of the "
+                           "LMPC's on the same line and profile)",
+                           "road", "mppi", 1, 200.0);
+    m.kind = "mppi";
+    m.line = "raceline";
+    m.estimator = true;
+    m.grip_margin = 0.97;
+    m.start_speed_kph = 150.0;
+    m.t_max = 200.0;
+    mppi_mod.scenarios.push_back(m);
+    sim::Scenario o = race("mppi_lvms_260",
+                           "ARS3: the dynamic MPPI (LMPC backup) on LVMS's 20 deg banking at up to 260 km/h with the "
+                           "estimator, one lap (issue 14: |CTE| <= 0.5 m)",
+                           "lvms", "mppi", 1, 260.0);
+    o.kind = "mppi";
+    o.line = "centre";
+    o.estimator = true;
+    o.start_speed_kph = 200.0;
+    o.t_max = 100.0;
+    mppi_mod.scenarios.push_back(o);
+  }
+  {
+    sim::Scenario f = race("mppi_failover",
+                           "The dynamic MPPI on LVMS with an injected failure from 12 to 14 s: the manager hands over "
+                           "to the LMPC and back (issue 14: no CTE step over 0.3 m)",
+                           "lvms", "mppi", 1, 240.0);
+    f.kind = "failover";
+    f.line = "centre";
+    f.estimator = true;
+    failover.scenarios.push_back(f);
+  }
   sim::Scenario rcf = race("race_control_flags",
                            "Race control on LVMS: yellow (150 km/h cap) at 6 s, red at 16 s, green at 26 s "
                            "(issue 13: the cap within 1 s of the braking limit, the stop within 1.1x the braking "
@@ -603,7 +724,7 @@ std::vector<ScenarioModule> control_modules() {
                                   sim::ParamSpec{"green_at", 0.0, 1e5, "s", "green flag from (the red ends)"}})
     rc_params.push_back(f);
   ScenarioModule race_control{"race_control", {rcf}, run_race_control, driver_params(rc_params)};
-  return {races, failover, abs_mod, lvrc, tt, race_control};
+  return {races, failover, abs_mod, lvrc, tt, race_control, mppi_mod};
 }
 
 }  // namespace ars::apps

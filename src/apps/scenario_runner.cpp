@@ -491,7 +491,9 @@ std::vector<std::filesystem::path> write_outputs(const RunResult& r, const std::
   }
   {
     const auto label = [](const Summary& sm) {
-      return sm.controller == "lmpc" ? std::string("LMPC") : sm.controller == "pp" ? std::string("pure pursuit") : sm.controller;
+      return sm.controller == "lmpc" ? std::string("LMPC")
+                 : sm.controller == "pp" ? std::string("pure pursuit")
+                 : sm.controller == "mppi" ? std::string("MPPI (LMPC backup)") : sm.controller;
     };
     plot::Figure f;
     f.title = "Cross-track error to the " + r.line_name + " vs speed";

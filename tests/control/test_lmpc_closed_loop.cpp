@@ -22,8 +22,9 @@ struct LoopStats {
 };
 
 // Closed loop on LVMS from a rolling start at 200 km/h for t_end seconds; optionally an injected
-// LMPC failure in [fail_from, fail_to). Errors counted after a 2 s settling time.
-LoopStats lvms_loop(double t_end, double fail_from = 1e9, double fail_to = -1e9) {
+// failure of the primary in [fail_from, fail_to). Errors counted after a 2 s settling time.
+// mppi_rollouts > 0: the dynamic MPPI drives with that many rollouts, the LMPC as its backup.
+LoopStats lvms_loop(double t_end, double fail_from = 1e9, double fail_to = -1e9, int mppi_rollouts = 0) {
   const track::Track tr = track::lvms();
   const model::DynamicSingleTrack model(model::av24());
   sim::SimSettings ss;
@@ -40,7 +41,12 @@ LoopStats lvms_loop(double t_end, double fail_from = 1e9, double fail_to = -1e9)
   ds.measure_solve_time = false;  // deterministic: no wall-clock deadline misses in a test
   ds.longitudinal.v_max = 260.0 / 3.6;
   ds.lmpc_settings.delay = ss.actuation_latency + model.params().steering.dead_time;
+  if (mppi_rollouts > 0) {
+    ds.mppi = true;
+    ds.mppi_settings.mppi.rollouts = mppi_rollouts;
+  }
   sim::RaceDriver<track::Track> drv(tr, prof, model.params(), ds);
+  const control::ControlManager& manager = ds.mppi ? *drv.mppi_manager() : drv.manager();
   drv.inject_primary_failure(fail_from, fail_to);
   LoopStats st;
   double d_switch = 0.0, t_switch = -1e9;
@@ -51,7 +57,7 @@ LoopStats lvms_loop(double t_end, double fail_from = 1e9, double fail_to = -1e9)
       st.max_abs_d = std::max(st.max_abs_d, std::abs(ob.frenet.d));
       st.max_abs_he = std::max(st.max_abs_he, std::abs(ob.frenet.heading_error));
     }
-    const auto mode = drv.manager().mode();
+    const auto mode = manager.mode();
     if ((mode == control::ControlMode::Backup) != (mode_prev == control::ControlMode::Backup)) {
       d_switch = ob.frenet.d;
       t_switch = ob.t;
@@ -60,7 +66,7 @@ LoopStats lvms_loop(double t_end, double fail_from = 1e9, double fail_to = -1e9)
     mode_prev = mode;
     return c;
   });
-  st.switches = drv.manager().switches();
+  st.switches = manager.switches();
   return st;
 }
 }  // namespace
@@ -81,4 +87,18 @@ TEST_CASE("closed loop: an injected LMPC failure hands over to pure pursuit with
   CHECK(st.status == sim::RunStatus::TimeLimit);
   CHECK(st.switches == 2);         // to the backup and back
   CHECK(st.max_step <= 0.3);       // issue 6: no CTE step over 0.3 m (2 s after each switch)
+}
+
+// The dynamic MPPI (issue 14) in the same loop, with 512 rollouts instead of the tracker's 1024
+// to keep the sanitizer build's run short (256 leave LVMS at 200 km/h; the 1024-rollout figures
+// are ars-sim's mppi_* runs). One run covers both checks: the line held on the banking, and an
+// injected failure from 3 s to 4 s handed to the LMPC and back (1 s healthy + 0.5 s blend) with
+// no CTE step.
+TEST_CASE("closed loop: the dynamic MPPI holds LVMS's line and hands over to the LMPC without a CTE step (issue 14)",
+          "[control][mppi][manager][closed_loop]") {
+  const LoopStats st = lvms_loop(7.0, 3.0, 4.0, 512);
+  CHECK(st.status == sim::RunStatus::TimeLimit);
+  CHECK(st.max_abs_d <= 0.5);  // issue 14: CTE within +-0.5 m on LVMS
+  CHECK(st.switches == 2);     // to the backup and back, and no other
+  CHECK(st.max_step <= 0.3);   // issue 14: a CTE step <= 0.3 m at the handover
 }

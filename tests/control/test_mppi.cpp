@@ -422,3 +422,58 @@ TEST_CASE("Kinematic MPPI steers into a left-hand curve and tracks its speed", "
   CHECK(r.command[0] < 0.05);
   CHECK(r.command[1] > 0.0);
 }
+
+TEST_CASE("The signed-pedal dynamics equal the three-input model at the pedals it maps to", "[control][mppi]") {
+  // Reference: DynamicMppiModel stepped with throttle = max(pedal, 0) and brake = brake_max
+  // max(-pedal, 0) by hand, on double lanes; the two must agree to the last bit (same operations).
+  const model::VehicleParams p = model::av24();
+  control::DynamicMppiModelSettings ms;
+  ms.throttle_max = 0.8;
+  ms.brake_max = 4.0e6;
+  const control::DynamicMppiModel base(p, ms);
+  const control::DynamicPedalMppiModel pedal(p, ms);
+  double lo[2], hi[2];
+  pedal.input_bounds(lo, hi);
+  CHECK(lo[1] == -1.0);
+  CHECK(hi[1] == 1.0);
+  CHECK(hi[0] == p.steering.delta_max);
+  using P = simd::Pack<double, simd::kLanes<double>>;
+  const model::DynamicSingleTrack dst(p);
+  const auto x0 = dst.rolling_state(0.0, 0.0, 0.0, 30.0);
+  for (const double u1 : {-1.0, -0.3, 0.0, 0.4, 1.0}) {
+    P xa[control::DynamicPedalMppiModel::kNx], xb[control::DynamicPedalMppiModel::kNx];
+    for (int i = 0; i < control::DynamicPedalMppiModel::kNx; ++i) xa[i] = xb[i] = P(x0[i]);
+    const P ua[2] = {P(0.02), P(u1)};
+    const P ub[3] = {P(0.02), P(0.8 * std::max(u1, 0.0)), P(4.0e6 * std::max(-u1, 0.0))};
+    control::VehicleLanes<P> oa, ob;
+    for (int k = 0; k < 5; ++k) {
+      pedal.step(xa, ua, 0.02, oa);
+      base.step(xb, ub, 0.02, ob);
+    }
+    for (int i = 0; i < control::DynamicPedalMppiModel::kNx; ++i) CHECK(xa[i][0] == xb[i][0]);
+    const auto [thr, brk] = pedal.pedals(u1);
+    CHECK(thr == 0.8 * std::max(u1, 0.0));
+    CHECK(brk == 4.0e6 * std::max(-u1, 0.0));
+  }
+}
+
+TEST_CASE("MPPI set_sigma takes effect from the next step and refuses bad values", "[control][mppi]") {
+  MppiSettings s = lq_settings();
+  s.record_samples = true;
+  LqMppi m(DoubleIntegrator{}, Quadratic{}, s);
+  m.set_sigma(0, 0.25);
+  CHECK(m.settings().sigma[0] == 0.25);
+  const Eigen::Vector2d x0(1.0, 0.0);
+  REQUIRE(m.step(x0).status == MppiStatus::Ok);
+  // The applied samples' spread is the new sigma: K T = 5120 draws of N(0, 0.25^2) (unbounded
+  // input), whose sample standard deviation is within 3 standard errors, 3 x 0.25 / sqrt(2 x
+  // 5120) = 0.0074, of 0.25 (the 16-bit Box-Muller's variance bias is 1e-4 relative).
+  double ss = 0.0;
+  for (int k = 0; k < s.rollouts; ++k)
+    for (int t = 0; t < s.horizon; ++t) ss += static_cast<double>(m.sample(k, t, 0)) * m.sample(k, t, 0);
+  CHECK(std::sqrt(ss / (s.rollouts * s.horizon)) == Approx(0.25).margin(0.0074));
+  CHECK_THROWS_WITH(m.set_sigma(1, 0.1), Catch::Contains("input 1"));
+  CHECK_THROWS_WITH(m.set_sigma(0, -1.0), Catch::Contains("sigma.0"));
+  CHECK_THROWS_WITH(m.set_sigma(0, std::numeric_limits<double>::quiet_NaN()), Catch::Contains("sigma.0"));
+  CHECK(m.settings().sigma[0] == 0.25);  // unchanged by the refused calls
+}

@@ -481,6 +481,15 @@ class Mppi {
   }
   [[nodiscard]] const Result& result() const { return res_; }
 
+  /// Change the noise standard deviation of input i from the next step on (a schedule, e.g. the
+  /// steering noise falling with speed); throws InputError outside the settings' range.
+  void set_sigma(int i, double sigma) {
+    if (i < 0 || i >= kNu) throw InputError("Mppi::set_sigma: input " + std::to_string(i) + " is not an input of the dynamics");
+    if (!(sigma >= 1e-12 && sigma <= 1e12))
+      throw InputError("Mppi::set_sigma: sigma." + std::to_string(i) + " = " + std::to_string(sigma) + " is outside [1e-12, 1e12]");
+    s_.sigma[static_cast<std::size_t>(i)] = sigma;
+  }
+
   /// Restart from a constant sequence u (clamped to the bounds), e.g. after a takeover.
   void reset(const Input& u) {
     for (int t = 0; t < T_; ++t)

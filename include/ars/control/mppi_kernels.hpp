@@ -27,6 +27,7 @@
 #include <string>
 #include <tuple>
 #include <type_traits>
+#include <utility>
 
 #include "ars/core/counter_rng.hpp"
 #include "ars/core/interp.hpp"
@@ -663,6 +664,49 @@ class DynamicMppiModel {
   double ck_f_ = 0, ck_r_ = 0, ca_f_ = 0, ca_r_ = 0;  ///< B C D0 / Fz0 per axle [1/rad or -]
   int gear_ = 4;
   model::Road road_{};
+};
+
+/// The dynamic policy with one signed pedal instead of separate throttle and brake: inputs
+/// [delta_cmd, pedal], pedal in [-1, 1], throttle = throttle_max max(pedal, 0) and brake pressure =
+/// brake_max max(-pedal, 0), evaluated by DynamicMppiModel. Why: with the two pedals as separate
+/// inputs, the noise is clamped at each pedal's zero bound, so the applied samples of an idle pedal
+/// are all >= 0 and the weighted update drifts it off zero: in closed loop on the road course that
+/// gave 0.3 throttle with 0.2 MPa of brake at once on a straight. One signed pedal has its zero
+/// inside its range, and it cannot command both pedals at once.
+class DynamicPedalMppiModel {
+ public:
+  static constexpr int kNx = DynamicMppiModel::kNx;
+  static constexpr int kNu = 2;
+  template <typename P> using Outputs = VehicleLanes<P>;
+
+  explicit DynamicPedalMppiModel(const model::VehicleParams& p = model::av24(), const DynamicMppiModelSettings& s = {})
+      : base_(p, s), throttle_max_(s.throttle_max), brake_max_(s.brake_max) {}
+  [[nodiscard]] const DynamicMppiModel& base() const { return base_; }
+  [[nodiscard]] const model::DynamicSingleTrack& model() const { return base_.model(); }
+  void set_conditions(int gear, const model::Road& road) { base_.set_conditions(gear, road); }
+  void input_bounds(double* lo, double* hi) const {
+    double l3[3], h3[3];
+    base_.input_bounds(l3, h3);
+    lo[0] = l3[0]; hi[0] = h3[0];
+    lo[1] = brake_max_ > 0 ? -1.0 : 0.0;
+    hi[1] = throttle_max_ > 0 ? 1.0 : 0.0;
+  }
+  void check(double dt, RangeCheck& rc) const { base_.check(dt, rc); }
+  /// The three-pedal command of a pedal value [throttle 0..1, brake Pa].
+  [[nodiscard]] std::pair<double, double> pedals(double pedal) const {
+    return {throttle_max_ * std::max(pedal, 0.0), brake_max_ * std::max(-pedal, 0.0)};
+  }
+
+  template <typename P>
+  void step(P* x, const P* u, double dt, Outputs<P>& out) const {
+    const P zero(0.0);
+    const P u3[3] = {u[0], P(throttle_max_) * max_s(u[1], zero), P(brake_max_) * max_s(-u[1], zero)};
+    base_.step(x, u3, dt, out);
+  }
+
+ private:
+  DynamicMppiModel base_;
+  double throttle_max_, brake_max_;
 };
 
 }  // namespace ars::control

@@ -25,6 +25,7 @@
 #include "ars/control/control_manager.hpp"
 #include "ars/control/lmpc.hpp"
 #include "ars/control/longitudinal.hpp"
+#include "ars/control/mppi_tracker.hpp"
 #include "ars/control/path_segment.hpp"
 #include "ars/control/pure_pursuit.hpp"
 #include "ars/core/range_check.hpp"
@@ -62,6 +63,16 @@ struct RaceDriverSettings {
   bool lmpc = false;
   control::LmpcSettings lmpc_settings{};
   control::ControlManagerSettings manager{};
+  /// Steering, throttle and brake by the dynamic MPPI (ARS3, control/mppi_tracker.hpp) on the
+  /// driver's line and speed profile. Everything above still runs every cycle as its backup (the
+  /// LMPC with pure pursuit under `manager`, or pure pursuit; the PID pair with traction control
+  /// and ABS), and a second manager, `mppi_manager`, hands over to it when the MPPI fails (no
+  /// feasible rollout, a non-finite state, its deadline, a steering jump) and back once it has
+  /// been healthy for mppi_manager.healthy_time. Its throttle and brake go out as computed
+  /// (the rollouts hold the slip limits of its cost); while the backup drives, the backup's do.
+  bool mppi = false;
+  control::MppiTrackerSettings mppi_settings{};
+  control::ControlManagerSettings mppi_manager{};
   /// Measure the LMPC's solve time with the steady clock for the manager's deadline check;
   /// false passes 0 (deterministic runs).
   bool measure_solve_time = true;
@@ -101,6 +112,8 @@ struct RaceDriverSettings {
     gears.check(rc, "gears.");
     lmpc_settings.check(rc, "lmpc_settings.");
     manager.check(rc, "manager.");
+    mppi_settings.check(rc, "mppi_settings.");
+    mppi_manager.check(rc, "mppi_manager.");
     abs_settings.check(rc, "abs_settings.");
     grip.check(rc, "grip.");
     rc("control_dt", control_dt, 1e-3, 1.0, "s")("preview", preview, 0.0, 2.0, "s")(
@@ -156,6 +169,10 @@ class RaceDriver {
         lon_(p, s_.longitudinal), gears_(p, s_.gears), manager_(s_.manager),
         abs_(p, s_.abs_settings), segmenter_(control::PathSegmentSettings{kSegmentStep, 0.0}), grip_(p, s_.grip) {
     if (s_.lmpc) lmpc_ = std::make_unique<control::LateralMpc>(p, s_.lmpc_settings);
+    if (s_.mppi) {
+      mppi_ = std::make_unique<control::MppiTracker>(p, s_.mppi_settings);
+      mppi_manager_ = std::make_unique<control::ControlManager>(s_.mppi_manager);
+    }
   }
 
   /// Samples of the online segment (kSegmentStep apart: 128 m, over 1.5 s at 300 km/h).
@@ -248,6 +265,7 @@ class RaceDriver {
     } else {
       c.brake = lc.brake * std::clamp(2.0 - lambda / s_.brake_slip, 0.0, 1.0);
     }
+    if (mppi_) c = drive_mppi(o, c);
     last_pp_ = pp;
     last_s_ = o.frenet.s;
     last_cmd_ = c;
@@ -259,7 +277,8 @@ class RaceDriver {
   /// The online segment of the last cycle: the stretch of the line ahead, in the vehicle frame.
   [[nodiscard]] const control::PathSegment<kSegmentSamples>& segment() const { return segment_; }
   [[nodiscard]] const Path& path() const { return path_; }
-  /// Makes the LMPC report a failed solve for t in [t_from, t_to) (failover experiments).
+  /// Makes the primary (the MPPI where it runs, else the LMPC) report a failed solve for t in
+  /// [t_from, t_to) (failover experiments).
   void inject_primary_failure(double t_from, double t_to) {
     fail_from_ = t_from;
     fail_to_ = t_to;
@@ -268,6 +287,14 @@ class RaceDriver {
   [[nodiscard]] const control::LateralMpc* lmpc() const { return lmpc_.get(); }
   /// LMPC steps that did not return Optimal (whatever the manager made of them).
   [[nodiscard]] long lmpc_failures() const { return lmpc_failures_; }
+  [[nodiscard]] const control::MppiTracker* mppi() const { return mppi_.get(); }
+  /// The manager between the MPPI and its backup (null without the MPPI).
+  [[nodiscard]] const control::ControlManager* mppi_manager() const { return mppi_manager_.get(); }
+  /// MPPI steps that did not return Ok, by status (index: MppiStatus).
+  [[nodiscard]] long mppi_failures(control::MppiStatus st) const { return mppi_failures_[static_cast<std::size_t>(st)]; }
+  /// Wall time of the MPPI steps: the mean and the largest [s].
+  [[nodiscard]] double mppi_mean_solve_time() const { return mppi_steps_ > 0 ? mppi_time_sum_ / static_cast<double>(mppi_steps_) : 0.0; }
+  [[nodiscard]] double mppi_max_solve_time() const { return mppi_time_max_; }
 
  private:
   /// s, once its whole table is checked: before any part is built, so every failure is named.
@@ -282,6 +309,7 @@ class RaceDriver {
     s.lmpc_settings.rate_max = p.steering.rate_max;
     s.lmpc_settings.steer_tau = p.steering.tau;
     s.lmpc_settings.control_dt = s.control_dt;
+    s.mppi_settings.mppi.control_dt = s.control_dt;
     return s;
   }
 
@@ -352,7 +380,7 @@ class RaceDriver {
     rep.solved = r.status == control::LmpcStatus::Optimal;
     rep.infeasible = r.status == control::LmpcStatus::Infeasible;
     rep.solve_time = dt_solve;
-    if (o.t >= fail_from_ && o.t < fail_to_) {
+    if (!mppi_ && o.t >= fail_from_ && o.t < fail_to_) {
       rep.solved = false;  // injected failure
       rep.infeasible = true;
     }
@@ -361,6 +389,45 @@ class RaceDriver {
     lmpc_->override_last_command(m.delta);
     return m.delta;
   }
+  /// The MPPI as primary over `backup` (the command of the driver's other controllers): the
+  /// manager picks, the steering blends at switches, throttle and brake follow the weight.
+  Command drive_mppi(const EgoObservation& o, const Command& backup) {
+    const double L = path_.length();
+    const planning::SpeedProfile& prof = *active_;
+    control::MppiTrackerInput in;
+    in.x = o.x;
+    in.s = o.frenet.s;
+    in.gear = backup.gear;
+    in.road = model::Road{path_.bank(o.frenet.s), 0.0, active_scale_, path_.heading(o.frenet.s)};
+    const control::MppiTracker::Result& r = mppi_->step(path_, [&](double s) { return prof.speed_at(s, L); }, in);
+    mppi_time_sum_ += r.solve_time;
+    mppi_time_max_ = std::max(mppi_time_max_, r.solve_time);
+    ++mppi_steps_;
+    control::PrimaryReport rep;
+    rep.delta = r.command[0];
+    rep.solved = r.status == control::MppiStatus::Ok || r.status == control::MppiStatus::DeadlineOverrun;
+    rep.infeasible = r.status == control::MppiStatus::AllRolloutsInfeasible;
+    // The deadline is the manager's check, on the measured time only where asked for.
+    rep.solve_time = s_.measure_solve_time ? r.solve_time : 0.0;
+    if (o.t >= fail_from_ && o.t < fail_to_) {
+      rep.solved = false;  // injected failure
+      rep.infeasible = true;
+    }
+    if (r.status != control::MppiStatus::Ok) ++mppi_failures_[static_cast<std::size_t>(r.status)];
+    const control::ManagerOutput m = mppi_manager_->step(o.t, rep, backup.delta);
+    Command c = backup;
+    c.delta = m.delta;
+    const double w = m.primary_weight;
+    const Eigen::Vector3d u = mppi_->command();
+    c.throttle = w * u[1] + (1.0 - w) * backup.throttle;
+    c.brake = w * u[2] + (1.0 - w) * backup.brake;
+    // While the backup drives, the MPPI goes on optimising from the measured state each cycle
+    // with its own warm start (restarting it from the backup's constant command made every
+    // return a fresh start from a straight-ahead plan: steering jumps, more switches, a spin).
+    if (lmpc_) lmpc_->override_last_command(c.delta);
+    return c;
+  }
+
   const Path& path_;
   planning::SpeedProfile profile_;
   model::VehicleParams p_;
@@ -373,6 +440,11 @@ class RaceDriver {
   control::ControlManager manager_;
   control::AbsController abs_;
   std::unique_ptr<control::LateralMpc> lmpc_;
+  std::unique_ptr<control::MppiTracker> mppi_;
+  std::unique_ptr<control::ControlManager> mppi_manager_;
+  std::array<long, 4> mppi_failures_{};
+  long mppi_steps_ = 0;
+  double mppi_time_sum_ = 0.0, mppi_time_max_ = 0.0;
   const double kappa_peak_r_ = model::magic_formula_peak_slip(p_.tyre_lon_rear);
   const double alpha_peak_r_ = model::magic_formula_peak_slip(p_.tyre_lat_rear);
   control::PathSegmenter segmenter_;

@@ -1,0 +1,216 @@
+#pragma once
+/// @file mppi_tracker.hpp
+/// The dynamic MPPI (ars/control/mppi.hpp) as a line-following race controller: each cycle it
+/// cuts a window of the line ahead of the car (positions, headings, the speed profile and the
+/// half-widths to the track edges), holds the current gear and the road under the car over the
+/// horizon, and runs one MPPI step from the measured state. Its command is the dynamic variant's
+/// of the paper's ARS3 (steering, throttle and brake directly).
+///
+/// The path is any control::FollowablePath (a track::Track, a raceline, a planning::OffsetPath).
+/// Where the path has heading(s), width_left(s) and width_right(s) they are used; a path without
+/// widths gets no track-bound terms (half-widths of kNoBound), one without headings the direction
+/// of its chord between stations.
+///
+/// Real time: the window and the controller are allocated at construction; step() does not
+/// allocate.
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "ars/control/mppi.hpp"
+#include "ars/control/pure_pursuit.hpp"
+#include "ars/core/range_check.hpp"
+#include "ars/model/params.hpp"
+#include "ars/model/tyre.hpp"
+
+namespace ars::control {
+
+struct MppiTrackerSettings {
+  /// The controller (inputs: steering [rad] and the signed pedal of DynamicPedalMppiModel).
+  /// Racing defaults: 1024 rollouts over 1 s (50 steps of 20 ms), noise of 0.01 rad on the
+  /// steering and 0.2 on the pedal; control_dt is set to the caller's control period by the race
+  /// driver.
+  ///
+  /// The control-cost term is off (control_cost_scale 0): at its paper value it is the input
+  /// weight R = lambda / (2 sigma^2) per step, 250 per unit of pedal at sigma 0.2, which held the
+  /// throttle at 0.27 at 170 km/h on the road course's main straight against a 200 km/h profile.
+  MppiSettings mppi = [] {
+    MppiSettings s;
+    s.rollouts = 1024;
+    s.horizon = 50;
+    s.dt = 0.02;
+    s.control_dt = 0.01;
+    s.lambda = 10.0;
+    s.control_cost_scale = 0.0;
+    s.sigma = {0.01, 0.2, 0.0, 0.0};
+    return s;
+  }();
+  /// The race cost. Against RaceCost's own defaults: 20x the weight on the line (at 1 it drifted
+  /// metres wide in the road course's braking zones, at 10 it touched the edge at two apexes),
+  /// the hard limit 0.2 m inside the car's edge (car_half_width 0.965 + 0.2: the prediction
+  /// ignores the actuation delay, and a plan grazing the limit crossed it), the soft bound zone
+  /// narrowed to 0.25 m (the raceline runs 0.5 m inside the edge limit, so a 1 m zone pushed
+  /// the car off its apexes), and slip penalties 100x stiffer, their limits set from the tyres
+  /// (slip_peak_share).
+  RaceCostSettings cost = [] {
+    RaceCostSettings c;
+    c.w_cte = 20.0;
+    c.car_half_width = 0.965 + 0.2;
+    c.bound_margin = 0.25;
+    c.w_slip_angle = 1e5;
+    c.w_slip_ratio = 1e5;
+    return c;
+  }();
+  /// > 0: cost.slip_angle_max and cost.slip_ratio_max are this share of the vehicle's peak slips
+  /// (the lower axle's; AV-24: rear 0.069 rad, 0.10), replacing the values above. The cost's
+  /// generic 0.12 rad let the MPPI hold the rear at 0.11 rad, beyond its peak, through the road
+  /// course's hairpin exit, where it oversteered off [-].
+  double slip_peak_share = 0.9;
+  DynamicMppiModelSettings model{};
+  /// > 0: the steering noise rises at low speed as this lateral-acceleration noise,
+  /// sigma_delta = clamp(steer_noise_lat_acc L / v^2, mppi.sigma[0], steer_noise_max) (the
+  /// kinematic a_y = v^2 delta / L). The noise that holds the car on the line at 250 km/h
+  /// (0.01 rad) explores too little to find a hairpin's 0.2 rad at 30 km/h in time, and a noise
+  /// large enough for the hairpin shakes the car at speed. 0: the fixed mppi.sigma[0] [m/s^2].
+  double steer_noise_lat_acc = 2.6;
+  double steer_noise_max = 0.04;  ///< the schedule's cap [rad]
+  double window_ds = 2.0;        ///< station spacing of the line window [m]
+  double window_back = 10.0;     ///< the window starts this far behind the car's station [m]
+  double window_length = 200.0;  ///< window length: above the horizon's reach at top speed [m]
+
+  /// The range table, into rc (names prefixed by `prefix`). The window must fit the cost's
+  /// capacity (max_points) and start behind the car.
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    RangeCheck sub;
+    mppi.check(sub, DynamicPedalMppiModel::kNu);
+    cost.check(sub);
+    model.check(sub);
+    if (!sub.ok()) rc.fail(prefix + sub.errors());
+    const auto n = [&](const char* f) { return prefix + f; };
+    rc(n("slip_peak_share").c_str(), slip_peak_share, 0.0, 2.0)(n("steer_noise_lat_acc").c_str(), steer_noise_lat_acc, 0.0, 100.0, "m/s^2")(
+        n("steer_noise_max").c_str(), steer_noise_max, 1e-5, 1.0, "rad")(n("window_ds").c_str(), window_ds, 0.1, 20.0, "m")(n("window_back").c_str(), window_back, 0.0, 500.0, "m")(
+        n("window_length").c_str(), window_length, 1.0, 1e4, "m");
+    if (window_ds > 0 && window_length > window_back + window_ds && stations() > cost.max_points)
+      rc.fail(prefix + "window_length / window_ds + 1 = " + std::to_string(stations()) +
+              " stations exceed cost.max_points = " + std::to_string(cost.max_points));
+    if (!(window_length > window_back + window_ds))
+      rc.fail(prefix + "window_length = " + std::to_string(window_length) + " m must exceed window_back + window_ds");
+  }
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("MppiTrackerSettings");
+  }
+  /// Stations in the window.
+  [[nodiscard]] int stations() const { return static_cast<int>(std::ceil(window_length / window_ds)) + 1; }
+};
+
+/// One cycle's inputs besides the path: where the car is on it, and what it holds over the horizon.
+struct MppiTrackerInput {
+  Eigen::Matrix<double, model::DynState::size, 1> x;  ///< measured state (DynState order)
+  double s = 0.0;                                     ///< the car's station on the path [m]
+  int gear = 1;                                       ///< gear held over the horizon (1-based)
+  model::Road road{};                                 ///< road held over the horizon (bank, grade, mu)
+};
+
+class MppiTracker {
+ public:
+  using Controller = Mppi<DynamicPedalMppiModel, RaceCost, float>;
+  using Result = Controller::Result;
+  /// The half-width given to paths without widths: no bound term can act [m].
+  static constexpr double kNoBound = 1.0e3;
+
+  explicit MppiTracker(const model::VehicleParams& p, const MppiTrackerSettings& s = {})
+      : s_(validated(with_slip_limits(s, p))), n_(s_.stations()), wheelbase_(p.wheelbase()),
+        mppi_(DynamicPedalMppiModel(p, s_.model), RaceCost(s_.cost), s_.mppi) {
+    for (auto* v : {&x_, &y_, &h_, &v_, &wl_, &wr_}) v->assign(static_cast<std::size_t>(n_), 0.0);
+  }
+
+  [[nodiscard]] const MppiTrackerSettings& settings() const { return s_; }
+  [[nodiscard]] Controller& controller() { return mppi_; }
+  [[nodiscard]] const Controller& controller() const { return mppi_; }
+  /// Line window of the last step (map frame): station i is at window_x()[i], window_y()[i].
+  [[nodiscard]] const std::vector<double>& window_x() const { return x_; }
+  [[nodiscard]] const std::vector<double>& window_y() const { return y_; }
+
+  /// One control step. `speed_at(s)` is the speed profile along the path [m/s]. A non-finite
+  /// state or station gives MppiStatus::NonFiniteState with the last command held.
+  template <FollowablePath Path, typename SpeedAt>
+  [[nodiscard]] const Result& step(const Path& path, const SpeedAt& speed_at, const MppiTrackerInput& in) {
+    if (!std::isfinite(in.s)) {
+      // The controller's own non-finite path: nothing is run and the last command is held.
+      Controller::State bad = in.x;
+      bad[0] = std::numeric_limits<double>::quiet_NaN();
+      return mppi_.step(bad);
+    }
+    const double s0 = in.s - s_.window_back;
+    for (int i = 0; i < n_; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      const double s = s0 + s_.window_ds * i;
+      const Eigen::Vector2d q = path.position(s);
+      x_[k] = q.x();
+      y_[k] = q.y();
+      if constexpr (requires { path.heading(s); }) {
+        h_[k] = path.heading(s);
+      } else {
+        const Eigen::Vector2d q1 = path.position(s + 0.5 * s_.window_ds), q0 = path.position(s - 0.5 * s_.window_ds);
+        h_[k] = std::atan2(q1.y() - q0.y(), q1.x() - q0.x());
+      }
+      if constexpr (requires { path.width_left(s); path.width_right(s); }) {
+        wl_[k] = path.width_left(s);
+        wr_[k] = path.width_right(s);
+      } else {
+        wl_[k] = wr_[k] = kNoBound;
+      }
+      v_[k] = speed_at(s);
+    }
+    mppi_.cost().set_path(n_, s_.window_ds, x_.data(), y_.data(), h_.data(), v_.data(), wl_.data(), wr_.data());
+    mppi_.dynamics().set_conditions(in.gear, in.road);
+    if (s_.steer_noise_lat_acc > 0) {
+      const double v2 = std::max(in.x[model::DynState::vx] * in.x[model::DynState::vx], 1.0);
+      const double lo = s_.mppi.sigma[0], hi = std::max(s_.steer_noise_max, lo);
+      mppi_.set_sigma(0, std::clamp(s_.steer_noise_lat_acc * wheelbase_ / v2, lo, hi));
+    }
+    return mppi_.step(in.x);
+  }
+
+  /// The command of the last step: steering [rad], throttle [0, 1], brake pressure [Pa].
+  [[nodiscard]] Eigen::Vector3d command() const {
+    const Eigen::Vector2d u = mppi_.result().command;
+    const auto [thr, brk] = mppi_.dynamics().pedals(u[1]);
+    return {u[0], thr, brk};
+  }
+  /// Restart the nominal sequence from a constant command: steering [rad], throttle [0, 1],
+  /// brake pressure [Pa] (after a handover from another controller).
+  void reset(double delta, double throttle, double brake) {
+    const double bmax = s_.model.brake_max, tmax = s_.model.throttle_max;
+    const double pedal = brake > 0 && bmax > 0 ? -brake / bmax : tmax > 0 ? throttle / tmax : 0.0;
+    mppi_.reset(Eigen::Vector2d(delta, pedal));
+  }
+
+ private:
+  static MppiTrackerSettings with_slip_limits(MppiTrackerSettings s, const model::VehicleParams& p) {
+    if (s.slip_peak_share > 0) {
+      using model::magic_formula_peak_slip;
+      s.cost.slip_angle_max =
+          s.slip_peak_share * std::min(magic_formula_peak_slip(p.tyre_lat_front), magic_formula_peak_slip(p.tyre_lat_rear));
+      s.cost.slip_ratio_max =
+          s.slip_peak_share * std::min(magic_formula_peak_slip(p.tyre_lon_front), magic_formula_peak_slip(p.tyre_lon_rear));
+    }
+    return s;
+  }
+  static MppiTrackerSettings validated(const MppiTrackerSettings& s) {
+    s.validate();
+    return s;
+  }
+  MppiTrackerSettings s_;
+  int n_;
+  double wheelbase_;  ///< [m]
+  Controller mppi_;
+  std::vector<double> x_, y_, h_, v_, wl_, wr_;
+};
+
+}  // namespace ars::control
