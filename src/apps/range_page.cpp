@@ -9,6 +9,7 @@
 
 #include "ars/control/acc.hpp"
 #include "ars/control/mppi.hpp"
+#include "ars/control/mppi_tracker.hpp"
 #include "ars/core/numeric_csv.hpp"
 #include "ars/estimation/fixed_lag_smoother.hpp"
 #include "ars/estimation/imu_preintegration.hpp"
@@ -208,7 +209,7 @@ std::string range_page() {
     o << "### `" << name << "`\n\n";
     table(o, t);
   };
-  lib("sim::RaceDriverSettings (pure pursuit, longitudinal, gears, LMPC, control manager, ABS, grip)",
+  lib("sim::RaceDriverSettings (pure pursuit, longitudinal, gears, LMPC, control manager, MPPI, ABS, grip)",
       range_table(sim::RaceDriverSettings{}));
   lib("estimation::LocalizerSettings<3> (ESKF, failover, smoother, wheel odometry)",
       range_table(estimation::LocalizerSettings<3>{}));
@@ -221,6 +222,9 @@ std::string range_page() {
   lib("control::AccSettings", range_table(control::AccSettings{}));
   lib("control::MppiSettings", range_table(control::MppiSettings{}));
   lib("control::RaceCostSettings (MPPI)", range_table(control::RaceCostSettings{}));
+  lib("control::DynamicMppiModelSettings (MPPI)", range_table(control::DynamicMppiModelSettings{}));
+  lib("control::MppiTrackerSettings (the MPPI race controller; its mppi, cost and model tables above)",
+      range_table(control::MppiTrackerSettings{}));
   lib("optim::QpSettings", range_table(optim::QpSettings{}));
   lib("optim::BandedIpmSettings", range_table(optim::BandedIpmSettings{}));
   lib("sim::RadarModelSettings", range_table(sim::RadarModelSettings{}));
