@@ -113,32 +113,6 @@ std::vector<std::uint64_t> shard_seeds(const SweepSettings& s) {
   return seeds;
 }
 
-/// run(i) for i in [0, n) on `threads` workers; the first exception stops the rest and is
-/// rethrown here.
-template <class Fn>
-void parallel_runs(std::size_t n, int threads, const Fn& run) {
-  std::atomic<std::size_t> next{0};
-  std::exception_ptr error;
-  std::mutex error_mutex;
-  const auto work = [&]() {
-    for (std::size_t i = next++; i < n; i = next++) {
-      try {
-        run(i);
-      } catch (...) {
-        const std::lock_guard<std::mutex> lock(error_mutex);
-        if (!error) error = std::current_exception();
-        next = n;
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  const int n_threads = static_cast<int>(std::min<std::size_t>(static_cast<std::size_t>(threads), std::max<std::size_t>(n, 1)));
-  for (int t = 1; t < n_threads; ++t) pool.emplace_back(work);
-  work();
-  for (auto& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
-}
-
 }  // namespace
 
 std::vector<SweepRun> run_sweep(const SweepSettings& s) {

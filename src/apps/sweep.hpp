@@ -3,9 +3,15 @@
 /// set ranges, none of which the estimator or the controllers know. Each run is deterministic by
 /// its seed; runs go to `threads` workers; a sweep can be split into shards (I of N) for a batch
 /// engine, whose JSON lines `merge` turns into the same summary as one machine's.
+#include <algorithm>
+#include <atomic>
+#include <cstddef>
 #include <cstdint>
+#include <exception>
 #include <map>
+#include <mutex>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -100,5 +106,31 @@ struct H2hRun {
 /// The summary line: runs, failures, violations, spins, the worst |CTE| and the lap-ratio
 /// distribution (min, median, 90th percentile, max over the runs with a flying lap).
 [[nodiscard]] std::string summary_json(const std::vector<SweepRun>& runs);
+
+/// run(i) for i in [0, n) on `threads` workers (the caller's thread is one of them); the first
+/// exception stops the rest and is rethrown here. Sweeps and ars-tune's seeds use it.
+template <class Fn>
+void parallel_runs(std::size_t n, int threads, const Fn& run) {
+  std::atomic<std::size_t> next{0};
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  const auto work = [&]() {
+    for (std::size_t i = next++; i < n; i = next++) {
+      try {
+        run(i);
+      } catch (...) {
+        const std::lock_guard<std::mutex> lock(error_mutex);
+        if (!error) error = std::current_exception();
+        next = n;
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  const int n_threads = static_cast<int>(std::min<std::size_t>(static_cast<std::size_t>(threads), std::max<std::size_t>(n, 1)));
+  for (int t = 1; t < n_threads; ++t) pool.emplace_back(work);
+  work();
+  for (auto& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+}
 
 }  // namespace ars::apps

@@ -5,16 +5,13 @@
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <exception>
 #include <map>
-#include <mutex>
 #include <set>
 #include <sstream>
 #include <stdexcept>
-#include <thread>
 
 #include "ars/core/bounded_io.hpp"
 #include "ars/core/error.hpp"
@@ -288,29 +285,12 @@ Figures evaluate_on(const sim::Scenario& base, const TuneJob& job, const std::ve
                                 std::to_string(job.parameters.size()) + " parameters");
   const std::size_t n = job.seeds.size();
   std::vector<RunFigures> runs(n);
-  std::atomic<std::size_t> next{0};
-  std::exception_ptr error;
-  std::mutex error_mutex;
-  const auto work = [&]() {
-    for (std::size_t i = next++; i < n; i = next++) {
-      try {
-        sim::Scenario sc = base;
-        sc.seed = job.seeds[i];
-        for (std::size_t k = 0; k < x.size(); ++k) sc.params[job.parameters[k].name] = x[k];
-        runs[i] = run_once(sc, job.lap);
-      } catch (...) {
-        const std::lock_guard<std::mutex> lock(error_mutex);
-        if (!error) error = std::current_exception();
-        next = n;
-      }
-    }
-  };
-  const std::size_t n_threads = std::clamp<std::size_t>(static_cast<std::size_t>(std::max(threads, 1)), 1, std::max<std::size_t>(n, 1));
-  std::vector<std::thread> pool;
-  for (std::size_t t = 1; t < n_threads; ++t) pool.emplace_back(work);
-  work();
-  for (auto& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
+  apps::parallel_runs(n, std::max(threads, 1), [&](std::size_t i) {
+    sim::Scenario sc = base;
+    sc.seed = job.seeds[i];
+    for (std::size_t k = 0; k < x.size(); ++k) sc.params[job.parameters[k].name] = x[k];
+    runs[i] = run_once(sc, job.lap);
+  });
 
   Figures f;
   f.runs = static_cast<int>(n);
