@@ -539,7 +539,7 @@ TEST_CASE("bad ars-race-demo and ars-sim command lines are refused by option", "
       demo_case("--mu 2", {"--mu", "2"}, {"option --mu = 2"}),
       demo_case("--seed -1", {"--seed", "-1"}, {"option --seed = -1"}),
       demo_case("--seed 1e20", {"--seed", "1e20"}, {"option --seed"}),
-      demo_case("--controller mppi", {"--controller", "mppi"}, {"--controller must be pp or lmpc"}),
+      demo_case("--controller ppx", {"--controller", "ppx"}, {"--controller must be pp, lmpc or mppi"}),
       demo_case("--estimator maybe", {"--estimator", "maybe"}, {"--estimator must be on or off"}),
       demo_case("--track without a value", {"--track"}, {"option --track needs a value"}),
       demo_case("an unknown option", {"--turbo"}, {"unknown option '--turbo'"}),
