@@ -96,6 +96,13 @@ if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
   ars_use_apps_code_at_o1(ars-sim)
   ars_use_apps_code_at_o1(ars-raceline)
   install(TARGETS ars-sim ars-raceline RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+  # The LiDAR map builder (issue 17): a race scenario with the simulated LiDARs, the scans on the
+  # ground-truth poses, voxel-filtered, written as PCD.
+  add_executable(ars-lidar-map apps/ars_lidar_map.cpp)
+  target_link_libraries(ars-lidar-map PRIVATE ars_apps)
+  ars_set_warnings(ars-lidar-map)
+  ars_use_apps_code_at_o1(ars-lidar-map)
+  install(TARGETS ars-lidar-map RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()
 
 # ars-tune: the scenario runner's knobs tuned on ars::tune (needs ars::io for its YAML files).

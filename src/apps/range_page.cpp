@@ -13,9 +13,11 @@
 #include "ars/core/numeric_csv.hpp"
 #include "ars/estimation/fixed_lag_smoother.hpp"
 #include "ars/estimation/imu_preintegration.hpp"
+#include "ars/estimation/lidar_registration.hpp"
 #include "ars/estimation/localizer.hpp"
 #include "ars/estimation/ukf.hpp"
 #include "ars/optim/banded_ipm.hpp"
+#include "ars/perception/pcd_io.hpp"
 #include "ars/perception/pipeline.hpp"
 #include "ars/perception/tracker.hpp"
 #include "ars/planning/frenet.hpp"
@@ -232,6 +234,8 @@ std::string range_page() {
   lib("sim::LidarWorldSettings (walls, poles, gantry of the LiDAR's world)", range_table(sim::LidarWorldSettings{}));
   lib("estimation::PreintegrationSettings<double> (IMU preintegration)", range_table(estimation::PreintegrationSettings<double>{}));
   lib("estimation::FixedLagSmootherSettings (ars::smoother)", range_table(estimation::FixedLagSmootherSettings{}));
+  lib("estimation::RegistrationSettings (LiDAR map registration)", range_table(estimation::RegistrationSettings{}));
+  lib("perception::PcdReadSettings (PCD files)", range_table(perception::PcdReadSettings{}));
 
   o << "## Command-line options\n\n";
   option_table(o, "ars-raceline", kRacelineOptions);
