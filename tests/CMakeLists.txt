@@ -431,6 +431,25 @@ if(TARGET ars-lidar-map)
 endif()
 add_subdirectory(fp_contract)
 
+# The MPPI kernels once more, compiled for AVX2 + FMA: the packs switch to 32-byte vectors there
+# (ars/control/mppi_kernels.hpp), a path the baseline build never compiles. Registered only
+# where the build machine can run it.
+include(CheckCXXSourceRuns)
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-march=x86-64-v3 ARS_CXX_HAS_MARCH_V3)
+if(ARS_CXX_HAS_MARCH_V3)
+  check_cxx_source_runs("int main() { __builtin_cpu_init(); return __builtin_cpu_supports(\"avx2\") && __builtin_cpu_supports(\"fma\") ? 0 : 1; }"
+    ARS_HOST_RUNS_AVX2)
+endif()
+if(ARS_CXX_HAS_MARCH_V3 AND ARS_HOST_RUNS_AVX2)
+  ars_add_test(test_mppi_avx2 PCH NONE ${CMAKE_CURRENT_SOURCE_DIR}/control/test_mppi.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)
+  target_compile_options(test_mppi_avx2 PRIVATE -march=x86-64-v3)
+  if(ARS_UNIT_TESTS_AT_O0)
+    target_compile_options(test_mppi_avx2 PRIVATE -O0)
+  endif()
+endif()
+
 # Header hygiene: every public header compiles alone (a translation unit that includes only it,
 # twice). Parsing is all it takes, so -fsyntax-only, here in the clang test build where it costs
 # half of GCC's time; tests/consumer compiles all the installed headers together with GCC.
