@@ -225,7 +225,7 @@ std::string range_page() {
   lib("control::MppiSettings", range_table(control::MppiSettings{}));
   lib("control::RaceCostSettings (MPPI)", range_table(control::RaceCostSettings{}));
   lib("control::DynamicMppiModelSettings (MPPI)", range_table(control::DynamicMppiModelSettings{}));
-  lib("control::MppiTrackerSettings (the MPPI race controller; its mppi, cost and model tables above)",
+  lib("control::MppiTrackerSettings (the MPPI race controller)",
       range_table(control::MppiTrackerSettings{}));
   lib("optim::QpSettings", range_table(optim::QpSettings{}));
   lib("optim::BandedIpmSettings", range_table(optim::BandedIpmSettings{}));

@@ -76,19 +76,21 @@ struct MppiSettings {
   /// ignored by a model with fewer inputs). The ranges are the controller's own since it had
   /// them; control_dt was bounded by dt (horizon - 1) only, and is now also at most 1 s (assumed:
   /// a control period, not a prediction length).
-  void check(RangeCheck& rc, int n_inputs = kMppiMaxInputs) const {
-    rc("rollouts", rollouts, 1, 1 << 20)("horizon", horizon, 2, 1000)("dt", dt, 1e-4, 1.0, "s")(
-        "control_dt", control_dt, 1e-4, 1.0, "s")("lambda", lambda, 1e-12, 1e12)(
-        "control_cost_scale", control_cost_scale, 0.0, 1.0)("iterations", iterations, 1, 100)(
-        "sg_half_window", sg_half_window, 0, 50)("sg_order", sg_order, 0, 10)("threads", threads, 1, 64)(
-        "deadline", deadline, 0.0, 10.0, "s");
+  void check(RangeCheck& rc, int n_inputs = kMppiMaxInputs, const std::string& prefix = {}) const {
+    const auto n = [&](const std::string& f) { return prefix + f; };
+    rc(n("rollouts").c_str(), rollouts, 1, 1 << 20)(n("horizon").c_str(), horizon, 2, 1000)(
+        n("dt").c_str(), dt, 1e-4, 1.0, "s")(n("control_dt").c_str(), control_dt, 1e-4, 1.0, "s")(
+        n("lambda").c_str(), lambda, 1e-12, 1e12)(n("control_cost_scale").c_str(), control_cost_scale, 0.0, 1.0)(
+        n("iterations").c_str(), iterations, 1, 100)(n("sg_half_window").c_str(), sg_half_window, 0, 50)(
+        n("sg_order").c_str(), sg_order, 0, 10)(n("threads").c_str(), threads, 1, 64)(
+        n("deadline").c_str(), deadline, 0.0, 10.0, "s");
     for (int i = 0; i < std::min(n_inputs, kMppiMaxInputs); ++i)
-      rc(("sigma." + std::to_string(i)).c_str(), sigma[static_cast<std::size_t>(i)], 1e-12, 1e12);
+      rc(n("sigma." + std::to_string(i)).c_str(), sigma[static_cast<std::size_t>(i)], 1e-12, 1e12);
     if (!(control_dt <= dt * (horizon - 1)))
-      rc.fail("control_dt = " + std::to_string(control_dt) + " s must be at most dt * (horizon - 1) = " +
+      rc.fail(prefix + "control_dt = " + std::to_string(control_dt) + " s must be at most dt * (horizon - 1) = " +
               std::to_string(dt * (horizon - 1)) + " s (the warm start's shift)");
     if (sg_half_window > 0 && sg_order >= 2 * sg_half_window + 1)
-      rc.fail("sg_order = " + std::to_string(sg_order) + " must be < the window 2 sg_half_window + 1 = " +
+      rc.fail(prefix + "sg_order = " + std::to_string(sg_order) + " must be < the window 2 sg_half_window + 1 = " +
               std::to_string(2 * sg_half_window + 1));
   }
   /// Throws std::invalid_argument naming every field outside its range.
@@ -179,17 +181,20 @@ struct RaceCostSettings {
   int max_points = 1024;          ///< capacity of the raceline window [-]
   int max_horizon = 200;          ///< capacity of the opponents' predictions, steps [-]
 
-  /// The range table (RaceCost's own ranges since it had them), into rc.
-  void check(RangeCheck& rc) const {
-    rc("w_cte", w_cte, 0.0, 1e9, "1/m^2")("w_speed", w_speed, 0.0, 1e9, "s^2/m^2")("w_bound", w_bound, 0.0, 1e9, "1/m^2")(
-        "bound_margin", bound_margin, 0.0, 50.0, "m")("car_half_width", car_half_width, 0.0, 5.0, "m")(
-        "hard_penalty", hard_penalty, 0.0, 1e12)("w_slip_angle", w_slip_angle, 0.0, 1e12, "1/rad^2")(
-        "slip_angle_max", slip_angle_max, 0.0, 1.5, "rad")("w_slip_ratio", w_slip_ratio, 0.0, 1e12)(
-        "slip_ratio_max", slip_ratio_max, 0.0, 1.0)("w_opponent", w_opponent, 0.0, 1e12)(
-        "opponent_safe_radius", opponent_safe_radius, 0.0, 1e3, "m")(
-        "opponent_collision_radius", opponent_collision_radius, 0.0, 1e3, "m")("terminal_scale", terminal_scale, 0.0, 1e6)(
-        "max_points", max_points, 2, 1 << 20)("max_horizon", max_horizon, 1, 100000);
-    for (std::size_t i = 0; i < w_rate.size(); ++i) rc(("w_rate." + std::to_string(i)).c_str(), w_rate[i], 0.0, 1e12);
+  /// The range table (RaceCost's own ranges since it had them), into rc (names prefixed by
+  /// `prefix` where a larger struct holds this one).
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const std::string& f) { return prefix + f; };
+    rc(n("w_cte").c_str(), w_cte, 0.0, 1e9, "1/m^2")(n("w_speed").c_str(), w_speed, 0.0, 1e9, "s^2/m^2")(
+        n("w_bound").c_str(), w_bound, 0.0, 1e9, "1/m^2")(n("bound_margin").c_str(), bound_margin, 0.0, 50.0, "m")(
+        n("car_half_width").c_str(), car_half_width, 0.0, 5.0, "m")(n("hard_penalty").c_str(), hard_penalty, 0.0, 1e12)(
+        n("w_slip_angle").c_str(), w_slip_angle, 0.0, 1e12, "1/rad^2")(n("slip_angle_max").c_str(), slip_angle_max, 0.0, 1.5, "rad")(
+        n("w_slip_ratio").c_str(), w_slip_ratio, 0.0, 1e12)(n("slip_ratio_max").c_str(), slip_ratio_max, 0.0, 1.0)(
+        n("w_opponent").c_str(), w_opponent, 0.0, 1e12)(n("opponent_safe_radius").c_str(), opponent_safe_radius, 0.0, 1e3, "m")(
+        n("opponent_collision_radius").c_str(), opponent_collision_radius, 0.0, 1e3, "m")(
+        n("terminal_scale").c_str(), terminal_scale, 0.0, 1e6)(n("max_points").c_str(), max_points, 2, 1 << 20)(
+        n("max_horizon").c_str(), max_horizon, 1, 100000);
+    for (std::size_t i = 0; i < w_rate.size(); ++i) rc(n("w_rate." + std::to_string(i)).c_str(), w_rate[i], 0.0, 1e12);
   }
   /// Throws std::invalid_argument naming every field outside its range.
   void validate() const {

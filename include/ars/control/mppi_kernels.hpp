@@ -558,8 +558,9 @@ struct DynamicMppiModelSettings {
 
   /// The range table, into rc. brake_max is also held to the vehicle's own line pressure when
   /// the policy is built; here it has the vehicle table's widest, 5e7 Pa.
-  void check(RangeCheck& rc) const {
-    rc("throttle_max", throttle_max, 0.0, 1.0)("brake_max", brake_max, 0.0, 5e7, "Pa");
+  void check(RangeCheck& rc, const std::string& prefix = {}) const {
+    const auto n = [&](const std::string& f) { return prefix + f; };
+    rc(n("throttle_max").c_str(), throttle_max, 0.0, 1.0)(n("brake_max").c_str(), brake_max, 0.0, 5e7, "Pa");
   }
   /// Throws std::invalid_argument naming every field outside its range.
   void validate() const {

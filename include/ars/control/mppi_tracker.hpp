@@ -84,11 +84,9 @@ struct MppiTrackerSettings {
   /// The range table, into rc (names prefixed by `prefix`). The window must fit the cost's
   /// capacity (max_points) and start behind the car.
   void check(RangeCheck& rc, const std::string& prefix = {}) const {
-    RangeCheck sub;
-    mppi.check(sub, DynamicPedalMppiModel::kNu);
-    cost.check(sub);
-    model.check(sub);
-    if (!sub.ok()) rc.fail(prefix + sub.errors());
+    mppi.check(rc, DynamicPedalMppiModel::kNu, prefix + "mppi.");
+    cost.check(rc, prefix + "cost.");
+    model.check(rc, prefix + "model.");
     const auto n = [&](const char* f) { return prefix + f; };
     rc(n("slip_peak_share").c_str(), slip_peak_share, 0.0, 2.0)(n("steer_noise_lat_acc").c_str(), steer_noise_lat_acc, 0.0, 100.0, "m/s^2")(
         n("steer_noise_max").c_str(), steer_noise_max, 1e-5, 1.0, "rad")(n("window_ds").c_str(), window_ds, 0.1, 20.0, "m")(n("window_back").c_str(), window_back, 0.0, 500.0, "m")(
