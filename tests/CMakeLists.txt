@@ -260,9 +260,10 @@ if(TARGET ars-sim)
   # `ctest --test-dir build/release -L mppi`); the test build covers the MPPI in closed loop in
   # test_closed_loop (512 rollouts, 7 s of LVMS). Road: completed, peak >= 200 km/h, no
   # violation, the lap within 2 % of the LMPC's on the same line and profile; LVMS: |CTE| <
-  # 0.5 m; failover: a handover with a CTE step < 0.3 m.
+  # 0.5 m; failover: a handover with a CTE step < 0.3 m; the kinematic MPPI at the paper's
+  # 72 km/h on LVMS: completed, |CTE| < 0.5 m, no contact, no violation.
   if(NOT ARS_UNIT_TESTS_AT_O0)
-    foreach(sc mppi_road mppi_lvms_260 mppi_failover)
+    foreach(sc mppi_road mppi_lvms_260 mppi_failover mppi_kinematic_lvms)
       add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
       set_tests_properties(scenario:${sc} PROPERTIES LABELS mppi)
     endforeach()
@@ -272,6 +273,8 @@ if(TARGET ars-sim)
       "${_ok}.*\"cte_min_m\":${_f05},\"cte_max_m\":${_f05},.*\"track_limit_violations\":0,")
     set_tests_properties(scenario:mppi_failover PROPERTIES PASS_REGULAR_EXPRESSION
       "${_ok}.*\"controller_switches\":[1-9][0-9]*,\"max_cte_step_m\":(0\\.[0-2][0-9]*${_e}),")
+    set_tests_properties(scenario:mppi_kinematic_lvms PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"cte_min_m\":${_f05},\"cte_max_m\":${_f05},.*\"collisions\":0,\"track_limit_violations\":0,")
   endif()
   # LiDAR localisation (issue 17): 30 s of GNSS denial at race speed on LiDAR map registration,
   # IMU and wheels (lateral <= 0.3 m, along-track <= 1 m, yaw <= 0.2 deg, the no-LiDAR run

@@ -61,37 +61,37 @@ const DriverKnob kDriverKnobs[] = {
     {{"grip_start_scale", 0.5, 1.0, "", "grip scale of the profile the run starts on"},
      [](sim::RaceDriverSettings& d, double v) { d.grip_start_scale = v; }},
     {{"mppi_rollouts", 64.0, 65536.0, "", "MPPI rollouts K", ParamType::Integer},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.rollouts = static_cast<int>(std::lround(v)); }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.rollouts = d.mppi_kinematic_settings.mppi.rollouts = static_cast<int>(std::lround(v)); }},
     {{"mppi_horizon", 5.0, 200.0, "", "MPPI horizon steps T", ParamType::Integer},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.horizon = static_cast<int>(std::lround(v)); }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.horizon = d.mppi_kinematic_settings.mppi.horizon = static_cast<int>(std::lround(v)); }},
     {{"mppi_dt", 0.005, 0.05, "s", "MPPI prediction step"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.dt = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.dt = d.mppi_kinematic_settings.mppi.dt = v; }},
     {{"mppi_iterations", 1.0, 10.0, "", "MPPI iterations per control step", ParamType::Integer},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.iterations = static_cast<int>(std::lround(v)); }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.iterations = d.mppi_kinematic_settings.mppi.iterations = static_cast<int>(std::lround(v)); }},
     {{"mppi_threads", 1.0, 64.0, "", "MPPI thread pool size", ParamType::Integer},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.threads = static_cast<int>(std::lround(v)); }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.threads = d.mppi_kinematic_settings.mppi.threads = static_cast<int>(std::lround(v)); }},
     {{"mppi_lambda", 1e-3, 1e6, "", "MPPI temperature lambda [cost units]"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.lambda = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.lambda = d.mppi_kinematic_settings.mppi.lambda = v; }},
     {{"mppi_control_cost_scale", 0.0, 1.0, "", "MPPI control-cost term gamma / lambda"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.control_cost_scale = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.control_cost_scale = d.mppi_kinematic_settings.mppi.control_cost_scale = v; }},
     {{"mppi_sigma_steer", 1e-5, 0.2, "rad", "MPPI steering noise"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.sigma[0] = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.sigma[0] = d.mppi_kinematic_settings.mppi.sigma[0] = v; }},
     {{"mppi_sigma_pedal", 1e-4, 1.0, "", "MPPI signed-pedal noise"},
      [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.mppi.sigma[1] = v; }},
     {{"mppi_w_cte", 0.0, 1e6, "1/m^2", "MPPI weight on the distance to the line"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_cte = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_cte = d.mppi_kinematic_settings.cost.w_cte = v; }},
     {{"mppi_w_speed", 0.0, 1e6, "s^2/m^2", "MPPI weight on the speed error"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_speed = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_speed = d.mppi_kinematic_settings.cost.w_speed = v; }},
     {{"mppi_w_bound", 0.0, 1e9, "1/m^2", "MPPI soft track-bound barrier weight"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_bound = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_bound = d.mppi_kinematic_settings.cost.w_bound = v; }},
     {{"mppi_steer_noise_lat_acc", 0.0, 100.0, "m/s^2", "MPPI steering noise as lateral acceleration (0: fixed)"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.steer_noise_lat_acc = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.steer_noise_lat_acc = d.mppi_kinematic_settings.steer_noise_lat_acc = v; }},
     {{"mppi_bound_margin", 0.0, 10.0, "m", "MPPI soft track-bound zone inside the hard limit"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.bound_margin = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.bound_margin = d.mppi_kinematic_settings.cost.bound_margin = v; }},
     {{"mppi_car_half_width", 0.0, 5.0, "m", "MPPI hard limit: the track edge moved in by this"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.car_half_width = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.car_half_width = d.mppi_kinematic_settings.cost.car_half_width = v; }},
     {{"mppi_w_rate_steer", 0.0, 1e6, "s^2/rad^2", "MPPI weight on the steering rate"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_rate[0] = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_rate[0] = d.mppi_kinematic_settings.cost.w_rate[0] = v; }},
     {{"mppi_w_rate_throttle", 0.0, 1e6, "s^2", "MPPI weight on the pedal rate"},
      [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.w_rate[1] = v; }},
     {{"mppi_w_slip", 0.0, 1e12, "", "MPPI weight on slip angle and ratio beyond their limits"},
@@ -99,9 +99,26 @@ const DriverKnob kDriverKnobs[] = {
     {{"mppi_slip_peak_share", 0.1, 2.0, "", "MPPI slip limits as a share of the tyres' peak slips"},
      [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.slip_peak_share = v; }},
     {{"mppi_steer_noise_max", 1e-4, 0.3, "rad", "MPPI steering noise schedule's cap"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.steer_noise_max = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.steer_noise_max = d.mppi_kinematic_settings.steer_noise_max = v; }},
+    {{"mppi_kinematic", 0.0, 1.0, "", "the kinematic MPPI (steering, acceleration; the PID pair) in place of the dynamic",
+      ParamType::Flag},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic = v != 0.0; }},
+    {{"mppi_sigma_accel", 1e-3, 20.0, "m/s^2", "kinematic MPPI: acceleration noise"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.mppi.sigma[1] = v; }},
+    {{"mppi_w_rate_accel", 0.0, 1e6, "s^6/m^2", "kinematic MPPI: weight on the acceleration rate"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.cost.w_rate[1] = v; }},
+    {{"mppi_accel_min", -100.0, 0.0, "m/s^2", "kinematic MPPI: deceleration bound of the plan"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.accel_min = v; }},
+    {{"mppi_accel_max", 0.0, 100.0, "m/s^2", "kinematic MPPI: acceleration bound of the plan"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.accel_max = v; }},
+    {{"mppi_speed_ramp", 0.0, 100.0, "m/s^2", "kinematic MPPI: its speed reference rises from the car's speed at most this fast (0: the profile)"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.speed_ramp_accel = v; }},
+    {{"mppi_delay", 0.0, 1.0, "s", "kinematic MPPI: delay compensation (default: latency + steering dead time + lag)"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.delay = v; }},
+    {{"mppi_speed_preview", 0.0, 2.0, "s", "kinematic MPPI: the PID's target is the plan's speed this far ahead"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.speed_preview = v; }},
     {{"mppi_terminal_scale", 0.0, 1e3, "", "MPPI terminal weight in steps"},
-     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.terminal_scale = v; }},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.cost.terminal_scale = d.mppi_kinematic_settings.cost.terminal_scale = v; }},
     // Simulated time is not wall time: a solve that the shared CI machine preempts would count
     // as a deadline miss and make runs irreproducible. The deadline check is exercised with
     // injected solve times (tests/control/test_manager.cpp); lmpc_wall_deadline = 1 turns it on.
@@ -132,6 +149,7 @@ sim::RaceDriverSettings driver_settings(const RaceContext& ctx) {
   ds.mppi = sc.controller == "mppi";
   ds.mppi_settings.mppi.seed = sc.seed;
   ds.lmpc_settings.delay = sc.actuation_latency + ctx.model.params().steering.dead_time;
+  ds.mppi_kinematic_settings.delay = ds.lmpc_settings.delay + ctx.model.params().steering.tau;
   ds.measure_solve_time = false;  // deterministic runs unless lmpc_wall_deadline says otherwise
   // Other modules' params are left alone; the settings' own constructors range-check these.
   for (const DriverKnob& k : kDriverKnobs)
@@ -146,6 +164,7 @@ namespace {
 /// The MPPI's figures of a run: its handovers, failed steps by status and solve times.
 template <typename Driver>
 void mppi_keys(const Driver& d, Summary& s) {
+  s.set_json("mppi_model", d.mppi_kinematic() != nullptr ? "\"kinematic\"" : "\"dynamic\"");
   s.set_int("mppi_switches", d.mppi_manager()->switches());
   std::map<std::string, long long> fails;
   for (const control::MppiStatus st : {control::MppiStatus::NonFiniteState, control::MppiStatus::AllRolloutsInfeasible,
@@ -169,7 +188,7 @@ DriverBundle driver_on(RaceContext& ctx, const Path& path) {
           [driver, adapt](Summary& s) {
             s.set_int("controller_switches", driver->manager().switches());
             if (driver->lmpc() != nullptr) s.set_int("lmpc_failures", driver->lmpc_failures());
-            if (driver->mppi() != nullptr) mppi_keys(*driver, s);
+            if (driver->mppi_manager() != nullptr) mppi_keys(*driver, s);
             if (adapt) {
               s.set("grip_estimate", driver->grip_estimate());
               s.set("profile_grip_scale", driver->profile_scale());
@@ -229,7 +248,7 @@ RunResult run_failover(const sim::Scenario& sc) {
   r.summary.set_int("controller_switches", manager.switches());
   r.summary.set("max_cte_step_m", max_step);
   r.summary.set_int("lmpc_failures", driver.lmpc_failures());
-  if (driver.mppi() != nullptr) mppi_keys(driver, r.summary);
+  if (driver.mppi_manager() != nullptr) mppi_keys(driver, r.summary);
   return r;
 }
 
@@ -237,8 +256,12 @@ RunResult run_failover(const sim::Scenario& sc) {
 // and pure pursuit behind it), then, unless compare_lmpc = 0, the same scenario under the LMPC
 // for the lap-time comparison on the same line and profile. lap_time_ratio is the MPPI's last
 // lap over the LMPC's.
-RunResult run_mppi(const sim::Scenario& sc) {
-  if (sc.controller != "mppi") throw InputError("scenario '" + sc.name + "': kind mppi needs controller: mppi");
+RunResult run_mppi(const sim::Scenario& sc_in) {
+  if (sc_in.controller != "mppi") throw InputError("scenario '" + sc_in.name + "': kind mppi needs controller: mppi");
+  // speed_kph: the speed cap the profile is planned with, in place of the scenario's vmax_kph
+  // (a speed sweep without a scenario file per speed).
+  sim::Scenario sc = sc_in;
+  sc.vmax_kph = param(sc_in, "speed_kph", sc_in.vmax_kph);
   RunResult r = run_race(sc);
   if (param(sc, "compare_lmpc", 1.0) != 0.0) {
     sim::Scenario ref = sc;
@@ -674,6 +697,7 @@ std::vector<ScenarioModule> control_modules() {
   }
   std::vector<sim::ParamSpec> mppi_params = estimation_params();
   mppi_params.push_back({"compare_lmpc", 0.0, 1.0, "", "also run the LMPC for the lap-time ratio", ParamType::Flag});
+  mppi_params.push_back({"speed_kph", 10.0, 400.0, "km/h", "speed cap of the run (replaces the scenario's vmax_kph)"});
   ScenarioModule mppi_mod{"mppi", {}, run_mppi, driver_params(mppi_params)};
   {
     sim::Scenario m = race("mppi_road",
@@ -698,6 +722,19 @@ std::vector<ScenarioModule> control_modules() {
     o.start_speed_kph = 200.0;
     o.t_max = 100.0;
     mppi_mod.scenarios.push_back(o);
+    // The paper's first ARS3 run: the kinematic MPPI at 72 km/h on LVMS (sec. Experiments).
+    sim::Scenario k = race("mppi_kinematic_lvms",
+                           "ARS3: the kinematic MPPI (steering and acceleration, the PID pair for throttle and brake; "
+                           "LMPC backup) on LVMS's centreline with the estimator, one lap at the paper's 72 km/h "
+                           "(issue 14: 0 violations, 0 collisions; speed_kph raises the cap)",
+                           "lvms", "mppi", 1, 72.0);
+    k.kind = "mppi";
+    k.line = "centre";
+    k.estimator = true;
+    k.start_speed_kph = 72.0;
+    k.t_max = 200.0;
+    k.params = {{"mppi_kinematic", 1.0}};
+    mppi_mod.scenarios.push_back(k);
   }
   {
     sim::Scenario f = race("mppi_failover",

@@ -9,6 +9,7 @@
 
 #include "ars/control/acc.hpp"
 #include "ars/control/mppi.hpp"
+#include "ars/control/mppi_kinematic_tracker.hpp"
 #include "ars/control/mppi_tracker.hpp"
 #include "ars/core/numeric_csv.hpp"
 #include "ars/estimation/fixed_lag_smoother.hpp"
@@ -227,6 +228,8 @@ std::string range_page() {
   lib("control::DynamicMppiModelSettings (MPPI)", range_table(control::DynamicMppiModelSettings{}));
   lib("control::MppiTrackerSettings (the MPPI race controller)",
       range_table(control::MppiTrackerSettings{}));
+  lib("control::KinematicMppiTrackerSettings (the kinematic MPPI race controller)",
+      range_table(control::KinematicMppiTrackerSettings{}));
   lib("optim::QpSettings", range_table(optim::QpSettings{}));
   lib("optim::BandedIpmSettings", range_table(optim::BandedIpmSettings{}));
   lib("sim::RadarModelSettings", range_table(sim::RadarModelSettings{}));

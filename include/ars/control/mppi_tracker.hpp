@@ -11,6 +11,9 @@
 /// widths gets no track-bound terms (half-widths of kNoBound), one without headings the direction
 /// of its chord between stations.
 ///
+/// The window (MppiLineWindow), its range checks and the steering-noise schedule are shared with
+/// the kinematic variant's tracker (ars/control/mppi_kinematic_tracker.hpp).
+///
 /// Real time: the window and the controller are allocated at construction; step() does not
 /// allocate.
 #include <Eigen/Core>
@@ -27,6 +30,91 @@
 #include "ars/model/tyre.hpp"
 
 namespace ars::control {
+
+/// Stations in a line window of `length` metres sampled every `ds` metres.
+[[nodiscard]] inline int mppi_window_stations(double length, double ds) {
+  return static_cast<int>(std::ceil(length / ds)) + 1;
+}
+
+/// The window's range rows and its consistency checks, shared by the MPPI trackers: the window
+/// must fit the cost's capacity (max_points) and reach past its own start.
+inline void check_mppi_window(RangeCheck& rc, const std::string& prefix, double ds, double back, double length,
+                              int max_points) {
+  const auto n = [&](const char* f) { return prefix + f; };
+  rc(n("window_ds").c_str(), ds, 0.1, 20.0, "m")(n("window_back").c_str(), back, 0.0, 500.0, "m")(
+      n("window_length").c_str(), length, 1.0, 1e4, "m");
+  const int st = ds > 0 ? mppi_window_stations(length, ds) : 0;
+  if (ds > 0 && length > back + ds && st > max_points)
+    rc.fail(prefix + "window_length / window_ds + 1 = " + std::to_string(st) +
+            " stations exceed cost.max_points = " + std::to_string(max_points));
+  if (!(length > back + ds))
+    rc.fail(prefix + "window_length = " + std::to_string(length) + " m must exceed window_back + window_ds");
+}
+
+/// The steering noise schedule of both trackers: sigma_delta = clamp(lat_acc L / v^2, lo, hi)
+/// (the kinematic a_y = v^2 delta / L; v floored at 1 m/s) [rad].
+[[nodiscard]] inline double mppi_steer_noise(double lat_acc, double wheelbase, double v, double lo, double hi) {
+  return std::clamp(lat_acc * wheelbase / std::max(v * v, 1.0), lo, std::max(hi, lo));
+}
+
+/// The line window an MPPI tracker hands the race cost each cycle: `n` stations every `ds`
+/// metres from `back` metres behind the car's station, with positions, headings, the speed
+/// profile and the half-widths to the track edges (RaceCost::set_path). Storage is allocated at
+/// construction; cut() and apply() do not allocate.
+///
+/// Where the path has heading(s), width_left(s) and width_right(s) they are used; a path without
+/// widths gets half-widths of kNoBound (no bound term can act), one without headings the
+/// direction of its chord between stations.
+class MppiLineWindow {
+ public:
+  /// The half-width given to paths without widths [m].
+  static constexpr double kNoBound = 1.0e3;
+
+  MppiLineWindow(int n, double ds, double back) : n_(n), ds_(ds), back_(back) {
+    for (auto* v : {&x_, &y_, &h_, &v_, &wl_, &wr_}) v->assign(static_cast<std::size_t>(n_), 0.0);
+  }
+  [[nodiscard]] int size() const { return n_; }
+  [[nodiscard]] double ds() const { return ds_; }
+  [[nodiscard]] const std::vector<double>& x() const { return x_; }
+  [[nodiscard]] const std::vector<double>& y() const { return y_; }
+  [[nodiscard]] const std::vector<double>& heading() const { return h_; }
+  [[nodiscard]] const std::vector<double>& speed() const { return v_; }
+
+  /// Samples the path around station s_car; `speed_at(s)` is the speed profile [m/s].
+  template <FollowablePath Path, typename SpeedAt>
+  void cut(const Path& path, const SpeedAt& speed_at, double s_car) {
+    const double s0 = s_car - back_;
+    for (int i = 0; i < n_; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      const double s = s0 + ds_ * i;
+      const Eigen::Vector2d q = path.position(s);
+      x_[k] = q.x();
+      y_[k] = q.y();
+      if constexpr (requires { path.heading(s); }) {
+        h_[k] = path.heading(s);
+      } else {
+        const Eigen::Vector2d q1 = path.position(s + 0.5 * ds_), q0 = path.position(s - 0.5 * ds_);
+        h_[k] = std::atan2(q1.y() - q0.y(), q1.x() - q0.x());
+      }
+      if constexpr (requires { path.width_left(s); path.width_right(s); }) {
+        wl_[k] = path.width_left(s);
+        wr_[k] = path.width_right(s);
+      } else {
+        wl_[k] = wr_[k] = kNoBound;
+      }
+      v_[k] = speed_at(s);
+    }
+  }
+  /// Hands the last window to the cost (copies; no allocation).
+  void apply(RaceCost& cost) const {
+    cost.set_path(n_, ds_, x_.data(), y_.data(), h_.data(), v_.data(), wl_.data(), wr_.data());
+  }
+
+ private:
+  int n_;
+  double ds_, back_;
+  std::vector<double> x_, y_, h_, v_, wl_, wr_;
+};
 
 struct MppiTrackerSettings {
   /// The controller (inputs: steering [rad] and the signed pedal of DynamicPedalMppiModel).
@@ -89,13 +177,8 @@ struct MppiTrackerSettings {
     model.check(rc, prefix + "model.");
     const auto n = [&](const char* f) { return prefix + f; };
     rc(n("slip_peak_share").c_str(), slip_peak_share, 0.0, 2.0)(n("steer_noise_lat_acc").c_str(), steer_noise_lat_acc, 0.0, 100.0, "m/s^2")(
-        n("steer_noise_max").c_str(), steer_noise_max, 1e-5, 1.0, "rad")(n("window_ds").c_str(), window_ds, 0.1, 20.0, "m")(n("window_back").c_str(), window_back, 0.0, 500.0, "m")(
-        n("window_length").c_str(), window_length, 1.0, 1e4, "m");
-    if (window_ds > 0 && window_length > window_back + window_ds && stations() > cost.max_points)
-      rc.fail(prefix + "window_length / window_ds + 1 = " + std::to_string(stations()) +
-              " stations exceed cost.max_points = " + std::to_string(cost.max_points));
-    if (!(window_length > window_back + window_ds))
-      rc.fail(prefix + "window_length = " + std::to_string(window_length) + " m must exceed window_back + window_ds");
+        n("steer_noise_max").c_str(), steer_noise_max, 1e-5, 1.0, "rad");
+    check_mppi_window(rc, prefix, window_ds, window_back, window_length, cost.max_points);
   }
   void validate() const {
     RangeCheck rc;
@@ -103,7 +186,7 @@ struct MppiTrackerSettings {
     rc.throw_if_any("MppiTrackerSettings");
   }
   /// Stations in the window.
-  [[nodiscard]] int stations() const { return static_cast<int>(std::ceil(window_length / window_ds)) + 1; }
+  [[nodiscard]] int stations() const { return mppi_window_stations(window_length, window_ds); }
 };
 
 /// One cycle's inputs besides the path: where the car is on it, and what it holds over the horizon.
@@ -119,20 +202,19 @@ class MppiTracker {
   using Controller = Mppi<DynamicPedalMppiModel, RaceCost, float>;
   using Result = Controller::Result;
   /// The half-width given to paths without widths: no bound term can act [m].
-  static constexpr double kNoBound = 1.0e3;
+  static constexpr double kNoBound = MppiLineWindow::kNoBound;
 
   explicit MppiTracker(const model::VehicleParams& p, const MppiTrackerSettings& s = {})
-      : s_(validated(with_slip_limits(s, p))), n_(s_.stations()), wheelbase_(p.wheelbase()),
-        mppi_(DynamicPedalMppiModel(p, s_.model), RaceCost(s_.cost), s_.mppi) {
-    for (auto* v : {&x_, &y_, &h_, &v_, &wl_, &wr_}) v->assign(static_cast<std::size_t>(n_), 0.0);
-  }
+      : s_(validated(with_slip_limits(s, p))), wheelbase_(p.wheelbase()),
+        window_(s_.stations(), s_.window_ds, s_.window_back),
+        mppi_(DynamicPedalMppiModel(p, s_.model), RaceCost(s_.cost), s_.mppi) {}
 
   [[nodiscard]] const MppiTrackerSettings& settings() const { return s_; }
   [[nodiscard]] Controller& controller() { return mppi_; }
   [[nodiscard]] const Controller& controller() const { return mppi_; }
   /// Line window of the last step (map frame): station i is at window_x()[i], window_y()[i].
-  [[nodiscard]] const std::vector<double>& window_x() const { return x_; }
-  [[nodiscard]] const std::vector<double>& window_y() const { return y_; }
+  [[nodiscard]] const std::vector<double>& window_x() const { return window_.x(); }
+  [[nodiscard]] const std::vector<double>& window_y() const { return window_.y(); }
 
   /// One control step. `speed_at(s)` is the speed profile along the path [m/s]. A non-finite
   /// state or station gives MppiStatus::NonFiniteState with the last command held.
@@ -144,34 +226,12 @@ class MppiTracker {
       bad[0] = std::numeric_limits<double>::quiet_NaN();
       return mppi_.step(bad);
     }
-    const double s0 = in.s - s_.window_back;
-    for (int i = 0; i < n_; ++i) {
-      const auto k = static_cast<std::size_t>(i);
-      const double s = s0 + s_.window_ds * i;
-      const Eigen::Vector2d q = path.position(s);
-      x_[k] = q.x();
-      y_[k] = q.y();
-      if constexpr (requires { path.heading(s); }) {
-        h_[k] = path.heading(s);
-      } else {
-        const Eigen::Vector2d q1 = path.position(s + 0.5 * s_.window_ds), q0 = path.position(s - 0.5 * s_.window_ds);
-        h_[k] = std::atan2(q1.y() - q0.y(), q1.x() - q0.x());
-      }
-      if constexpr (requires { path.width_left(s); path.width_right(s); }) {
-        wl_[k] = path.width_left(s);
-        wr_[k] = path.width_right(s);
-      } else {
-        wl_[k] = wr_[k] = kNoBound;
-      }
-      v_[k] = speed_at(s);
-    }
-    mppi_.cost().set_path(n_, s_.window_ds, x_.data(), y_.data(), h_.data(), v_.data(), wl_.data(), wr_.data());
+    window_.cut(path, speed_at, in.s);
+    window_.apply(mppi_.cost());
     mppi_.dynamics().set_conditions(in.gear, in.road);
-    if (s_.steer_noise_lat_acc > 0) {
-      const double v2 = std::max(in.x[model::DynState::vx] * in.x[model::DynState::vx], 1.0);
-      const double lo = s_.mppi.sigma[0], hi = std::max(s_.steer_noise_max, lo);
-      mppi_.set_sigma(0, std::clamp(s_.steer_noise_lat_acc * wheelbase_ / v2, lo, hi));
-    }
+    if (s_.steer_noise_lat_acc > 0)
+      mppi_.set_sigma(0, mppi_steer_noise(s_.steer_noise_lat_acc, wheelbase_, in.x[model::DynState::vx], s_.mppi.sigma[0],
+                                          s_.steer_noise_max));
     return mppi_.step(in.x);
   }
 
@@ -205,10 +265,9 @@ class MppiTracker {
     return s;
   }
   MppiTrackerSettings s_;
-  int n_;
   double wheelbase_;  ///< [m]
+  MppiLineWindow window_;
   Controller mppi_;
-  std::vector<double> x_, y_, h_, v_, wl_, wr_;
 };
 
 }  // namespace ars::control

@@ -25,6 +25,7 @@
 #include "ars/control/control_manager.hpp"
 #include "ars/control/lmpc.hpp"
 #include "ars/control/longitudinal.hpp"
+#include "ars/control/mppi_kinematic_tracker.hpp"
 #include "ars/control/mppi_tracker.hpp"
 #include "ars/control/path_segment.hpp"
 #include "ars/control/pure_pursuit.hpp"
@@ -73,6 +74,14 @@ struct RaceDriverSettings {
   bool mppi = false;
   control::MppiTrackerSettings mppi_settings{};
   control::ControlManagerSettings mppi_manager{};
+  /// With mppi: the kinematic MPPI (control/mppi_kinematic_tracker.hpp; the paper's first ARS3
+  /// controller) in place of the dynamic one. It plans steering and acceleration; the driver's
+  /// PID pair turns the plan into throttle and brake (the plan's speed mppi_kinematic_settings.
+  /// speed_preview ahead as the target, its acceleration as the feed-forward), through the same
+  /// traction control and ABS as the backup. The same `mppi_manager` hands over to the backup
+  /// and back; during a blend, the speed target and feed-forward blend with the weight.
+  bool mppi_kinematic = false;
+  control::KinematicMppiTrackerSettings mppi_kinematic_settings{};
   /// Measure the LMPC's solve time with the steady clock for the manager's deadline check;
   /// false passes 0 (deterministic runs).
   bool measure_solve_time = true;
@@ -113,6 +122,7 @@ struct RaceDriverSettings {
     lmpc_settings.check(rc, "lmpc_settings.");
     manager.check(rc, "manager.");
     mppi_settings.check(rc, "mppi_settings.");
+    mppi_kinematic_settings.check(rc, "mppi_kinematic_settings.");
     mppi_manager.check(rc, "mppi_manager.");
     abs_settings.check(rc, "abs_settings.");
     grip.check(rc, "grip.");
@@ -170,7 +180,10 @@ class RaceDriver {
         abs_(p, s_.abs_settings), segmenter_(control::PathSegmentSettings{kSegmentStep, 0.0}), grip_(p, s_.grip) {
     if (s_.lmpc) lmpc_ = std::make_unique<control::LateralMpc>(p, s_.lmpc_settings);
     if (s_.mppi) {
-      mppi_ = std::make_unique<control::MppiTracker>(p, s_.mppi_settings);
+      if (s_.mppi_kinematic)
+        kmppi_ = std::make_unique<control::KinematicMppiTracker>(p, s_.mppi_kinematic_settings);
+      else
+        mppi_ = std::make_unique<control::MppiTracker>(p, s_.mppi_settings);
       mppi_manager_ = std::make_unique<control::ControlManager>(s_.mppi_manager);
     }
   }
@@ -249,9 +262,13 @@ class RaceDriver {
     double v_target = plan.speed_at(s_ahead, L);
     for (int i = 0; i < 4; ++i)
       v_target = std::min(v_target, plan.speed_at(o.frenet.s + v * s_.preview * i / 4.0, L));
+    double a_target = plan.accel_at(s_ahead, L);
+    // The kinematic MPPI as primary: its steering through the manager, its plan as the PID's
+    // target and feed-forward (blended with the profile's by the manager's weight).
+    if (kmppi_) drive_kinematic_mppi(o, c.delta, v_target, a_target);
     const double ratio = p_.powertrain.gear_ratios[c.gear - 1] * p_.powertrain.final_drive;
     const control::LongitudinalCommand lc =
-        lon_.step(v_target, plan.accel_at(s_ahead, L), v, o.out.engine_rpm, ratio, s_.control_dt);
+        lon_.step(v_target, a_target, v, o.out.engine_rpm, ratio, s_.control_dt);
     const double kr = o.out.kappa_r;
     const double an = std::min(std::abs(o.out.alpha_r) / alpha_peak_r_, 1.0);
     const double k_lim = std::max(s_.tc_peak_share * kappa_peak_r_ * std::sqrt(1.0 - an * an), 1e-3);
@@ -287,7 +304,10 @@ class RaceDriver {
   [[nodiscard]] const control::LateralMpc* lmpc() const { return lmpc_.get(); }
   /// LMPC steps that did not return Optimal (whatever the manager made of them).
   [[nodiscard]] long lmpc_failures() const { return lmpc_failures_; }
+  /// The dynamic MPPI (null unless it drives).
   [[nodiscard]] const control::MppiTracker* mppi() const { return mppi_.get(); }
+  /// The kinematic MPPI (null unless it drives).
+  [[nodiscard]] const control::KinematicMppiTracker* mppi_kinematic() const { return kmppi_.get(); }
   /// The manager between the MPPI and its backup (null without the MPPI).
   [[nodiscard]] const control::ControlManager* mppi_manager() const { return mppi_manager_.get(); }
   /// MPPI steps that did not return Ok, by status (index: MppiStatus).
@@ -310,6 +330,7 @@ class RaceDriver {
     s.lmpc_settings.steer_tau = p.steering.tau;
     s.lmpc_settings.control_dt = s.control_dt;
     s.mppi_settings.mppi.control_dt = s.control_dt;
+    s.mppi_kinematic_settings.mppi.control_dt = s.control_dt;
     return s;
   }
 
@@ -380,7 +401,7 @@ class RaceDriver {
     rep.solved = r.status == control::LmpcStatus::Optimal;
     rep.infeasible = r.status == control::LmpcStatus::Infeasible;
     rep.solve_time = dt_solve;
-    if (!mppi_ && o.t >= fail_from_ && o.t < fail_to_) {
+    if (!mppi_ && !kmppi_ && o.t >= fail_from_ && o.t < fail_to_) {
       rep.solved = false;  // injected failure
       rep.infeasible = true;
     }
@@ -389,17 +410,27 @@ class RaceDriver {
     lmpc_->override_last_command(m.delta);
     return m.delta;
   }
-  /// The MPPI as primary over `backup` (the command of the driver's other controllers): the
-  /// manager picks, the steering blends at switches, throttle and brake follow the weight.
-  Command drive_mppi(const EgoObservation& o, const Command& backup) {
+  /// The kinematic MPPI as primary: delta (the backup's steering on entry), v_target and
+  /// a_target (the profile's speed target and acceleration on entry) become the manager's
+  /// blend of the MPPI's and the backup's.
+  void drive_kinematic_mppi(const EgoObservation& o, double& delta, double& v_target, double& a_target) {
     const double L = path_.length();
     const planning::SpeedProfile& prof = *active_;
-    control::MppiTrackerInput in;
+    control::KinematicMppiTrackerInput in;
     in.x = o.x;
     in.s = o.frenet.s;
-    in.gear = backup.gear;
-    in.road = model::Road{path_.bank(o.frenet.s), 0.0, active_scale_, path_.heading(o.frenet.s)};
-    const control::MppiTracker::Result& r = mppi_->step(path_, [&](double s) { return prof.speed_at(s, L); }, in);
+    const control::KinematicMppiTracker::Result& r = kmppi_->step(path_, [&](double s) { return prof.speed_at(s, L); }, in);
+    const control::ManagerOutput m = mppi_manager_->step(o.t, primary_report(o, r), delta);
+    const double w = m.primary_weight;
+    delta = m.delta;
+    v_target = w * kmppi_->speed_target() + (1.0 - w) * v_target;
+    a_target = w * r.command[1] + (1.0 - w) * a_target;
+    kmppi_->set_applied(delta, a_target);
+    if (lmpc_) lmpc_->override_last_command(delta);
+  }
+  /// The manager's view of an MPPI step (either variant), with its statistics counted.
+  template <typename Result>
+  control::PrimaryReport primary_report(const EgoObservation& o, const Result& r) {
     mppi_time_sum_ += r.solve_time;
     mppi_time_max_ = std::max(mppi_time_max_, r.solve_time);
     ++mppi_steps_;
@@ -414,7 +445,20 @@ class RaceDriver {
       rep.infeasible = true;
     }
     if (r.status != control::MppiStatus::Ok) ++mppi_failures_[static_cast<std::size_t>(r.status)];
-    const control::ManagerOutput m = mppi_manager_->step(o.t, rep, backup.delta);
+    return rep;
+  }
+  /// The MPPI as primary over `backup` (the command of the driver's other controllers): the
+  /// manager picks, the steering blends at switches, throttle and brake follow the weight.
+  Command drive_mppi(const EgoObservation& o, const Command& backup) {
+    const double L = path_.length();
+    const planning::SpeedProfile& prof = *active_;
+    control::MppiTrackerInput in;
+    in.x = o.x;
+    in.s = o.frenet.s;
+    in.gear = backup.gear;
+    in.road = model::Road{path_.bank(o.frenet.s), 0.0, active_scale_, path_.heading(o.frenet.s)};
+    const control::MppiTracker::Result& r = mppi_->step(path_, [&](double s) { return prof.speed_at(s, L); }, in);
+    const control::ManagerOutput m = mppi_manager_->step(o.t, primary_report(o, r), backup.delta);
     Command c = backup;
     c.delta = m.delta;
     const double w = m.primary_weight;
@@ -441,6 +485,7 @@ class RaceDriver {
   control::AbsController abs_;
   std::unique_ptr<control::LateralMpc> lmpc_;
   std::unique_ptr<control::MppiTracker> mppi_;
+  std::unique_ptr<control::KinematicMppiTracker> kmppi_;
   std::unique_ptr<control::ControlManager> mppi_manager_;
   std::array<long, 4> mppi_failures_{};
   long mppi_steps_ = 0;
