@@ -117,6 +117,13 @@ if(ARS_BUILD_EXAMPLES OR ARS_BUILD_TESTS)
     target_compile_definitions(ars_apps PRIVATE ARS_HAVE_SMOOTHER=1)
   endif()
   ars_set_warnings(ars_apps)
+  if(ARS_UNIT_TESTS_AT_O0)
+    # The test build's hot code: every scenario test, test_closed_loop and the DDS nodes run the
+    # simulator, the filters and the LMPC from these objects (cmake/ArsHelpers.cmake). Under the
+    # sanitizers -O1 leaves Eigen's product kernels out of line: time_trial_road took 29.0 s at
+    # -O1 and 20.7 s at -O2, for 17 s more compile of the unity batch (116 -> 133 s).
+    target_compile_options(ars_apps PRIVATE -O2)
+  endif()
   # ars_can is defined after src/ (adapters/); CMake resolves the link at generation time.
   if(ARS_WITH_CAN AND CMAKE_SYSTEM_NAME STREQUAL "Linux")
     target_link_libraries(ars_apps PUBLIC ars_can)

@@ -156,8 +156,14 @@ struct Publisher {
     published[n_published++ % published.size()] = {stamp_ns(m.header.stamp), wall_ns()};
     ++counts[i];
   }
-  void imu(int i, const sim::ImuReading& r) { imu_sample(i, r); }
+  /// The in-process localizer fed the same samples (the reference the node is scored against).
+  sim::LocalizerSink<3>* reference = nullptr;
+  void imu(int i, const sim::ImuReading& r) {
+    imu_sample(i, r);
+    if (reference) reference->imu(i, r);
+  }
   void gnss(estimation::GnssSource src, const sim::GnssFix& f) {
+    if (reference) reference->gnss(src, f);
     const int k = src == estimation::GnssSource::Top ? 0 : 1;
     GnssFixOut o;
     o.t = f.t;
@@ -183,10 +189,14 @@ struct Publisher {
     heading2[static_cast<std::size_t>(k)]->write(h);
     ++counts[3 + k];
   }
-  void tick(double t) { t_now = t; }
+  void tick(double t) {
+    t_now = t;
+    if (reference) reference->tick(t);
+  }
   /// Set in CAN mode: the wheel speeds and the steering angle go out as the DBW's report frames.
   std::function<void(const sim::WheelSpeedReading&)> wheels_over_can{};
   void wheels(const sim::WheelSpeedReading& w) {
+    if (reference) reference->wheels(w);
     if (wheels_over_can) {
       wheels_over_can(w);
       ++counts[5];
@@ -377,6 +387,14 @@ int run(int argc, char** argv) {
 
   // The car's sensors, the same models and seeds as the in-process estimator's.
   const sim::SimEstimatorConfig est_cfg = apps::estimator_config(sc);
+  // The library's localizer on the same sample streams in this process, called as the
+  // in-process scenarios call it (once per control step): the node's odometry must match it, so
+  // the wire, the node's queueing and its lock-step lose nothing (tests/dds/sil_compare.sh).
+  estimation::Localizer<3> reference(sim::localizer_settings(est_cfg), ctx->model.params(), ctx->model.front_tyre(),
+                                     ctx->model.rear_tyre());
+  sim::LocalizerSink<3> reference_sink{reference};
+  pub.reference = &reference_sink;
+  estimation::ErrorStats reference_err;
   sim::SensorSuite<Publisher> sensors(*ctx->sim, ctx->track, ctx->model, est_cfg, sc.seed, pub);
   std::unique_ptr<sim::RadarModel> radar;
   perception::RadarFrame rframe;
@@ -620,6 +638,10 @@ int run(int argc, char** argv) {
       const double ds = ds0 - L * std::floor(ds0 / L + 0.5);
       if (ds > -5.0) min_gap = std::min(min_gap, std::abs(ds));
     }
+    if (reference.initialised()) {
+      const estimation::LocalizerOutput e = reference.output(o.t);
+      if (o.t >= est_cfg.warmup) reference_err.add(std::hypot(e.p_map.x() - o.x[model::DynState::X], e.p_map.y() - o.x[model::DynState::Y]));
+    }
     if (have_odom && o.t >= est_cfg.warmup)
       pos_err.add(std::hypot(odom.x - o.x[model::DynState::X], odom.y - o.x[model::DynState::Y]));
     const auto now = std::chrono::steady_clock::now();
@@ -635,6 +657,8 @@ int run(int argc, char** argv) {
   r.summary.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_wall0).count();
   r.summary.set("pos_rmse_m", pos_err.rmse());
   r.summary.set("pos_max_m", pos_err.max);
+  r.summary.set("reference_pos_rmse_m", reference_err.rmse());
+  r.summary.set("reference_pos_max_m", reference_err.max);
   r.summary.set_int("steps", static_cast<long long>(seq));
   if (!ctx->sim->opponents().empty()) r.summary.set("min_gap_m", min_gap);
   r.summary.set_int("refused_commands", static_cast<long long>(refused_cmds));

@@ -4,7 +4,11 @@
 #   sil_compare.sh BIN_DIR ARS_SIM DOMAIN [--can LAPS DBC]
 # Passes when every process exits cleanly and reports, both runs complete with no track-limit
 # violation, each lap time and the CTE minimum and maximum are within 10 % of the in-process
-# figures, and the localisation RMSE is no worse than 10 % above the in-process one.
+# figures, the localisation RMSE is no worse than 10 % above the in-process one, and it is within
+# 2 % (over CAN: 10 %) of the bridge's reference: the library's localizer fed the same samples in the bridge's
+# process (reference_pos_rmse_m), so the wire, the node and the lock-step lose nothing. (The
+# in-process run is about 20 % worse than both in the first 25 s only: its car drives on the truth
+# before the filter's first fix, the SIL's coasts; the two agree after that.)
 # --can LAPS: the same bounds with the CAN bus in the loop (sil.sh --can) for LAPS
 # laps, compared with the in-process run's first LAPS laps; and the CAN link clean: the DBW
 # node armed and never in the safe stop, no lost heartbeat, no stale command, no bad frame.
@@ -24,11 +28,12 @@ echo "sil: $sil"
 field() { echo "$1" | grep -o "\"$2\":[^,}]*" | head -n 1 | cut -d: -f2; }
 laps() { echo "$1" | grep -o '"lap_times_s":\[[^]]*\]' | head -n 1 | sed 's/.*\[//; s/\]//' | tr ',' ' '; }
 fail=0
-check() {  # name, sil value, reference value, relative tolerance
+check() {  # name, sil value, reference value, relative tolerance[, the reference's name]
+  local what=${5:-in-process}
   if awk -v a="$2" -v b="$3" -v t="$4" 'BEGIN { d = a - b; if (d < 0) d = -d; m = b < 0 ? -b : b; exit !(d <= t * m) }'; then
-    echo "ok   $1: sil $2, in-process $3 (within $4)"
+    echo "ok   $1: sil $2, $what $3 (within $4)"
   else
-    echo "FAIL $1: sil $2, in-process $3 (outside $4)"; fail=1
+    echo "FAIL $1: sil $2, $what $3 (outside $4)"; fail=1
   fi
 }
 [ "$(field "$sil" result)" = '"ok"' ] || { echo "FAIL result $(field "$sil" result)"; fail=1; }
@@ -53,4 +58,12 @@ if awk -v a="$rmse_s" -v b="$rmse_r" 'BEGIN { exit !(a > 0 && a <= 1.10 * b) }';
 else
   echo "FAIL pos_rmse_m: sil $rmse_s, in-process $rmse_r"; fail=1
 fi
+# 2 %: the node outputs at every IMU instant, the reference once per control step, and the output
+# smoother's bleed steps differ by that (0.6 % measured). Over CAN the wheel reports reach the
+# node stamped with the latest /clock, up to one control step ahead of the filter, which refuses
+# about one in nine as from the future (counted: filter_rejected.future); 6 % measured, the node
+# lower: 10 %.
+tol=0.02
+[ ${#sil_args[@]} -gt 0 ] && tol=0.10
+check "pos_rmse_m" "$rmse_s" "$(field "$sil" reference_pos_rmse_m)" "$tol" "the bridge's reference localizer"
 exit $fail

@@ -153,6 +153,17 @@ struct SimEstimatorMetrics {
   return m;
 }
 
+/// A SensorSuite sink that feeds a localizer, as the car's computer would: the in-process
+/// estimator's, and the DDS bridge's reference beside the node it drives.
+template <int NumImus>
+struct LocalizerSink {
+  estimation::Localizer<NumImus>& loc;
+  void imu(int i, const ImuReading& r) { loc.imu(i, r.t, r.gyro, r.accel); }
+  void gnss(estimation::GnssSource src, const GnssFix& f) { loc.gnss(to_measurement(f, src)); }
+  void tick(double t) { loc.tick(t); }
+  void wheels(const WheelSpeedReading& w) { loc.wheels({w.t, w.speed, w.steer}); }
+};
+
 /// The localisation sensors of the car as simulator tasks: three IMUs (NovAtel Top and Side at
 /// 125 Hz, VectorNav at 200 Hz), the Top and Side GNSS receivers and the wheel speeds, with the
 /// scenario's GNSS denial, outage and outlier injections. Each sample goes to `Sink`, in the
@@ -362,21 +373,12 @@ class SimEstimator {
     m_.truth_jerk.add(p_true, o.x[DynState::psi]);
   }
 
-  /// Feeds the localizer, as the car's computer would.
-  struct LocalizerSink {
-    estimation::Localizer<kImus>& loc;
-    void imu(int i, const ImuReading& r) { loc.imu(i, r.t, r.gyro, r.accel); }
-    void gnss(estimation::GnssSource src, const GnssFix& f) { loc.gnss(to_measurement(f, src)); }
-    void tick(double t) { loc.tick(t); }
-    void wheels(const WheelSpeedReading& w) { loc.wheels({w.t, w.speed, w.steer}); }
-  };
-
   SimEstimatorConfig cfg_;
   const track::Track& track_;
   model::VehicleParams params_;
   estimation::Localizer<kImus> loc_;
-  LocalizerSink sink_;
-  SensorSuite<LocalizerSink> sensors_;
+  LocalizerSink<kImus> sink_;
+  SensorSuite<LocalizerSink<kImus>> sensors_;
   double s_hint_ = -1.0;
   Eigen::Vector2d prev_err_ = Eigen::Vector2d::Zero(), prev_raw_err_ = Eigen::Vector2d::Zero();
   bool have_prev_err_ = false;
