@@ -56,6 +56,8 @@ const EstimationKnob kEstimationKnobs[] = {
     {{"warmup", 0.0, 600.0, "s", "metrics start after this"}, [](SimEstimatorConfig& c, double v) { c.warmup = v; }},
     {{"smooth_output", 0, 1, "", "rate-limit corrections in the controller's view", ParamType::Flag},
      [](SimEstimatorConfig& c, double v) { c.smooth_output = v != 0.0; }},
+    {{"coast_until_fix", 0, 1, "", "coast until the filter's first fix (the DDS SIL's start)", ParamType::Flag},
+     [](SimEstimatorConfig& c, double v) { c.coast_until_fix = v != 0.0; }},
     {{"wheel_scale", 0, 1, "", "calibrate the wheel-speed scale online", ParamType::Flag},
      [](SimEstimatorConfig& c, double v) { c.wheel_scale = v != 0.0; }},
     {{"wheel_slip_model", 0, 1, "", "front spin-up slip correction and braking std dev", ParamType::Flag},
@@ -130,6 +132,7 @@ RunResult run_estimation(const sim::Scenario& sc) {
   sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
     seen = o;
     est->filter(seen);
+    if (est->config().coast_until_fix && !est->localizer().initialised()) return coast_command(o);
     return driver.drive(seen);
   });
   if (status == sim::RunStatus::TimeLimit) status = sim::RunStatus::Completed;
@@ -177,7 +180,8 @@ std::vector<sim::ParamSpec> estimation_params() {
 
 EstimatorBundle attach_estimator(RaceContext& ctx) {
   const auto est = make_estimator(ctx);
-  return {[est](sim::EgoObservation& o) { est->filter(o); }, [est](Summary& s) { add_estimator_metrics(*est, s); }};
+  return {[est](sim::EgoObservation& o) { est->filter(o); }, [est](Summary& s) { add_estimator_metrics(*est, s); },
+          [est] { return !est->config().coast_until_fix || est->localizer().initialised(); }};
 }
 
 std::vector<ScenarioModule> estimation_modules() {

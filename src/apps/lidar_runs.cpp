@@ -73,6 +73,7 @@ LidarRun run_once(const sim::Scenario& sc, const LidarKnobs& k, bool with_lidar)
   sim::RunStatus status = ctx->sim->run([&](const sim::EgoObservation& o) {
     seen = o;
     out.est->filter(seen);
+    if (out.est->config().coast_until_fix && !out.est->localizer().initialised()) return coast_command(o);
     return driver.drive(seen);
   });
   if (status == sim::RunStatus::TimeLimit) status = sim::RunStatus::Completed;

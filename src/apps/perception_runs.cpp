@@ -234,6 +234,7 @@ RunResult run_radar(const sim::Scenario& sc_in) {
     }
     sim::EgoObservation seen = o;
     est.filter(seen);
+    if (est.ready && !est.ready()) return coast_command(o);
     per.observe(o, seen);
     if (use_acc) follow(seen, o);
     return driver.drive(seen);

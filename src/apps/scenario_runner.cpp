@@ -73,6 +73,12 @@ RunResult run_race(const sim::Scenario& sc, const std::function<void(const sim::
   return drive_race(*ctx, driver, est, monitor, actuate);
 }
 
+sim::Command coast_command(const sim::EgoObservation& o) {
+  sim::Command c{};
+  c.gear = o.gear;
+  return c;
+}
+
 RunResult drive_race(RaceContext& ctx, DriverBundle& driver, EstimatorBundle& est,
                      const std::function<void(const sim::EgoObservation&)>& monitor,
                      const std::function<sim::Command(const sim::Command&, const sim::EgoObservation&)>& actuate) {
@@ -82,6 +88,7 @@ RunResult drive_race(RaceContext& ctx, DriverBundle& driver, EstimatorBundle& es
     if (!est.filter) return actuate ? actuate(driver.drive(o), o) : driver.drive(o);
     seen = o;
     est.filter(seen);
+    if (est.ready && !est.ready()) return coast_command(o);
     const sim::Command c = driver.drive(seen);
     return actuate ? actuate(c, o) : c;  // the actuator path sees the truth, as a DBW would
   });
@@ -107,6 +114,9 @@ const std::vector<sim::Scenario>& builtin_scenarios() {
     v.back().name = "demo_lvms_estimated";
     v.back().description = "demo_lvms on the ESKF's estimate (3 IMUs, dual RTK GNSS, wheel odometry): the SIL reference";
     v.back().estimator = true;
+    // Its start as the SIL's: the bridge holds the plant coasting until the control node's
+    // first command, which follows the first odometry.
+    v.back().params["coast_until_fix"] = 1.0;
     v.push_back(make_scenario("ims_time_trial", "Two laps of IMS at up to 205 km/h, as ARS1's time trials (paper)", "ims", 2, 205.0));
     v.push_back(make_scenario("road_lap", "Two laps of the embedded road course at up to 195 km/h, pure pursuit on the centreline", "road", 2, 195.0));
     // Pure pursuit cuts the road course's hairpins by 1.5-2 m, more than the raceline's 0.5 m

@@ -135,7 +135,13 @@ using ParamType = sim::ParamSpec::Type;
 struct EstimatorBundle {
   std::function<void(sim::EgoObservation&)> filter;
   std::function<void(Summary&)> finish;
+  /// False while the race loops must coast (coast_command): with the estimator knob
+  /// coast_until_fix, until the filter's first fix.
+  std::function<bool()> ready;
 };
+/// The command of a car whose estimate is not up yet: throttle and brake off, steering centred,
+/// the gear held.
+[[nodiscard]] sim::Command coast_command(const sim::EgoObservation& o);
 [[nodiscard]] EstimatorBundle attach_estimator(RaceContext& ctx);
 /// The loop of run_race on a context already prepared, with its driver and estimator (est may
 /// be empty): `monitor` sees the ground truth every control tick before the driver runs (a

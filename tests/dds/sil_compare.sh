@@ -6,9 +6,9 @@
 # violation, each lap time and the CTE minimum and maximum are within 10 % of the in-process
 # figures, the localisation RMSE is no worse than 10 % above the in-process one, and it is within
 # 2 % (over CAN: 10 %) of the bridge's reference: the library's localizer fed the same samples in the bridge's
-# process (reference_pos_rmse_m), so the wire, the node and the lock-step lose nothing. (The
-# in-process run is about 20 % worse than both in the first 25 s only: its car drives on the truth
-# before the filter's first fix, the SIL's coasts; the two agree after that.)
+# process (reference_pos_rmse_m), so the wire, the node and the lock-step lose nothing. The
+# in-process run starts as the SIL does (demo_lvms_estimated's coast_until_fix): driving on the
+# truth before the first fix instead made its RMSE 21 % higher, all of it in the first 25 s.
 # --can LAPS: the same bounds with the CAN bus in the loop (sil.sh --can) for LAPS
 # laps, compared with the in-process run's first LAPS laps; and the CAN link clean: the DBW
 # node armed and never in the safe stop, no lost heartbeat, no stale command, no bad frame.

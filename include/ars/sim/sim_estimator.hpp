@@ -68,6 +68,10 @@ struct SimEstimatorConfig {
   double top_outage_duration = 4.0; ///< [s]
   double warmup = 3.0;              ///< metrics start after this [s]
   bool smooth_output = true;        ///< rate-limit corrections in the controller's view
+  /// The race loops coast (throttle and brake off, steering centred) until the filter's first
+  /// fix, as the car does before its first odometry and the DDS SIL's bridge does before the
+  /// control node's first command; otherwise the driver runs on the truth until then.
+  bool coast_until_fix = false;
   bool wheel_scale = true;          ///< calibrate the wheel-speed scale online while GNSS is good
   bool wheel_slip_model = true;     ///< front spin-up slip correction and braking std dev
   estimation::EskfSettings<double> eskf = sim_eskf_settings();
