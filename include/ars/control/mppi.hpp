@@ -34,6 +34,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <limits>
 #include <memory>
@@ -366,19 +367,30 @@ class RaceCost {
     if constexpr (std::is_same_v<T, float>) st = st_f_.data(); else st = st_d_.data();
     // NaN -> 0 (vmax keeps the second operand when the comparison fails), then <= n - 2.
     const P sc = simd::vmin(simd::vmax(sigma, P(T(0))), P(static_cast<T>(n_ - 2)));
-    T a[W], b[W], e[W], f[W];
-    for (int l = 0; l < W; ++l) idx[l] = static_cast<int>(sc[l]);
-    for (int l = 0; l < W; ++l) {
-      const Station<T>& q = st[idx[l]];
-      a[l] = q.x;
-      b[l] = q.y;
-      e[l] = q.c;
-      f[l] = q.s;
+    simd::to_int(sc, idx);
+    if constexpr (std::is_same_v<T, float>) {
+      static_assert(offsetof(Station<float>, y) == offsetof(Station<float>, x) + sizeof(float) &&
+                    offsetof(Station<float>, s) == offsetof(Station<float>, x) + 3 * sizeof(float));
+      P f4[4];
+      simd::gather_fields<4>(st, offsetof(Station<float>, x) / sizeof(float), idx, f4);
+      sx = f4[0];
+      sy = f4[1];
+      c = f4[2];
+      sn = f4[3];
+    } else {
+      T a[W], b[W], e[W], f[W];
+      for (int l = 0; l < W; ++l) {
+        const Station<T>& q = st[idx[l]];
+        a[l] = q.x;
+        b[l] = q.y;
+        e[l] = q.c;
+        f[l] = q.s;
+      }
+      sx = P::load(a);
+      sy = P::load(b);
+      c = P::load(e);
+      sn = P::load(f);
     }
-    sx = P::load(a);
-    sy = P::load(b);
-    c = P::load(e);
-    sn = P::load(f);
   }
 
   template <typename P>
@@ -394,27 +406,35 @@ class RaceCost {
       gather(sigma, idx, sx, sy, c, sn);
       dx = X - sx;
       dy = Y - sy;
-      T fi[W];
-      for (int l = 0; l < W; ++l) fi[l] = static_cast<T>(idx[l]);
-      sigma = P::load(fi) + (dx * c + dy * sn) * inv_ds;
+      sigma = simd::from_int<T, W>(idx) + (dx * c + dy * sn) * inv_ds;
     }
     // The second pass's station is the foot point's segment (rollouts move < 1 station/step).
     d = dy * c - dx * sn;
-    T fi[W], v0[W], dv[W], l0[W], dl[W], r0[W], dr[W];
-    for (int l = 0; l < W; ++l) {
-      const Station<T>& q = st[idx[l]];
-      fi[l] = static_cast<T>(idx[l]);
-      v0[l] = q.v;
-      dv[l] = q.dv;
-      l0[l] = q.wl;
-      dl[l] = q.dwl;
-      r0[l] = q.wr;
-      dr[l] = q.dwr;
+    const P f = simd::vmin(simd::vmax(sigma - simd::from_int<T, W>(idx), P(T(0))), P(T(1)));
+    if constexpr (std::is_same_v<T, float>) {
+      static_assert(offsetof(Station<float>, dwl) == offsetof(Station<float>, v) + 3 * sizeof(float) &&
+                    offsetof(Station<float>, dwr) == offsetof(Station<float>, wr) + sizeof(float));
+      P a[4], b[2];
+      simd::gather_fields<4>(st, offsetof(Station<float>, v) / sizeof(float), idx, a);
+      simd::gather_fields<2>(st, offsetof(Station<float>, wr) / sizeof(float), idx, b);
+      vref = a[0] + a[1] * f;
+      wl = a[2] + a[3] * f;
+      wr = b[0] + b[1] * f;
+    } else {
+      T v0[W], dv[W], l0[W], dl[W], r0[W], dr[W];
+      for (int l = 0; l < W; ++l) {
+        const Station<T>& q = st[idx[l]];
+        v0[l] = q.v;
+        dv[l] = q.dv;
+        l0[l] = q.wl;
+        dl[l] = q.dwl;
+        r0[l] = q.wr;
+        dr[l] = q.dwr;
+      }
+      vref = P::load(v0) + P::load(dv) * f;
+      wl = P::load(l0) + P::load(dl) * f;
+      wr = P::load(r0) + P::load(dr) * f;
     }
-    const P f = simd::vmin(simd::vmax(sigma - P::load(fi), P(T(0))), P(T(1)));
-    vref = P::load(v0) + P::load(dv) * f;
-    wl = P::load(l0) + P::load(dl) * f;
-    wr = P::load(r0) + P::load(dr) * f;
   }
 
   RaceCostSettings s_;
@@ -628,7 +648,7 @@ class Mppi {
     return true;
   }
 
-  void rollout_chunk(int chunk, int worker) {
+  ARS_MPPI_FLATTEN void rollout_chunk(int chunk, int worker) {
     Scratch& sc = scratch_[static_cast<std::size_t>(worker)];
     Chunk& out = chunks_[static_cast<std::size_t>(chunk)];
     const int k_begin = chunk * kChunk;

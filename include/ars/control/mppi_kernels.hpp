@@ -43,6 +43,18 @@
 #include <emmintrin.h>
 #endif
 
+/// Inlines every call made by the function it marks (the whole call tree where the bodies are
+/// visible): the MPPI's per-step lane kernels, so that the models' equations, the Magic Formula
+/// and the elementary functions are evaluated in registers without a call or a pack spilled to
+/// memory at each boundary. Only the pack path is marked; the models' own code is unchanged.
+#ifndef ARS_MPPI_FLATTEN
+#if defined(__GNUC__)
+#define ARS_MPPI_FLATTEN [[gnu::flatten]]
+#else
+#define ARS_MPPI_FLATTEN
+#endif
+#endif
+
 namespace ars::simd {
 
 /// Bytes per vector: one AVX register where the code is compiled for AVX2 and FMA (for example
@@ -83,6 +95,32 @@ template <> struct Vec<double> {
 template <typename V, typename I>
 [[nodiscard]] inline V vsel(I m, V a, V b) noexcept {
   return std::bit_cast<V>((std::bit_cast<I>(a) & m) | (std::bit_cast<I>(b) & ~m));
+}
+/// The x86 MAXPS / MINPS semantics: a > b ? a : b and a < b ? a : b (b where either is NaN). Used
+/// where a compare-and-select has exactly this form, so the result is the same bit for bit; with
+/// AVX2 or AVX-512 it is one instruction (GCC does not match the bit select to it). The SSE2
+/// build keeps the select: there the intrinsics made GCC 12's code for the rollout 1.6x slower.
+template <typename V>
+[[nodiscard]] inline V vmaxi(V a, V b) noexcept {
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+  if constexpr (sizeof(V) == 64 && sizeof(a[0]) == 4) return std::bit_cast<V>(_mm512_max_ps(std::bit_cast<__m512>(a), std::bit_cast<__m512>(b)));
+  if constexpr (sizeof(V) == 64 && sizeof(a[0]) == 8) return std::bit_cast<V>(_mm512_max_pd(std::bit_cast<__m512d>(a), std::bit_cast<__m512d>(b)));
+#elif defined(__AVX2__) && defined(__FMA__)
+  if constexpr (sizeof(V) == 32 && sizeof(a[0]) == 4) return std::bit_cast<V>(_mm256_max_ps(std::bit_cast<__m256>(a), std::bit_cast<__m256>(b)));
+  if constexpr (sizeof(V) == 32 && sizeof(a[0]) == 8) return std::bit_cast<V>(_mm256_max_pd(std::bit_cast<__m256d>(a), std::bit_cast<__m256d>(b)));
+#endif
+  return vsel(a > b, a, b);
+}
+template <typename V>
+[[nodiscard]] inline V vmini(V a, V b) noexcept {
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+  if constexpr (sizeof(V) == 64 && sizeof(a[0]) == 4) return std::bit_cast<V>(_mm512_min_ps(std::bit_cast<__m512>(a), std::bit_cast<__m512>(b)));
+  if constexpr (sizeof(V) == 64 && sizeof(a[0]) == 8) return std::bit_cast<V>(_mm512_min_pd(std::bit_cast<__m512d>(a), std::bit_cast<__m512d>(b)));
+#elif defined(__AVX2__) && defined(__FMA__)
+  if constexpr (sizeof(V) == 32 && sizeof(a[0]) == 4) return std::bit_cast<V>(_mm256_min_ps(std::bit_cast<__m256>(a), std::bit_cast<__m256>(b)));
+  if constexpr (sizeof(V) == 32 && sizeof(a[0]) == 8) return std::bit_cast<V>(_mm256_min_pd(std::bit_cast<__m256d>(a), std::bit_cast<__m256d>(b)));
+#endif
+  return vsel(a < b, a, b);
 }
 }  // namespace detail
 
@@ -201,7 +239,8 @@ template <typename T, int W, typename L, typename H>
 [[nodiscard]] inline Pack<T, W> clamp_s(const Pack<T, W>& x, const L& lo, const H& hi) noexcept {
   const Pack<T, W> l(lo), h(hi);
   Pack<T, W> r;
-  ARS_PACK_MAP(r, detail::vsel(x.v[n] < l.v[n], l.v[n], detail::vsel(x.v[n] > h.v[n], h.v[n], x.v[n])))
+  // x < l ? l : (x > h ? h : x), NaN through, as MAXPS(l, MINPS(h, x)).
+  ARS_PACK_MAP(r, detail::vmaxi(l.v[n], detail::vmini(h.v[n], x.v[n])))
   return r;
 }
 
@@ -218,8 +257,9 @@ inline constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
 /// polynomials; ~1 ulp on |x| <= 8192). Larger or non-finite arguments give NaN.
 inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   const VF zero{};
-  const VI neg = x < zero;
-  VF ax = vsel(neg, -x, x);
+  // |x| and the sign by the sign bit (one and, one xor at the end, in place of compare-and-select).
+  const VU sx = std::bit_cast<VU>(x) & 0x80000000u;
+  VF ax = std::bit_cast<VF>(std::bit_cast<VU>(x) ^ sx);
   const VI bad = ~(ax <= splat(8192.0f));
   ax = vsel(bad, zero, ax);
   VI j = __builtin_convertvector(ax * splat(1.27323954473516f), VI);
@@ -233,17 +273,18 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   const VI swap = (j & 2) != 0;
   const VF sv = vsel(swap, pc, ps);
   const VF cv = vsel(swap, ps, pc);
-  const VI sneg = ((j & 4) != 0) ^ neg;
-  const VI cneg = ((j + 2) & 4) != 0;
-  s = vsel(bad, splat(kNaNf), vsel(sneg, -sv, sv));
-  c = vsel(bad, splat(kNaNf), vsel(cneg, -cv, cv));
+  // Octant signs: bit 2 of j (of j + 2 for cos) moved to the sign bit.
+  const VU sneg = (std::bit_cast<VU>(j & 4) << 29) ^ sx;
+  const VU cneg = std::bit_cast<VU>((j + 2) & 4) << 29;
+  s = vsel(bad, splat(kNaNf), std::bit_cast<VF>(std::bit_cast<VU>(sv) ^ sneg));
+  c = vsel(bad, splat(kNaNf), std::bit_cast<VF>(std::bit_cast<VU>(cv) ^ cneg));
 }
 
 /// atan (Cephes atanf: reduction to |x| <= tan(pi/8), degree-9 odd polynomial; ~1 ulp).
 [[nodiscard]] inline VF atan_v(VF x) noexcept {
   const VF zero{}, one = splat(1.0f);
-  const VI neg = x < zero;
-  const VF ax = vsel(neg, -x, x);
+  const VU sx = std::bit_cast<VU>(x) & 0x80000000u;  // odd: |x| in, the sign back at the end
+  const VF ax = std::bit_cast<VF>(std::bit_cast<VU>(x) ^ sx);
   const VI big = ax > splat(2.414213562373095f);
   const VI mid = ax > splat(0.4142135623730950f);
   const VF num = vsel(big, -one, vsel(mid, ax - one, ax));
@@ -253,15 +294,13 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   const VF z = xr * xr;
   const VF y = y0 + (((splat(8.05374449538e-2f) * z - splat(1.38776856032e-1f)) * z + splat(1.99777106478e-1f)) * z -
                      splat(3.33329491539e-1f)) * z * xr + xr;
-  return vsel(neg, -y, y);
+  return std::bit_cast<VF>(std::bit_cast<VU>(y) ^ sx);
 }
 
 /// exp (Cephes expf: x = n ln2 + r, degree-6 polynomial in r, 2^n by the exponent bits; ~1 ulp).
 /// Saturates: exp(x > 88) = exp(88), exp(x < -87) = 0; NaN stays NaN.
-[[nodiscard]] inline VF exp_v(VF x) noexcept {
-  VF xc = vsel(x < splat(88.0f), x, splat(88.0f));  // NaN -> 88 here, restored at the end
-  const VI under = ~(xc > splat(-87.0f));
-  xc = vsel(under, splat(-87.0f), xc);
+/// exp_core_v is the same for arguments already in [-87, 88] (no clamps, no NaN handling).
+[[nodiscard]] inline VF exp_core_v(VF xc) noexcept {
   const VF t = xc * splat(1.44269504088896341f) + splat(0.5f);
   VI n = __builtin_convertvector(t, VI);
   n += __builtin_convertvector(n, VF) > t;  // floor: the mask is -1 where truncation rounded up
@@ -272,7 +311,13 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
                   splat(4.1665795894e-2f)) * r + splat(1.6666665459e-1f)) * r + splat(5.0000001201e-1f)) * z + r +
                 splat(1.0f);
   const VF scale = std::bit_cast<VF>((n + 127) << 23);
-  const VF e = vsel(under, VF{}, p * scale);
+  return p * scale;
+}
+[[nodiscard]] inline VF exp_v(VF x) noexcept {
+  VF xc = vmini(x, splat(88.0f));  // x < 88 ? x : 88, so NaN -> 88 here, restored at the end
+  const VI under = ~(xc > splat(-87.0f));
+  xc = vmaxi(xc, splat(-87.0f));  // = under ? -87 : xc
+  const VF e = vsel(under, VF{}, exp_core_v(xc));
   return vsel(x == x, e, x);
 }
 
@@ -301,11 +346,12 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
 /// tanh = sign(x) (1 - 2 / (exp(2|x|) + 1)): absolute error ~1e-7 (relative near 0 worse, which
 /// the models' uses, smooth sign functions, do not see).
 [[nodiscard]] inline VF tanh_v(VF x) noexcept {
-  const VI neg = x < VF{};
-  const VF ax = vsel(neg, -x, x);
-  const VF e = exp_v(splat(2.0f) * vsel(ax < splat(20.0f), ax, splat(20.0f)));
+  const VU sx = std::bit_cast<VU>(x) & 0x80000000u;  // odd: |x| in, the sign back at the end
+  const VF ax = std::bit_cast<VF>(std::bit_cast<VU>(x) ^ sx);
+  // 2 min(|x|, 20) is in [0, 40], inside exp's range: its clamps would not act.
+  const VF e = exp_core_v(splat(2.0f) * vmini(ax, splat(20.0f)));
   const VF t = splat(1.0f) - splat(2.0f) / (e + splat(1.0f));
-  return vsel(x == x, vsel(neg, -t, t), x);
+  return vsel(x == x, std::bit_cast<VF>(std::bit_cast<VU>(t) ^ sx), x);
 }
 [[nodiscard]] inline VF sin_v(VF x) noexcept { VF s, c; sincos_v(x, s, c); return s; }
 [[nodiscard]] inline VF cos_v(VF x) noexcept { VF s, c; sincos_v(x, s, c); return c; }
@@ -395,13 +441,116 @@ template <std::size_t N, typename T, int W>
     const V slope = V{} + static_cast<T>((tab.y[i] - tab.y[i - 1]) / (tab.x[i] - tab.x[i - 1]));
     for (int n = 0; n < Pack<T, W>::N; ++n) {
       const V u = q.v[n] - x0;
-      const V c = detail::vsel(u < zero, zero, detail::vsel(u > len, len, u));
+      const V c = detail::vmaxi(zero, detail::vmini(len, u));  // u < 0 ? 0 : (u > len ? len : u)
       y.v[n] += slope * c;
       d.v[n] = detail::vsel((u > zero) & (u < len), slope, d.v[n]);
     }
   }
   if (dy_dq) *dy_dq = d;
   return y;
+}
+
+/// Record gather: for each lane l, the `Nf` (2 or 4) consecutive floats at rec[idx[l]] + offset
+/// (rec an array of records of `Rec` type, offset in floats) into out[0..Nf-1], lane l. It is an
+/// array-of-structures to structure-of-arrays transpose: one 16- or 8-byte load per lane and
+/// shuffles, where per-lane scalar stores followed by a vector load would stall on the store
+/// forwarding. On 4 and 8 float lanes per vector; other widths take the per-lane loop. The values
+/// are moved, not computed: the result is the same either way.
+template <int Nf, typename Rec, int W>
+inline void gather_fields(const Rec* rec, std::size_t offset, const int* idx, Pack<float, W>* out) noexcept {
+  static_assert(Nf == 2 || Nf == 4, "2 or 4 fields");
+  constexpr int L = Pack<float, W>::L;
+  const auto ptr = [&](int l) {
+    return reinterpret_cast<const char*>(rec + idx[l]) + offset * sizeof(float);
+  };
+  if constexpr (L == 4 || L == 8) {
+    typedef float F4 __attribute__((vector_size(16)));
+    typedef float F2 __attribute__((vector_size(8)));
+    using V = typename Pack<float, W>::V;
+    const auto load = [&](int l) {
+      if constexpr (Nf == 4) {
+        F4 f;
+        std::memcpy(&f, ptr(l), sizeof(f));
+        return f;
+      } else {  // one 8-byte load, widened in registers (the upper two lanes are not used)
+        F2 f;
+        std::memcpy(&f, ptr(l), sizeof(f));
+        return F4(__builtin_shufflevector(f, f, 0, 1, 0, 1));
+      }
+    };
+    for (int n = 0; n < Pack<float, W>::N; ++n) {
+      const int l0 = n * L;
+      V r[4];
+      for (int k = 0; k < 4; ++k) {
+        if constexpr (L == 8) {
+          r[k] = __builtin_shufflevector(load(l0 + k), load(l0 + 4 + k), 0, 1, 2, 3, 4, 5, 6, 7);  // records k, k + 4
+        } else {
+          r[k] = load(l0 + k);
+        }
+      }
+      // 4 x 4 transpose within each 16-byte half.
+      if constexpr (L == 8) {
+        const V t0 = __builtin_shufflevector(r[0], r[1], 0, 8, 1, 9, 4, 12, 5, 13);
+        const V t1 = __builtin_shufflevector(r[2], r[3], 0, 8, 1, 9, 4, 12, 5, 13);
+        out[0].v[n] = __builtin_shufflevector(t0, t1, 0, 1, 8, 9, 4, 5, 12, 13);
+        out[1].v[n] = __builtin_shufflevector(t0, t1, 2, 3, 10, 11, 6, 7, 14, 15);
+        if constexpr (Nf == 4) {
+          const V t2 = __builtin_shufflevector(r[0], r[1], 2, 10, 3, 11, 6, 14, 7, 15);
+          const V t3 = __builtin_shufflevector(r[2], r[3], 2, 10, 3, 11, 6, 14, 7, 15);
+          out[2].v[n] = __builtin_shufflevector(t2, t3, 0, 1, 8, 9, 4, 5, 12, 13);
+          out[3].v[n] = __builtin_shufflevector(t2, t3, 2, 3, 10, 11, 6, 7, 14, 15);
+        }
+      } else {
+        const V t0 = __builtin_shufflevector(r[0], r[1], 0, 4, 1, 5);
+        const V t1 = __builtin_shufflevector(r[2], r[3], 0, 4, 1, 5);
+        out[0].v[n] = __builtin_shufflevector(t0, t1, 0, 1, 4, 5);
+        out[1].v[n] = __builtin_shufflevector(t0, t1, 2, 3, 6, 7);
+        if constexpr (Nf == 4) {
+          const V t2 = __builtin_shufflevector(r[0], r[1], 2, 6, 3, 7);
+          const V t3 = __builtin_shufflevector(r[2], r[3], 2, 6, 3, 7);
+          out[2].v[n] = __builtin_shufflevector(t2, t3, 0, 1, 4, 5);
+          out[3].v[n] = __builtin_shufflevector(t2, t3, 2, 3, 6, 7);
+        }
+      }
+    }
+  } else {
+    float a[Nf][W];
+    for (int l = 0; l < W; ++l) {
+      float f[Nf];
+      std::memcpy(f, ptr(l), sizeof(f));
+      for (int k = 0; k < Nf; ++k) a[k][l] = f[k];
+    }
+    for (int k = 0; k < Nf; ++k) out[k] = Pack<float, W>::load(a[k]);
+  }
+}
+
+/// Lane-wise truncation to int of values in int range (static_cast<int> per lane), and back.
+template <typename T, int W>
+inline void to_int(const Pack<T, W>& x, int* out) noexcept {
+  if constexpr (std::is_same_v<T, float>) {
+    for (int n = 0; n < Pack<T, W>::N; ++n) {
+      const auto iv = __builtin_convertvector(x.v[n], detail::VI);
+      std::memcpy(out + n * Pack<T, W>::L, &iv, sizeof(iv));
+    }
+  } else {
+    for (int l = 0; l < W; ++l) out[l] = static_cast<int>(x[l]);
+  }
+}
+template <typename T, int W>
+[[nodiscard]] inline Pack<T, W> from_int(const int* in) noexcept {
+  Pack<T, W> r;
+  if constexpr (std::is_same_v<T, float>) {
+    for (int n = 0; n < Pack<T, W>::N; ++n) {
+      detail::VI iv;
+      std::memcpy(&iv, in + n * Pack<T, W>::L, sizeof(iv));
+      r.v[n] = __builtin_convertvector(iv, detail::VF);
+    }
+  } else {
+    T a[W];
+    for (int l = 0; l < W; ++l) a[l] = static_cast<T>(in[l]);
+    r = Pack<T, W>::load(a);
+  }
+  return r;
 }
 
 /// A standard normal pair per lane from 32 counter bits (Box & Muller 1958): 16 bits for the radius
@@ -531,7 +680,7 @@ class KinematicMppiModel {
 
   /// x <- x + dt f(x, u); fills the cost's view.
   template <typename P>
-  void step(P* x, const P* u, double dt, Outputs<P>& out) const {
+  ARS_MPPI_FLATTEN void step(P* x, const P* u, double dt, Outputs<P>& out) const {
     using S = model::KinState;
     Eigen::Matrix<P, kNx, 1> xs;
     for (int i = 0; i < kNx; ++i) xs[i] = x[i];
@@ -606,6 +755,7 @@ class DynamicMppiModel {
   void set_conditions(int gear, const model::Road& road) {
     gear_ = gear;
     road_ = road;
+    road_trig_ = model::RoadTrig(road);
   }
   [[nodiscard]] int gear() const { return gear_; }
   [[nodiscard]] const model::Road& road() const { return road_; }
@@ -625,14 +775,14 @@ class DynamicMppiModel {
   }
 
   template <typename P>
-  void step(P* x, const P* u, double dt, Outputs<P>& out) const {
+  ARS_MPPI_FLATTEN void step(P* x, const P* u, double dt, Outputs<P>& out) const {
     using S = model::DynState;
     const model::VehicleParams& p = model_.params();
     Eigen::Matrix<P, kNx, 1> xs;
     for (int i = 0; i < kNx; ++i) xs[i] = x[i];
     const Eigen::Matrix<P, kNu, 1> us(u[0], u[1], u[2]);
     model::DynOutputs<P> o;
-    const Eigen::Matrix<P, kNx, 1> xd = model_.derivative(xs, us, gear_, road_, nullptr, nullptr, &o);
+    const Eigen::Matrix<P, kNx, 1> xd = model_.derivative(xs, us, gear_, road_, road_trig_, &o);
     const P h(dt);
     const P den = max_s(abs_s(x[S::vx]), P(model::DynamicSingleTrack::kSlipSpeedMin));
     const P mu(road_.mu_scale);
@@ -665,6 +815,7 @@ class DynamicMppiModel {
   double ck_f_ = 0, ck_r_ = 0, ca_f_ = 0, ca_r_ = 0;  ///< B C D0 / Fz0 per axle [1/rad or -]
   int gear_ = 4;
   model::Road road_{};
+  model::RoadTrig road_trig_{road_};  ///< the road's bank and grade trigonometry, once per set_conditions
 };
 
 /// The dynamic policy with one signed pedal instead of separate throttle and brake: inputs

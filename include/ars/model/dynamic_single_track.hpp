@@ -25,6 +25,19 @@ struct Road {
   double heading = 0.0;   ///< road tangent direction, map frame [rad]; irrelevant on flat ground
 };
 
+/// The trigonometry of a Road's bank and grade, which the model needs on every evaluation. A
+/// caller that holds the road over many evaluations (the MPPI's rollouts) computes it once and
+/// passes it to derivative(); the values are those the model would compute itself.
+struct RoadTrig {
+  double cb = 1.0, sb = 0.0, tb = 0.0;  ///< cos, sin, tan of the bank [-]
+  double cg = 1.0, sg = 0.0;            ///< cos, sin of the grade [-]
+
+  RoadTrig() = default;
+  explicit RoadTrig(const Road& road)
+      : cb(std::cos(road.bank)), sb(std::sin(road.bank)), tb(std::tan(road.bank)),
+        cg(std::cos(road.grade)), sg(std::sin(road.grade)) {}
+};
+
 /// Indices of the dynamic model's state x (all in SI; body frame x forward, y left, z up).
 struct DynState {
   static constexpr int X = 0;        ///< map east [m]
@@ -91,10 +104,19 @@ class DynamicSingleTrack {
                                     std::type_identity_t<Eigen::Matrix<T, kNx, kNx>>* J_xdot_x = nullptr,
                                     std::type_identity_t<Eigen::Matrix<T, kNx, kNu>>* J_xdot_u = nullptr,
                                     std::type_identity_t<DynOutputs<T>>* out = nullptr) const {
-    if (J_xdot_x == nullptr && J_xdot_u == nullptr) return eval(x, u, gear, road, out);
-    if (out != nullptr) (void)eval(x, u, gear, road, out);
-    const auto f = [&](const auto& xs, const auto& us) { return eval(xs, us, gear, road, nullptr); };
+    const RoadTrig trig(road);
+    if (J_xdot_x == nullptr && J_xdot_u == nullptr) return eval(x, u, gear, road, trig, out);
+    if (out != nullptr) (void)eval(x, u, gear, road, trig, out);
+    const auto f = [&](const auto& xs, const auto& us) { return eval(xs, us, gear, road, trig, nullptr); };
     return evaluate_with_jacobians<kNx, kNx, kNu>(f, x, u, J_xdot_x, J_xdot_u);
+  }
+
+  /// The same x_dot without Jacobians, with the road's trigonometry given (trig = RoadTrig(road)),
+  /// for callers that evaluate the model many times on one road.
+  template <typename T>
+  [[nodiscard]] State<T> derivative(const State<T>& x, const Input<T>& u, int gear, const Road& road,
+                                    const RoadTrig& trig, std::type_identity_t<DynOutputs<T>>* out = nullptr) const {
+    return eval(x, u, gear, road, trig, out);
   }
 
   /// Overall ratio engine speed / rear wheel speed in a gear; 0 in neutral.
@@ -123,7 +145,7 @@ class DynamicSingleTrack {
 
  private:
   template <typename T>
-  State<T> eval(const State<T>& x, const Input<T>& u, int gear, const Road& road,
+  State<T> eval(const State<T>& x, const Input<T>& u, int gear, const Road& road, const RoadTrig& trig,
                 std::type_identity_t<DynOutputs<T>>* out) const {
     using std::atan;
     using std::cos;
@@ -153,8 +175,8 @@ class DynamicSingleTrack {
     // Normal loads: gravity normal to the road, the extra normal acceleration of a turn on a
     // banked (conical) surface, a_n = -a_y tan(bank) with a_y = vx r, lagged longitudinal load
     // transfer m ax h / L (Rajamani eq. 4.22-4.23) and aerodynamic downforce per axle.
-    const double cb = std::cos(road.bank), sb = std::sin(road.bank), tb = std::tan(road.bank);
-    const double cg = std::cos(road.grade), sg = std::sin(road.grade);
+    const double cb = trig.cb, sb = trig.sb, tb = trig.tb;
+    const double cg = trig.cg, sg = trig.sg;
     const T v2 = vx * vx;
     const T q = T(0.5 * p.rho_air) * v2;
     const T a_normal = T(kGravity * cb * cg) - vx * r * T(tb);
