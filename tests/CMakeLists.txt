@@ -228,7 +228,7 @@ if(TARGET ars-sim)
   # its own properties below its module's list.
   set(_race_scenarios demo_lvms ims_time_trial road_lap lvms_follow)
   set(_control_scenarios pp_ims_205 lmpc_lvms_260 lmpc_road abs_straight lvrc_spin_ars2 lvrc_spin_ars mpc_failover
-      time_trial_road time_trial_lvms time_trial_ims time_trial_road_mismatch)
+      time_trial_road time_trial_lvms)
   set(_estimation_scenarios localize_lvms gnss_denial_straight gnss_denial_turn gnss_outliers gnss_outliers_plain gnss_failover
     localize_road gnss_denial_road_straight gnss_denial_road_turn gnss_outliers_road gnss_failover_road)
   set(_perception_scenarios radar_h2h_lvms radar_h2h_fast radar_h2h_road radar_fov_gap radar_opponent_stop
@@ -337,14 +337,29 @@ if(TARGET ars-sim)
   endif()
   # Time trials (issue 12): the flying lap within 3 % of the ideal lap on the same line at the
   # plant's tyre peak, no track-limit violation, no spin, estimator in the loop.
+  # time_trial_ims and time_trial_road_mismatch run the same time-trial runner as the two above on
+  # other inputs (IMS; the plant overrides, which sweep:lvms_seed4 also draws under the
+  # sanitizers): 11 and 22 s in the test build, whose CI time is over budget, so optimised builds
+  # only (label time_trial: `ctest --test-dir build/release -L time_trial`).
+  if(NOT ARS_UNIT_TESTS_AT_O0)
+    foreach(sc time_trial_ims time_trial_road_mismatch)
+      add_test(NAME scenario:${sc} COMMAND ars-sim run ${sc} --json)
+      set_tests_properties(scenario:${sc} PROPERTIES LABELS time_trial)
+    endforeach()
+  endif()
   foreach(sc time_trial_road time_trial_lvms time_trial_ims)
+    if(NOT TEST scenario:${sc})
+      continue()
+    endif()
     set_tests_properties(scenario:${sc} PROPERTIES PASS_REGULAR_EXPRESSION
       "${_ok}.*\"track_limit_violations\":0,.*\"line\":\"[a-z]+ raceline\".*\"lap_ratio\":(1\\.0[0-2][0-9]*|1\\.03),\"spun\":false,")
   endforeach()
   # The plant the controllers do not know (issue 12): no violation, |CTE| <= 1 m, the flying lap
   # within 6 % of the plant's own ideal, no spin.
-  set_tests_properties(scenario:time_trial_road_mismatch PROPERTIES PASS_REGULAR_EXPRESSION
-    "${_ok}.*\"cte_min_m\":${_f1},\"cte_max_m\":${_f1},.*\"track_limit_violations\":0,.*\"lap_ratio\":(1\\.0[0-5][0-9]*|1\\.06),\"spun\":false,")
+  if(TEST scenario:time_trial_road_mismatch)
+    set_tests_properties(scenario:time_trial_road_mismatch PROPERTIES PASS_REGULAR_EXPRESSION
+      "${_ok}.*\"cte_min_m\":${_f1},\"cte_max_m\":${_f1},.*\"track_limit_violations\":0,.*\"lap_ratio\":(1\\.0[0-5][0-9]*|1\\.06),\"spun\":false,")
+  endif()
   # ACC (issue 13), the leader from the radar tracker, scored on the truth: no collision or
   # track-limit violation, the gap never below d_0 - 1 m (29 m; centre to centre along the
   # track), and after settling an RMS gap error under 2 m behind the steady 42 km/h road leader

@@ -51,17 +51,7 @@ struct KinematicMppiTrackerSettings {
   /// below) and acceleration noise 1.5 m/s^2; the control-cost term off as in the dynamic
   /// tracker (MppiTrackerSettings). control_dt is set to the caller's control period by the
   /// race driver.
-  MppiSettings mppi = [] {
-    MppiSettings s;
-    s.rollouts = 1024;
-    s.horizon = 50;
-    s.dt = 0.02;
-    s.control_dt = 0.01;
-    s.lambda = 10.0;
-    s.control_cost_scale = 0.0;
-    s.sigma = {0.01, 1.5, 0.0, 0.0};
-    return s;
-  }();
+  MppiSettings mppi = detail::race_mppi_settings(1.5);
   /// The race cost: the dynamic tracker's line weight and hard limit (edge - half width -
   /// 0.2 m) and soft zone; no slip terms (the kinematic model has no slip, the lanes carry 0).
   /// The acceleration-rate weight is per (m/s^3)^2: RaceCost's 1e-3 (set for the pedal, [s^2])
@@ -70,11 +60,8 @@ struct KinematicMppiTrackerSettings {
   /// rollouts) would outweigh every tracking term at lambda 10 and choose the rollouts by the
   /// smoothness of their noise; 1e-5 keeps it a tie-breaker (not tuned further).
   RaceCostSettings cost = [] {
-    RaceCostSettings c;
-    c.w_cte = 20.0;
+    RaceCostSettings c = detail::race_cost_settings();
     c.w_speed = 0.5;
-    c.car_half_width = 0.965 + 0.2;
-    c.bound_margin = 0.25;
     c.w_slip_angle = 0.0;
     c.w_slip_ratio = 0.0;
     c.w_rate = {0.1, 1e-5, 0.0, 0.0};

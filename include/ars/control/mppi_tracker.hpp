@@ -57,6 +57,33 @@ inline void check_mppi_window(RangeCheck& rc, const std::string& prefix, double 
   return std::clamp(lat_acc * wheelbase / std::max(v * v, 1.0), lo, std::max(hi, lo));
 }
 
+namespace detail {
+/// The race trackers' common controller defaults: 1024 rollouts over 1 s (50 steps of 20 ms),
+/// lambda 10, no control-cost term, 0.01 rad of steering noise and `sigma_u1` on the second
+/// input; control_dt is set to the caller's control period by the race driver.
+inline MppiSettings race_mppi_settings(double sigma_u1) {
+  MppiSettings s;
+  s.rollouts = 1024;
+  s.horizon = 50;
+  s.dt = 0.02;
+  s.control_dt = 0.01;
+  s.lambda = 10.0;
+  s.control_cost_scale = 0.0;
+  s.sigma = {0.01, sigma_u1, 0.0, 0.0};
+  return s;
+}
+/// The race trackers' common cost defaults against RaceCost's own: 20x the weight on the line,
+/// the hard limit 0.2 m inside the car's edge and a soft bound zone of 0.25 m (the reasons are at
+/// MppiTrackerSettings::cost).
+inline RaceCostSettings race_cost_settings() {
+  RaceCostSettings c;
+  c.w_cte = 20.0;
+  c.car_half_width = 0.965 + 0.2;
+  c.bound_margin = 0.25;
+  return c;
+}
+}  // namespace detail
+
 /// The line window an MPPI tracker hands the race cost each cycle: `n` stations every `ds`
 /// metres from `back` metres behind the car's station, with positions, headings, the speed
 /// profile and the half-widths to the track edges (RaceCost::set_path). Storage is allocated at
@@ -125,17 +152,7 @@ struct MppiTrackerSettings {
   /// The control-cost term is off (control_cost_scale 0): at its paper value it is the input
   /// weight R = lambda / (2 sigma^2) per step, 250 per unit of pedal at sigma 0.2, which held the
   /// throttle at 0.27 at 170 km/h on the road course's main straight against a 200 km/h profile.
-  MppiSettings mppi = [] {
-    MppiSettings s;
-    s.rollouts = 1024;
-    s.horizon = 50;
-    s.dt = 0.02;
-    s.control_dt = 0.01;
-    s.lambda = 10.0;
-    s.control_cost_scale = 0.0;
-    s.sigma = {0.01, 0.2, 0.0, 0.0};
-    return s;
-  }();
+  MppiSettings mppi = detail::race_mppi_settings(0.2);
   /// The race cost. Against RaceCost's own defaults: 20x the weight on the line (at 1 it drifted
   /// metres wide in the road course's braking zones, at 10 it touched the edge at two apexes),
   /// the hard limit 0.2 m inside the car's edge (car_half_width 0.965 + 0.2: the prediction
@@ -144,10 +161,7 @@ struct MppiTrackerSettings {
   /// the car off its apexes), and slip penalties 100x stiffer, their limits set from the tyres
   /// (slip_peak_share).
   RaceCostSettings cost = [] {
-    RaceCostSettings c;
-    c.w_cte = 20.0;
-    c.car_half_width = 0.965 + 0.2;
-    c.bound_margin = 0.25;
+    RaceCostSettings c = detail::race_cost_settings();
     c.w_slip_angle = 1e5;
     c.w_slip_ratio = 1e5;
     return c;
