@@ -58,6 +58,11 @@ if(ARS_WITH_LIDAR_PCL)
     # (TransformationEstimationSVD's 4-float load from a 3-vector, NDT's JacobiSVD: known false
     # positives); SYSTEM includes do not silence warnings raised after inlining.
     target_compile_options(ars_lidar PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-array-bounds -Wno-maybe-uninitialized>)
+    if(ARS_UNIT_TESTS_AT_O0)
+      # PCL's NDT and GICP are instantiated here, in the test build under the sanitizers: at -O1
+      # Eigen's small products stay out of line and test_lidar's registration case took 20.5 s.
+      target_compile_options(ars_lidar PRIVATE -O2)
+    endif()
     ars_export_component(lidar TARGETS ars_lidar DEPENDENCIES PCL)
   else()
     message(STATUS "ars: PCL not found, ars::lidar (PCL GICP/NDT registration) is not built")

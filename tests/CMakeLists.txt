@@ -176,10 +176,11 @@ if(TARGET ars-sim-bridge AND TARGET ars-sim)
   # them first, beside the rest, instead of last, on a fresh clone with no timing history.
   set_tests_properties(dds:sil_lvms PROPERTIES TIMEOUT 900 COST 1000)
   # The same SIL with the CAN bus in the loop (issue 16): control node -> DDS -> ars-dbw-node ->
-  # CAN -> the bridge as the DBW, lock-stepped on the simulator's clock, two laps, the same bounds.
+  # CAN -> the bridge as the DBW, lock-stepped on the simulator's clock, the same bounds, for one
+  # lap (CI time: 37 s under ASan for two; dds:sil_lvms drives two).
   if(TARGET ars-dbw-node AND EXISTS "${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc")
     add_test(NAME dds:sil_can COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/dds/sil_compare.sh
-      $<TARGET_FILE_DIR:ars-sim-bridge> $<TARGET_FILE:ars-sim> 103 --can 2 ${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc)
+      $<TARGET_FILE_DIR:ars-sim-bridge> $<TARGET_FILE:ars-sim> 103 --can 1 ${ARS_SHARED_DATA_DIR}/can/CAN1-INDY-V14.dbc)
     set_tests_properties(dds:sil_can PROPERTIES TIMEOUT 600 COST 900)
   endif()
   # Head to head over DDS: the radar lists through the perception node, the opponent list to the

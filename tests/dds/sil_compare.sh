@@ -9,9 +9,9 @@
 # process (reference_pos_rmse_m), so the wire, the node and the lock-step lose nothing. The
 # in-process run starts as the SIL does (demo_lvms_estimated's coast_until_fix): driving on the
 # truth before the first fix instead made its RMSE 21 % higher, all of it in the first 25 s.
-# --can LAPS: the same bounds with the CAN bus in the loop (sil.sh --can) for LAPS
-# laps, compared with the in-process run's first LAPS laps; and the CAN link clean: the DBW
-# node armed and never in the safe stop, no lost heartbeat, no stale command, no bad frame.
+# --can LAPS: the same bounds with the CAN bus in the loop (sil.sh --can) for LAPS laps, against
+# the in-process run of LAPS laps; and the CAN link clean: the DBW node armed and never in the
+# safe stop, no lost heartbeat, no stale command, no bad frame.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 bin=$1 sim=$2 domain=$3
@@ -21,7 +21,17 @@ if [ "${4:-}" = --can ]; then
   nlaps=${5:?--can needs the lap count}
   sil_args=(--can --dbc "${6:?--can needs the DBC file}")
 fi
-ref=$("$sim" run demo_lvms_estimated --json)
+if [ "$nlaps" = 2 ]; then
+  ref=$("$sim" run demo_lvms_estimated --json)
+else
+  # demo_lvms_estimated (src/apps/scenario_runner.cpp) for another lap count: its CTE range and
+  # RMSE are over the whole run, so the reference must stop where the SIL does.
+  ref_file=$(mktemp --suffix=.yaml)
+  trap 'rm -f "$ref_file"' EXIT
+  printf 'name: demo_lvms_estimated_%s\ntrack: lvms\nlaps: %s\nvmax_kph: 250\nline: centre\nestimator: true\nparams:\n  coast_until_fix: 1\n' \
+    "$nlaps" "$nlaps" >"$ref_file"
+  ref=$("$sim" run "$ref_file" --json)
+fi
 sil=$("$here/../../scripts/sil.sh" --laps "$nlaps" --domain "$domain" --bin-dir "$bin" "${sil_args[@]}")
 echo "in-process: $ref"
 echo "sil: $sil"

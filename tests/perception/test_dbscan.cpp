@@ -42,21 +42,28 @@ Reference brute_force(const Cloud& pts, const DbscanSettings& s) {
   r.core.assign(n, false);
   r.component.assign(n, -1);
   r.core_neighbours.resize(n);
-  std::vector<std::array<double, 4>> q(n);
+  // Scaled coordinates, flat, read through raw pointers: the pair loop is this program's -O0
+  // code, where every std::array and std::vector subscript was a call (85 % of the time).
+  std::vector<double> q(4 * n);
+  std::vector<char> ok(n, 1);
   for (std::size_t i = 0; i < n; ++i) {
     for (int d = 0; d < 4; ++d) {
-      q[i][d] = pts[i][d] * (1.0 / s.scale[d]);
-      if (!std::isfinite(q[i][d])) r.valid[i] = false;
+      q[4 * i + static_cast<std::size_t>(d)] = pts[i][d] * (1.0 / s.scale[d]);
+      if (!std::isfinite(q[4 * i + static_cast<std::size_t>(d)])) ok[i] = 0;
     }
+    r.valid[i] = ok[i] != 0;
   }
   const double e2 = s.eps * s.eps;
+  const double* qp = q.data();
+  const char* okp = ok.data();
   std::vector<std::vector<int>> nb(n);
   for (std::size_t i = 0; i < n; ++i) {
-    if (!r.valid[i]) continue;
+    if (!okp[i]) continue;
+    const double* a = qp + 4 * i;
     for (std::size_t j = 0; j < n; ++j) {
-      if (!r.valid[j]) continue;
-      const double dx = q[i][0] - q[j][0], dy = q[i][1] - q[j][1], dz = q[i][2] - q[j][2],
-                   dv = q[i][3] - q[j][3];
+      if (!okp[j]) continue;
+      const double* b = qp + 4 * j;
+      const double dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2], dv = a[3] - b[3];
       if (dx * dx + dy * dy + dz * dz + dv * dv <= e2) nb[i].push_back(static_cast<int>(j));
     }
     r.core[i] = static_cast<int>(nb[i].size()) >= s.min_points;
