@@ -45,10 +45,12 @@ add_library(ars_headers_check OBJECT "${CMAKE_CURRENT_BINARY_DIR}/all_headers.cp
 target_link_libraries(ars_headers_check PRIVATE ars::core)
 # An imported target's include folders are system folders by default, and a system header's
 # warnings are not reported: without this the strict flags below would check nothing of ars.
-set_target_properties(ars_headers_check PROPERTIES NO_SYSTEM_FROM_IMPORTED ON)
+# (Only ars's: Eigen's own headers do not pass them.)
+set_target_properties(ars::core PROPERTIES SYSTEM OFF)
 target_compile_options(ars_headers_check PRIVATE -fsyntax-only -Wall -Wextra -Wpedantic -Wshadow -Wconversion
   -Wno-sign-conversion -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual -Werror)
 if(ars_io_FOUND)
+  set_target_properties(ars::io PROPERTIES SYSTEM OFF)
   target_link_libraries(ars_headers_check PRIVATE ars::io)
 endif()
 
