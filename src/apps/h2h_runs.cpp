@@ -21,6 +21,7 @@
 #include "ars/planning/behaviour.hpp"
 #include "ars/planning/frenet.hpp"
 #include "ars/planning/offset_path.hpp"
+#include "ars/planning/pass_zones.hpp"
 #include "ars/sim/radar.hpp"
 #include "scenario_runner.hpp"
 
@@ -81,10 +82,19 @@ RunResult run_h2h(const sim::Scenario& sc) {
   planning::BehaviourSettings bs;
   bs.attack_gap = std::max(bs.attack_gap, acc_s.d0 + 40.0);
   bs.attack_exit_gap = bs.attack_gap + 30.0;
+  // The stretches where the passing line is slower than the racing line, or beyond the
+  // steering: a pass must be over before the next (planning/pass_zones.hpp). 0: no zones.
+  planning::PassZoneSettings zs;
+  zs.slow_share = param(sc, "pass_zone_share", zs.slow_share);
+  zs.kappa_max = fs.kappa_max;
+  zs.lane_change_use = param(sc, "lane_change_use", zs.lane_change_use);
+  const bool pass_zones_on = param(sc, "pass_zones", 0.0) != 0.0;
+  const bool pass_line_cap = param(sc, "pass_line_cap", 0.0) != 0.0;
   try {
     acc_s.validate();
     fs.validate();
     bs.validate();
+    zs.validate();
   } catch (const std::exception& e) {
     throw InputError("scenario '" + sc.name + "': " + e.what());
   }
@@ -98,6 +108,16 @@ RunResult run_h2h(const sim::Scenario& sc) {
   auto planner = std::make_unique<planning::FrenetPlanner<track::Track>>(ref, fs);
   auto plan = std::make_unique<planning::FrenetTrajectory>();  // the one being driven
   planning::BehaviourPlanner behaviour(bs);
+  // The passing line's own profile (its curvature, the racing line's g-g-v diagram): the speed
+  // the car may carry there, which on the inside of a turn is below the racing line's.
+  const planning::VelocityProfileSettings limits = profile_limits(sc, p);
+  const planning::SpeedProfile pass_profile =
+      planning::line_speed_profile(planning::OffsetPath<track::Track>(ref, d_pass), limits);
+  // ... and the mirror line's: an attack explores the track's width, either side.
+  const planning::SpeedProfile mirror_profile =
+      planning::line_speed_profile(planning::OffsetPath<track::Track>(ref, -d_pass), limits);
+  planning::PassZones zones;
+  if (pass_zones_on) zones = planning::PassZones(ref, ctx->line_profile, pass_profile, limits, zs);
   control::Acc acc(acc_s);
   acc.reset(sc.start_speed_kph / 3.6);
   planning::RaceControl rc;
@@ -219,7 +239,8 @@ RunResult run_h2h(const sim::Scenario& sc) {
         else
           perception::predict(m, perception::PredictionModel::ConstantSpeed, pred_s, preds[std::size_t(n_pred++)]);
       }
-      dec = behaviour.step(seen.t, 0.0, d_pass, v_line, cars, rc);
+      const planning::PassRoom room{zones.room_ahead(fe.s), zones.lane_change_ok(fe.s)};
+      dec = behaviour.step(seen.t, 0.0, d_pass, v_line, cars, rc, room);
       const control::AccResult a = acc_tyre_limit
                                        ? acc.step(dec.gap, dec.v_lead, v, v_line, dec.has_leader, dt_plan, braking_left(fe.s, v))
                                        : acc.step(dec.gap, dec.v_lead, v, v_line, dec.has_leader, dt_plan);
@@ -246,8 +267,11 @@ RunResult run_h2h(const sim::Scenario& sc) {
       }
       // Only an attack explores the track's width; otherwise the car keeps its line (or the
       // passing line it is on) and the profile and the ACC set its speed.
-      const planning::FrenetGoal goal{dec.passing_line ? d_pass : 0.0, v_des, &ctx->line_profile, inner.grip_scale(),
-                                      dec.mode == planning::BehaviourMode::Attack};
+      // Where no lane change may begin, the car holds the offset it has (an attack's exploring
+      // plan would otherwise swing back across to the passing line there).
+      const double d_goal = !room.lane_change_ok ? x0.d : dec.passing_line ? d_pass : 0.0;
+      const planning::FrenetGoal goal{d_goal, v_des, &ctx->line_profile, inner.grip_scale(),
+                                      dec.mode == planning::BehaviourMode::Attack && room.lane_change_ok};
       const planning::FrenetResult r = planner->plan(x0, goal, std::span(preds.data(), std::size_t(n_pred)));
       ++plans;
       checked += r.counts.checked;
@@ -282,6 +306,20 @@ RunResult run_h2h(const sim::Scenario& sc) {
     // (by 1 / (1 - kappa d): 35 % at 4 m in the road course's); it fixed the seed that spun
     // there and cost as many others over 100 seeds, so it is off by default.
     double cap = v_des;
+    // Off the racing line toward the passing line, the driver's profile (the racing line's) is
+    // too fast wherever the passing line is the inside of a turn: there the cap comes down
+    // toward the passing line's own profile, in proportion to the offset (the curvature is
+    // linear in it), at the driver's grip (speeds scale with its square root), a preview ahead.
+    if (pass_line_cap && d_pass != 0.0) {
+      const double s_ahead = fe.s + v * kCapPreview;
+      // The larger of the car's offset and the plan's a preview ahead, on the side it is on.
+      const double d_plan = have_plan ? plan_at(seen.t - t_plan + kCapPreview).d : fe.d;
+      const double d_ahead = std::abs(d_plan) > std::abs(fe.d) ? d_plan : fe.d;
+      const double share = std::clamp(d_ahead / d_pass, -1.0, 1.0);
+      const planning::SpeedProfile& side = share > 0.0 ? pass_profile : mirror_profile;
+      const double v_c = ctx->line_profile.speed_at(s_ahead, L), v_p = side.speed_at(s_ahead, L);
+      if (v_p < v_c) cap = std::min(cap, std::sqrt(inner.grip_scale()) * (v_c + std::abs(share) * (v_p - v_c)));
+    }
     if (have_plan && ((plan_for_traffic && !fallback && plan->v_end < v_des - 0.5) || (off_line_cap && plan_off_line)))
       cap = std::min(cap, plan_at(seen.t - t_plan + kCapPreview).v);
     // No candidate clears: hold the offsets and slow toward the slowest car just ahead in the
@@ -382,6 +420,9 @@ RunResult run_h2h(const sim::Scenario& sc) {
   s.set_int("tracks_beyond_planner", dropped_tracks);
   s.set("plan_checked_mean", plans > 0 ? double(checked) / double(plans) : 0.0);
   s.set_int("behaviour_transitions", static_cast<long long>(behaviour.transitions()));
+  s.set_int("pass_zones", zones.zones());
+  s.set("pass_zone_length_m", zones.zone_length());
+  s.set("no_lane_change_m", zones.busy_length());
   std::ostringstream log;
   log << "[";
   for (std::size_t k = 0; k < behaviour.logged(); ++k) {
@@ -412,6 +453,10 @@ std::vector<ScenarioModule> h2h_modules() {
                             {"fallback_hold", 0.0, 1.0, "", "hold the offset when no candidate clears", ParamType::Flag},
                             {"off_line_cap", 0.0, 1.0, "", "cap the speed by the plan wherever it leaves the line", ParamType::Flag},
                             {"acc_tyre_limit", 0.0, 1.0, "", "the ACC and the fallback brake within the tyres' remaining braking", ParamType::Flag},
+                            {"pass_zones", 0.0, 1.0, "", "no pass that would end side by side where the passing line is slower", ParamType::Flag},
+                            {"pass_zone_share", 0.5, 1.0, "", "a zone: the passing line below this share of the racing line's speed"},
+                            {"lane_change_use", 0.1, 1.0, "", "no lane change where the racing line uses more of the side grip"},
+                            {"pass_line_cap", 0.0, 1.0, "", "toward the passing line, cap the speed by its own profile", ParamType::Flag},
                             {"n_lateral", 1.0, 64.0, "", "planner end offsets", ParamType::Integer},
                             {"n_time", 1.0, 16.0, "", "planner durations", ParamType::Integer},
                             {"n_speed", 1.0, 64.0, "", "planner end speeds", ParamType::Integer}});

@@ -56,7 +56,12 @@ std::string pattern(const std::string& name) {
   std::istringstream in(name);
   while (std::getline(in, part, '.')) {
     const bool index = !part.empty() && part.find_first_not_of("0123456789") == std::string::npos;
-    out += (out.empty() ? "" : ".") + (index ? std::string("N") : part);
+    // Appended piece by piece: GCC 12 warns (-Wrestrict, a false positive) on "." + std::string.
+    if (!out.empty()) out += '.';
+    if (index)
+      out += 'N';
+    else
+      out += part;
   }
   return out;
 }

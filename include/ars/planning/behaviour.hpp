@@ -62,6 +62,9 @@ struct BehaviourSettings {
   double pass_clear_behind = 15.0;   ///< the passing line must be free from this far behind [m], 0..200
   double pass_clear_ahead = 40.0;    ///< ... to this far ahead [m], 0..500
   double pass_done_gap = 15.0;       ///< the pass is done when the car is this far behind [m], 0..200
+  /// The lane change back after a pass, which must also be over before the next place two cars
+  /// do not fit side by side (step's room_ahead) [s], 0..30.
+  double pass_merge_time = 1.5;
   double defend_range = 40.0;        ///< a car this close behind: defend [m], 0..500
   double min_dwell = 1.0;            ///< least time in a mode before the next change [s], 0..30
   /// Without attack permission the leader is the nearest car ahead on any lane, not only on
@@ -72,10 +75,21 @@ struct BehaviourSettings {
     RangeCheck()("follow_range", follow_range, 10, 1000, "[m]")("line_halfwidth", line_halfwidth, 0.5, 5, "[m]")(
         "attack_gap", attack_gap, 5, 500, "[m]")("attack_exit_gap", attack_exit_gap, attack_gap, 1000, "[m]")(
         "attack_speed_margin", attack_speed_margin, 0, 30, "[m/s]")("pass_clear_behind", pass_clear_behind, 0, 200, "[m]")(
-        "pass_clear_ahead", pass_clear_ahead, 0, 500, "[m]")("pass_done_gap", pass_done_gap, 0, 200, "[m]")(
+        "pass_clear_ahead", pass_clear_ahead, 0, 500, "[m]")("pass_done_gap", pass_done_gap, 0, 200, "[m]")("pass_merge_time", pass_merge_time, 0, 30, "[s]")(
         "defend_range", defend_range, 0, 500, "[m]")("min_dwell", min_dwell, 0, 30, "[s]")
         .throw_if_any("BehaviourSettings");
   }
+};
+
+/// The road ahead, as far as passing goes (PassZones in planning/pass_zones.hpp).
+struct PassRoom {
+  /// [m] how far the ego may drive before the next stretch where two cars do not fit side by
+  /// side (0 inside one): an attack starts only if its pass and the merge back end within it,
+  /// and one that no longer would is given up.
+  double room_ahead = std::numeric_limits<double>::infinity();
+  /// Whether a lane change may begin here (the racing line leaves the tyres side grip): the
+  /// attack's move out and the moves back wait for it.
+  bool lane_change_ok = true;
 };
 
 /// What the planner decided this cycle.
@@ -102,9 +116,11 @@ class BehaviourPlanner {
   explicit BehaviourPlanner(const BehaviourSettings& s = {}) : s_((s.validate(), s)) {}
 
   /// One cycle at time t [s]. `d_line` and `d_pass` [m]: the lateral offsets of the racing and
-  /// passing lines at the ego; `v_line` [m/s] the racing line's speed here.
+  /// passing lines at the ego; `v_line` [m/s] the racing line's speed here; `road`: where passes
+  /// and lane changes fit (the default: anywhere).
   BehaviourDecision step(double t, double d_line, double d_pass, double v_line, std::span<const OpponentFrenet> cars,
-                         const RaceControl& rc) {
+                         const RaceControl& rc, const PassRoom& road = {}) {
+    const double room_ahead = road.room_ahead;
     BehaviourDecision out;
     out.speed_cap = rc.speed_cap;
     const bool dwell_over = t - t_mode_ >= s_.min_dwell;
@@ -122,8 +138,14 @@ class BehaviourPlanner {
         go(BehaviourMode::Follow, t, rc.flag != TrackFlag::Green ? "yellow flag: attack aborted" : "attack permission withdrawn");
       } else if (target_seen(cars) && !target_passed(cars) && dwell_over && passing_line_blocked(cars, d_pass, v_line)) {
         go(BehaviourMode::Follow, t, "passing line blocked ahead: attack aborted");
+      } else if (target_seen(cars) && !target_passed(cars) && dwell_over &&
+                 !pass_fits(room_ahead, target_gap(cars), target_speed(cars), v_line)) {
+        // Still behind or alongside: the ACC takes the target as the leader (below) and drops
+        // the ego behind it before the corner, instead of both arriving there side by side.
+        yielding_ = true;
+        go(BehaviourMode::Follow, t, "the pass would not end before the next corner: attack aborted");
       } else if (target_passed(cars)) {
-        if (dwell_over && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
+        if (dwell_over && road.lane_change_ok && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
           passing_ = false;
           go(BehaviourMode::Follow, t, "pass complete, back on the racing line");
         }
@@ -131,15 +153,22 @@ class BehaviourPlanner {
         go(BehaviourMode::Follow, t, "attack target out of reach");
       }
     } else if (dwell_over) {
-      const bool can_attack = rc.attack_allowed && rc.flag == TrackFlag::Green && ahead_racing.found &&
+      const bool can_attack = rc.attack_allowed && rc.flag == TrackFlag::Green && road.lane_change_ok && ahead_racing.found &&
                               ahead_racing.gap < s_.attack_gap && v_line - ahead_racing.v > s_.attack_speed_margin &&
-                              line_clear(cars, d_pass) && pass_completes(cars, d_pass, ahead_racing.gap, ahead_racing.v, v_line);
+                              line_clear(cars, d_pass) && pass_completes(cars, d_pass, ahead_racing.gap, ahead_racing.v, v_line) &&
+                              pass_fits(room_ahead, ahead_racing.gap, ahead_racing.v, v_line);
       if (can_attack) {
         target_ = ahead_racing.id;
         passing_ = true;
+        yielding_ = false;
         go(BehaviourMode::Attack, t, "leader within attack gap, passing line clear, attack allowed");
-      } else if (passing_ && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
-        passing_ = false;  // an aborted attack returns to the racing line once it is free
+      } else if (passing_ && road.lane_change_ok && (yielding_ ? slot_free(cars, d_line) : line_clear(cars, d_line)) &&
+                 no_sandwich(cars, d_line)) {
+        // An aborted attack returns to the racing line once it is free; one given up before a
+        // corner as soon as no car is beside or just behind on it: behind the car it gave up
+        // on, the ACC keeps the gap.
+        passing_ = false;
+        yielding_ = false;
       } else if (mode_ == BehaviourMode::Follow && !ahead_own.found && car_behind(cars, d_own)) {
         go(BehaviourMode::Defend, t, "car close behind");
       } else if (mode_ == BehaviourMode::Defend && (ahead_own.found || !car_behind(cars, d_own))) {
@@ -150,7 +179,10 @@ class BehaviourPlanner {
     if (rc.flag == TrackFlag::Yellow) out.speed_cap = std::min(out.speed_cap, rc.speed_cap);
     out.mode = mode_;
     out.passing_line = passing_;
-    const Nearest lead = nearest_ahead(cars, passing_ ? d_pass : d_line, !rc.attack_allowed);
+    // On the passing line after an attack given up before a corner, any car ahead leads, the
+    // one on the racing line too: the ego falls in behind it rather than racing it there.
+    const bool given_up = passing_ && yielding_ && mode_ != BehaviourMode::Attack;
+    const Nearest lead = nearest_ahead(cars, passing_ ? d_pass : d_line, !rc.attack_allowed || given_up, given_up);
     out.has_leader = lead.found;
     out.leader_id = lead.id;
     out.gap = lead.gap;
@@ -173,10 +205,10 @@ class BehaviourPlanner {
     int id = -1;
     double gap = 0.0, v = 0.0;
   };
-  /// The nearest car ahead on the line at d, or on any lane when `any_lane` and the settings
-  /// forbid passing without permission.
-  Nearest nearest_ahead(std::span<const OpponentFrenet> cars, double d, bool any_lane = false) const {
-    const bool all = any_lane && s_.no_pass_without_permission;
+  /// The nearest car ahead on the line at d, or on any lane when `any_lane` and either the
+  /// settings forbid passing without permission or `force` holds.
+  Nearest nearest_ahead(std::span<const OpponentFrenet> cars, double d, bool any_lane = false, bool force = false) const {
+    const bool all = any_lane && (s_.no_pass_without_permission || force);
     Nearest n;
     for (const auto& c : cars)
       if (c.ds > 0.0 && c.ds <= s_.follow_range && (all || std::abs(c.d - d) < s_.line_halfwidth) && (!n.found || c.ds < n.gap))
@@ -196,6 +228,16 @@ class BehaviourPlanner {
         return false;
     return true;
   }
+  /// Whether the pass of the car `gap` ahead at v_lead, at the line's speed v_line, and the merge
+  /// back end within `room` [m] of the ego's travel: T = (gap + pass_done_gap) / (v_line - v_lead)
+  /// as pass_completes, then pass_merge_time, all at v_line (an upper bound on the ego's speed).
+  bool pass_fits(double room, double gap, double v_lead, double v_line) const {
+    if (!(room < std::numeric_limits<double>::infinity())) return true;
+    const double closing = v_line - v_lead;
+    if (!(closing > 0.0)) return false;
+    const double T = (std::max(gap, -s_.pass_done_gap) + s_.pass_done_gap) / closing + s_.pass_merge_time;
+    return v_line * T <= room;
+  }
   /// Merging onto the line at d is safe from behind: no car behind on it within defend_range is
   /// faster than the car ahead on it (within follow_range) that we would then follow. Else the
   /// car behind closes on us once we slow to the one ahead.
@@ -213,6 +255,12 @@ class BehaviourPlanner {
           c.v < v_line - s_.attack_speed_margin)
         return true;
     return false;
+  }
+  /// No car on the line at d from pass_clear_behind behind to pass_done_gap ahead.
+  bool slot_free(std::span<const OpponentFrenet> cars, double d) const {
+    for (const auto& c : cars)
+      if (std::abs(c.d - d) < s_.line_halfwidth && c.ds > -s_.pass_clear_behind && c.ds < s_.pass_done_gap) return false;
+    return true;
   }
   bool line_clear(std::span<const OpponentFrenet> cars, double d) const {
     for (const auto& c : cars)
@@ -234,6 +282,11 @@ class BehaviourPlanner {
       if (c.id == target_) return c.ds;
     return std::numeric_limits<double>::infinity();
   }
+  double target_speed(std::span<const OpponentFrenet> cars) const {
+    for (const auto& c : cars)
+      if (c.id == target_) return c.v;
+    return 0.0;
+  }
   bool target_passed(std::span<const OpponentFrenet> cars) const {
     for (const auto& c : cars)
       if (c.id == target_) return c.ds < -s_.pass_done_gap;
@@ -250,6 +303,7 @@ class BehaviourPlanner {
   BehaviourSettings s_;
   BehaviourMode mode_ = BehaviourMode::Follow;
   bool passing_ = false;
+  bool yielding_ = false;  ///< on the passing line after giving up a pass before a corner
   int target_ = -1;
   double t_mode_ = -std::numeric_limits<double>::infinity();
   std::array<BehaviourTransition, kLogSize> log_{};
