@@ -1,7 +1,9 @@
 // MPPI (ars/control/mppi.hpp): the weighted update against a brute-force softmax over the same
 // samples and costs, the lambda -> 0 limit, convergence to the finite-horizon LQR solution on a
 // double integrator, bit-identical results for 1, 2 and 3 threads, float against double rollouts
-// of the dynamic model, settings validation, no allocation per step, and the typed statuses.
+// of the dynamic model, settings validation, no allocation per step, and the typed statuses;
+// then the float lanes' approximations (tyre atan and sin, tyre forces, Box-Muller, fast paths)
+// against the standard library with their stated error bounds.
 #include "optim/eigen_malloc_guard.hpp"  // first: the Eigen allocation hook (see that file)
 
 #include <catch2/catch.hpp>
@@ -476,4 +478,159 @@ TEST_CASE("MPPI set_sigma takes effect from the next step and refuses bad values
   CHECK_THROWS_WITH(m.set_sigma(0, -1.0), Catch::Contains("sigma.0"));
   CHECK_THROWS_WITH(m.set_sigma(0, std::numeric_limits<double>::quiet_NaN()), Catch::Contains("sigma.0"));
   CHECK(m.settings().sigma[0] == 0.25);  // unchanged by the refused calls
+}
+
+// ---- the float lanes' approximations (ars/control/mppi_kernels.hpp), against the standard
+// library in double over the ranges the rollouts use. Compiled here for the baseline (SSE2)
+// build and once more in test_mppi_avx2 (AVX2 + FMA), so both vector widths are covered. One
+// float ulp is 6e-8 relative: each bound below is the kernel's own fit error plus a few ulps of
+// float evaluation, and is far below what the float-against-double rollout test above resolves
+// (an atan or a sin wrong by 1e-4).
+
+namespace {
+using FV = simd::detail::VF;
+constexpr int kVL = simd::detail::Vec<float>::L;
+
+// max |f(x) - ref(x)| and max |f(x) - ref(x)| / |ref(x)| over n + 1 evenly spaced floats in [lo, hi].
+template <typename F, typename R>
+std::pair<double, double> kernel_error(F f, R ref, double lo, double hi, int n) {
+  double ea = 0.0, er = 0.0;
+  for (int i = 0; i <= n; i += kVL) {
+    FV x;
+    for (int l = 0; l < kVL; ++l) x[l] = static_cast<float>(lo + (hi - lo) * std::min(i + l, n) / n);
+    const FV y = f(x);
+    for (int l = 0; l < kVL; ++l) {
+      const double r = ref(static_cast<double>(x[l]));
+      const double e = std::abs(static_cast<double>(y[l]) - r);
+      ea = std::max(ea, e);
+      if (r != 0.0) er = std::max(er, e / std::abs(r));
+    }
+  }
+  return {ea, er};
+}
+FV splat_v(float s) { return simd::detail::splat(s); }
+}  // namespace
+
+TEST_CASE("MPPI tyre kernels: atan and sin on the Magic Formula's ranges", "[control][mppi][numerics]") {
+  const auto atan_ref = [](double x) { return std::atan(x); };
+  // atan_tyre_v: the degree-7 fit's 1.2e-7 relative plus the evaluation's rounding (measured:
+  // 2.3e-7 relative, 1.8e-7 absolute on [-1, 1]; 2.0e-7 / 1.7e-7 on [1, 1e3]). Bounds: 3e-7.
+  const auto [a_abs, a_rel] = kernel_error(simd::detail::atan_tyre_v, atan_ref, -1.0, 1.0, 400000);
+  const auto [b_abs, b_rel] = kernel_error(simd::detail::atan_tyre_v, atan_ref, 1.0, 1e3, 400000);
+  INFO("atan: [-1, 1] abs " << a_abs << " rel " << a_rel << "; [1, 1e3] abs " << b_abs << " rel " << b_rel);
+  CHECK(a_rel < 3e-7);
+  CHECK(a_abs < 3e-7);
+  CHECK(b_rel < 3e-7);
+  CHECK(b_abs < 3e-7);
+  // The limits: atan(0) = 0, atan(+inf) = pi/2, NaN through.
+  const FV e = simd::detail::atan_tyre_v(FV{} + std::numeric_limits<float>::infinity());
+  CHECK(e[0] == Approx(1.5707963267948966).epsilon(1e-7));
+  CHECK(simd::detail::atan_tyre_v(FV{})[0] == 0.0f);
+  CHECK(std::isnan(simd::detail::atan_tyre_v(splat_v(std::numeric_limits<float>::quiet_NaN()))[0]));
+  // sin_tyre_v: the degree-4 fit's 8e-9 relative plus the evaluation and pi - x's rounding
+  // (measured: 1.2e-7 absolute and relative on [-pi/2, pi]). Bounds: 2e-7.
+  const auto [s_abs, s_rel] = kernel_error(simd::detail::sin_tyre_v, [](double x) { return std::sin(x); }, -kPi / 2,
+                                           kPi, 400000);
+  INFO("sin: abs " << s_abs << " rel " << s_rel);
+  CHECK(s_abs < 2e-7);
+  CHECK(s_rel < 2e-7);
+  CHECK(std::isnan(simd::detail::sin_tyre_v(splat_v(std::numeric_limits<float>::quiet_NaN()))[0]));
+}
+
+TEST_CASE("MPPI float tyre forces agree with the double model's", "[control][mppi][numerics]") {
+  // AxleTyre::forces on float packs (the specialised kernel) against the generic double forces()
+  // over kappa in [-1, 1], alpha in [-0.4, 0.4] rad and three loads, both AV-24 axles. Measured:
+  // 3.9e-7 of the axle's peak force; bound 1e-6 (a few ulps of each of the ~15 float operations
+  // on the way, and 100x below a force error the rollouts would show).
+  using P = simd::Pack<float, simd::kLanes<float>>;
+  const model::VehicleParams p = model::av24();
+  const model::AxleTyre axles[] = {{p.tyre_lon_front, p.tyre_lat_front}, {p.tyre_lon_rear, p.tyre_lat_rear}};
+  double err = 0.0;
+  for (const auto& t : axles) {
+    for (const double Fz : {500.0, 3000.0, 8000.0}) {
+      const double peak = std::max(t.lon.D0 / t.lon.Fz0, t.lat.D0 / t.lat.Fz0) * Fz;
+      for (int i = -100; i <= 100; ++i) {
+        for (int j = -40; j <= 40; ++j) {
+          P k, a, f;
+          for (int l = 0; l < P::size; ++l) {
+            k.set(l, static_cast<float>(0.01 * i + 1e-4 * l));
+            a.set(l, static_cast<float>(0.01 * j));
+            f.set(l, static_cast<float>(Fz));
+          }
+          const auto F = t.forces(k, a, f);
+          for (int l = 0; l < P::size; ++l) {
+            const auto D = t.forces(static_cast<double>(k[l]), static_cast<double>(a[l]), Fz);
+            err = std::max({err, std::abs(F.Fx[l] - D.Fx) / peak, std::abs(F.Fy[l] - D.Fy) / peak});
+          }
+        }
+      }
+    }
+  }
+  INFO("max |F_float - F_double| / peak = " << err);
+  CHECK(err < 1e-6);
+  // Pure slip stays pure: zero slip gives zero force, exactly.
+  const auto F0 = axles[0].forces(P(0.0f), P(0.05f), P(3000.0f));
+  CHECK(F0.Fx[0] == 0.0f);
+  CHECK(F0.Fy[0] != 0.0f);
+}
+
+TEST_CASE("MPPI float Box-Muller draws agree with the double reference", "[control][mppi][numerics]") {
+  // Every 16-bit radius value, with angles spread over all 65536 values: the float path (integer
+  // quadrant reduction, Cephes polynomials, log without its checks) against std::log, std::sin and
+  // std::cos in double on the same bits. Measured: 6.0e-7 absolute, at |z| <= 4.71 where one float
+  // ulp is 4.8e-7; bound 1.5e-6 (3 ulps there).
+  using P = simd::Pack<float, simd::kLanes<float>>;
+  using PD = simd::Pack<double, simd::kLanes<double>>;
+  std::uint32_t bits[P::size];
+  double err = 0.0, ss = 0.0;
+  for (std::uint32_t hi = 0; hi < (1u << 16); ++hi) {
+    for (int l = 0; l < P::size; ++l)
+      bits[l] = (hi << 16) | ((hi * 40503u + static_cast<std::uint32_t>(l) * 4099u) & 0xffffu);
+    P z0, z1;
+    simd::normal_pair(bits, z0, z1);
+    for (int h = 0; h < P::size; h += PD::size) {
+      PD d0, d1;
+      simd::normal_pair(bits + h, d0, d1);
+      for (int l = 0; l < PD::size; ++l) {
+        err = std::max({err, std::abs(z0[h + l] - d0[l]), std::abs(z1[h + l] - d1[l])});
+        ss += d0[l] * d0[l] + d1[l] * d1[l];
+      }
+    }
+  }
+  INFO("max |z_float - z_double| = " << err);
+  CHECK(err < 1.5e-6);
+  // And the draws are standard normal in the mean square (1 - 1e-4 for the 16-bit radius).
+  CHECK(ss / (2.0 * P::size * 65536.0) == Approx(1.0).margin(0.01));
+}
+
+TEST_CASE("MPPI fast paths of sin/cos and tanh give the general path's bits", "[control][mppi][numerics]") {
+  // sincos_v skips the reduction when every lane is below 0.78 rad, tanh_v the exp when every
+  // lane is saturated (|x| >= 10). A vector with one lane outside takes the general path: the
+  // other lanes must come out the same bit for bit.
+  FV small, mixed;
+  for (int l = 0; l < kVL; ++l) small[l] = mixed[l] = -0.77f + 1.54f * static_cast<float>(l) / kVL;
+  mixed[kVL - 1] = 2.0f;
+  FV s1, c1, s2, c2;
+  simd::detail::sincos_v(small, s1, c1);
+  simd::detail::sincos_v(mixed, s2, c2);
+  for (int l = 0; l < kVL - 1; ++l) {
+    CHECK(s1[l] == s2[l]);
+    CHECK(c1[l] == c2[l]);
+    CHECK(s1[l] == Approx(std::sin(static_cast<double>(small[l]))).margin(1e-7));
+  }
+  FV big, bmix;
+  for (int l = 0; l < kVL; ++l) big[l] = bmix[l] = (l % 2 ? -1.0f : 1.0f) * (10.0f + 37.0f * static_cast<float>(l));
+  bmix[kVL - 1] = 0.3f;
+  const FV t1 = simd::detail::tanh_v(big), t2 = simd::detail::tanh_v(bmix);
+  for (int l = 0; l < kVL - 1; ++l) {
+    CHECK(t1[l] == t2[l]);
+    CHECK(t1[l] == (l % 2 ? -1.0f : 1.0f));
+  }
+  CHECK(std::isnan(simd::detail::tanh_v(splat_v(std::numeric_limits<float>::quiet_NaN()))[0]));
+  // abs_s and max_s on lanes: the scalar semantics but for the sign of a zero.
+  using P = simd::Pack<float, simd::kLanes<float>>;
+  CHECK(abs_s(P(-2.5f))[0] == 2.5f);
+  CHECK(abs_s(P(3.0f))[0] == 3.0f);
+  CHECK(max_s(P(std::numeric_limits<float>::quiet_NaN()), P(1.0f))[0] == 1.0f);  // NaN -> b, as max_s
+  CHECK(min_s(P(-1.0f), P(2.0f))[0] == -1.0f);
 }

@@ -17,6 +17,9 @@
 /// Elementary functions on float lanes are the Cephes single-precision polynomials (S. Moshier,
 /// Cephes Math Library, sinf/cosf/atanf/expf/logf), branch-free so they vectorise; on double lanes
 /// they call the standard library per lane (the reference the float path is tested against).
+/// The tyre (AxleTyre::forces on the float pack) and the Box-Muller draws use bounded-argument
+/// kernels of their own instead (minimax fits and an integer angle reduction; see there).
+/// abs_s, max_s and min_s match the scalar helpers except in the sign of a zero.
 #include <Eigen/Core>
 #include <algorithm>
 #include <bit>
@@ -198,16 +201,20 @@ template <typename T, int W>
   ARS_PACK_MAP(r, detail::vsel(a.v[n] < b.v[n], one, zero))
   return r;
 }
+/// a >= b ? a : b and a <= b ? a : b (max_s, min_s). They differ from MAXPS(a, b) = a > b ? a : b
+/// (MINPS) only where a == b, and there only in the sign of a zero (max(-0, +0) is +0 here, -0 in
+/// the scalar code); a NaN in either gives b in both forms. So they are the one instruction
+/// (detail::vmaxi), not a compare and a select.
 template <typename T, int W>
 [[nodiscard]] inline Pack<T, W> vmax(const Pack<T, W>& a, const Pack<T, W>& b) noexcept {
   Pack<T, W> r;
-  ARS_PACK_MAP(r, detail::vsel(a.v[n] >= b.v[n], a.v[n], b.v[n]))
+  ARS_PACK_MAP(r, detail::vmaxi(a.v[n], b.v[n]))
   return r;
 }
 template <typename T, int W>
 [[nodiscard]] inline Pack<T, W> vmin(const Pack<T, W>& a, const Pack<T, W>& b) noexcept {
   Pack<T, W> r;
-  ARS_PACK_MAP(r, detail::vsel(a.v[n] <= b.v[n], a.v[n], b.v[n]))
+  ARS_PACK_MAP(r, detail::vmini(a.v[n], b.v[n]))
   return r;
 }
 /// 1 where the lane is finite (x - x is 0 for finite x, NaN for inf and NaN).
@@ -220,11 +227,15 @@ template <typename T, int W>
 }
 
 // The ars/core/scalar.hpp helpers, lane-wise with the same semantics (NaN handling included).
+/// |x| by clearing the sign bit (one AND): the same as the scalar x < 0 ? -x : x except that
+/// abs(-0) is +0 (the scalar code keeps -0) and a NaN loses its sign bit (it stays NaN).
 template <typename T, int W>
 [[nodiscard]] inline Pack<T, W> abs_s(const Pack<T, W>& a) noexcept {
+  using I = typename Pack<T, W>::I;
+  using V = typename Pack<T, W>::V;
   Pack<T, W> r;
-  const typename Pack<T, W>::V zero{};
-  ARS_PACK_MAP(r, detail::vsel(a.v[n] < zero, -a.v[n], a.v[n]))
+  const I mask = ~std::bit_cast<I>(-V{});  // all bits but the sign (-V{} is -0)
+  ARS_PACK_MAP(r, std::bit_cast<V>(std::bit_cast<I>(a.v[n]) & mask))
   return r;
 }
 template <typename T, int W>
@@ -253,6 +264,20 @@ using VU = Vec<float>::U;
 [[nodiscard]] inline VI splati(std::int32_t s) noexcept { return VI{} + s; }
 inline constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
 
+/// True when every lane of the mask is set (one movemask where the target has it).
+[[nodiscard]] inline bool all_v(VI m) noexcept {
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+  return _mm512_movepi32_mask(std::bit_cast<__m512i>(m)) == 0xffff;
+#elif defined(__AVX2__) && defined(__FMA__)
+  return _mm256_movemask_ps(std::bit_cast<__m256>(m)) == 0xff;
+#elif defined(__SSE2__)
+  return _mm_movemask_ps(std::bit_cast<__m128>(m)) == 0xf;
+#else
+  bool all = true;
+  for (int l = 0; l < Vec<float>::L; ++l) all = all && m[l] != 0;
+  return all;
+#endif
+}
 /// sin and cos (Cephes sinf/cosf: octant reduction with a three-part pi/4, degree 7/8
 /// polynomials; ~1 ulp on |x| <= 8192). Larger or non-finite arguments give NaN.
 inline void sincos_v(VF x, VF& s, VF& c) noexcept {
@@ -260,6 +285,17 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   // |x| and the sign by the sign bit (one and, one xor at the end, in place of compare-and-select).
   const VU sx = std::bit_cast<VU>(x) & 0x80000000u;
   VF ax = std::bit_cast<VF>(std::bit_cast<VU>(x) ^ sx);
+  // Every lane within |x| < 0.78 (< pi/4: the models' steering angles, slip angles and yaw
+  // against the road): the octant is 0, the reduction subtracts 0 and no swap or sign change
+  // follows, so the polynomials apply to |x| directly (the same operations on the same values).
+  if (all_v(ax < splat(0.78f))) {
+    const VF z = ax * ax;
+    const VF ps = ((splat(-1.9515295891e-4f) * z + splat(8.3321608736e-3f)) * z - splat(1.6666654611e-1f)) * z * ax + ax;
+    s = std::bit_cast<VF>(std::bit_cast<VU>(ps) ^ sx);
+    c = ((splat(2.443315711809948e-5f) * z - splat(1.388731625493765e-3f)) * z + splat(4.166664568298827e-2f)) * z * z -
+        splat(0.5f) * z + splat(1.0f);
+    return;
+  }
   const VI bad = ~(ax <= splat(8192.0f));
   ax = vsel(bad, zero, ax);
   VI j = __builtin_convertvector(ax * splat(1.27323954473516f), VI);
@@ -323,7 +359,8 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
 
 /// Natural log for x > 0 (Cephes logf: mantissa in [sqrt(1/2), sqrt(2)), degree-9 polynomial;
 /// ~1 ulp on normal numbers); x <= 0 or NaN gives NaN, +inf gives +inf.
-[[nodiscard]] inline VF log_v(VF x) noexcept {
+/// log_core_v is the same for positive normal finite x (no checks): the Box-Muller radius's.
+[[nodiscard]] inline VF log_core_v(VF x) noexcept {
   const VU b = std::bit_cast<VU>(x);
   VI e = std::bit_cast<VI>((b >> 23) & 0xffu) - 126;
   const VF m0 = std::bit_cast<VF>((b & 0x007fffffu) | 0x3f000000u);  // [0.5, 1)
@@ -337,7 +374,10 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   const VF fe = __builtin_convertvector(e, VF);
   y += splat(-2.12194440e-4f) * fe;
   y += splat(-0.5f) * z;
-  const VF r = m + y + splat(0.693359375f) * fe;
+  return m + y + splat(0.693359375f) * fe;
+}
+[[nodiscard]] inline VF log_v(VF x) noexcept {
+  const VF r = log_core_v(x);
   const VF inf = splat(std::numeric_limits<float>::infinity());
   const VI valid = (x > VF{}) & (x < inf);
   return vsel(valid, r, vsel(x == inf, inf, splat(kNaNf)));
@@ -348,14 +388,71 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
 [[nodiscard]] inline VF tanh_v(VF x) noexcept {
   const VU sx = std::bit_cast<VU>(x) & 0x80000000u;  // odd: |x| in, the sign back at the end
   const VF ax = std::bit_cast<VF>(std::bit_cast<VU>(x) ^ sx);
+  // Saturated lanes: for |x| >= 10, 2 / (exp(2|x|) + 1) <= 4.2e-9 is below half an ulp of 1
+  // (2.98e-8), so the formula below returns +-1 exactly; when every lane is there (the models'
+  // smooth signs of wheel speed and speed, at speed) the exp and the division are skipped. The
+  // result is the same bit for bit either way.
+  if (all_v(ax >= splat(10.0f))) return std::bit_cast<VF>(std::bit_cast<VU>(splat(1.0f)) ^ sx);
   // 2 min(|x|, 20) is in [0, 40], inside exp's range: its clamps would not act.
   const VF e = exp_core_v(splat(2.0f) * vmini(ax, splat(20.0f)));
   const VF t = splat(1.0f) - splat(2.0f) / (e + splat(1.0f));
   return vsel(x == x, std::bit_cast<VF>(std::bit_cast<VU>(t) ^ sx), x);
 }
+/// IEEE square root (the instruction; std::sqrt keeps errno and does not vectorise).
+[[nodiscard]] inline VF sqrt_v(VF x) noexcept {
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+  return std::bit_cast<VF>(_mm512_sqrt_ps(std::bit_cast<__m512>(x)));
+#elif defined(__AVX2__) && defined(__FMA__)
+  return std::bit_cast<VF>(_mm256_sqrt_ps(std::bit_cast<__m256>(x)));
+#elif defined(__SSE2__)
+  return std::bit_cast<VF>(_mm_sqrt_ps(std::bit_cast<__m128>(x)));
+#else
+  VF r;
+  for (int l = 0; l < Vec<float>::L; ++l) r[l] = std::sqrt(x[l]);
+  return r;
+#endif
+}
 [[nodiscard]] inline VF sin_v(VF x) noexcept { VF s, c; sincos_v(x, s, c); return s; }
 [[nodiscard]] inline VF cos_v(VF x) noexcept { VF s, c; sincos_v(x, s, c); return c; }
 [[nodiscard]] inline VF tan_v(VF x) noexcept { VF s, c; sincos_v(x, s, c); return s / c; }
+
+// ---- the Magic Formula's kernels (float lanes only; see AxleTyre::forces below) ----------------
+// The tyre's arguments are bounded (its slips are >= 0 once combined, its shape factor C <= 2 on
+// the fast path), so atan and sin need neither the sign handling nor the general range reduction
+// of atan_v and sincos_v. The polynomials are minimax fits derived for this code (Lawson's
+// iteratively reweighted least squares on 4000 Chebyshev nodes, in long double, coefficients then
+// rounded to float and the rounded polynomial's error measured on 2e5 points); the errors of the
+// float evaluation are tested in tests/control/test_mppi.cpp ("MPPI tyre kernels").
+
+/// atan(y) for y >= -1 (NaN through, +inf -> pi/2): t = min(y, 1) / max(y, 1) in [-1, 1] and
+/// atan(y) = t Q(t^2) for y <= 1, pi/2 - t Q(t^2) above (atan(y) + atan(1/y) = pi/2 for y > 0).
+/// Q: degree 7 in t^2 on [0, 1], |Q(s) - atan(t)/t| <= 1.2e-7 with float coefficients, so the
+/// relative error of atan(t) is ~1.2e-7 (tested: <= 2.5e-7 relative on [-1, 1e3] in float).
+/// One division, against Cephes's three-way reduction's three nested selects and the sign handling.
+[[nodiscard]] inline VF atan_tyre_v(VF y) noexcept {
+  const VF one = splat(1.0f);
+  // MINPS/MAXPS return the second operand when either is NaN: a NaN y goes through as NaN / NaN.
+  const VF t = vmini(one, y) / vmaxi(one, y);
+  const VF z = t * t;
+  const VF q = ((((((splat(-4.780456889e-03f) * z + splat(2.455713041e-02f)) * z + splat(-5.990472436e-02f)) * z +
+                   splat(9.942759573e-02f)) * z + splat(-1.402941942e-01f)) * z + splat(1.997137517e-01f)) * z +
+                splat(-3.333209455e-01f)) * z + splat(9.999999404e-01f);
+  const VF p = t * q;
+  return vsel(y > one, splat(1.57079632679489662f) - p, p);
+}
+
+/// sin(th) for th in [-pi/2, pi] (NaN through): u = min(th, pi - th) in [-pi/2, pi/2] (sin(pi -
+/// th) = sin th; pi in two parts, so pi - th is exact to float rounding), then u R(u^2), R of
+/// degree 4 on [0, (pi/2)^2], |R(s) - sin(u)/u| <= 8e-9 with float coefficients (tested: <=
+/// 1.5e-7 absolute, 3e-7 relative on [-pi/2, pi] in float).
+[[nodiscard]] inline VF sin_tyre_v(VF th) noexcept {
+  const VF r = (splat(3.14159274101257324f) - th) + splat(-8.742277657347586e-8f);
+  const VF u = vmini(th, r);  // th < r ? th : r; a NaN th makes r NaN as well
+  const VF z = u * u;
+  const VF q = (((splat(2.605224836e-06f) * z + splat(-1.980907546e-04f)) * z + splat(8.333050646e-03f)) * z +
+                splat(-1.666665822e-01f)) * z;
+  return u * q + u;
+}
 }  // namespace detail
 
 // ---- elementary functions on packs (found by ADL from the models' `using std::sin; sin(x)`) ----
@@ -558,15 +655,40 @@ template <typename T, int W>
 /// angle. The variance bias of the 16-bit radius is -1e-4 relative (E[-ln u1] = 1 - ln(2 pi N)/(2N)).
 template <typename T, int W>
 inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, Pack<T, W>& z1) noexcept {
-  Pack<T, W> u1, u2;
   if constexpr (std::is_same_v<T, float>) {
+    using detail::splat;
+    using detail::VF;
+    using detail::VI;
+    using detail::VU;
     for (int n = 0; n < Pack<T, W>::N; ++n) {
-      detail::VU b;
+      VU b;
       std::memcpy(&b, bits + Pack<T, W>::L * n, sizeof(b));
-      u1.v[n] = __builtin_convertvector(std::bit_cast<detail::VI>((b >> 16) + 1u), detail::VF) * detail::splat(1.0f / 65536.0f);
-      u2.v[n] = __builtin_convertvector(std::bit_cast<detail::VI>(b & 0xffffu), detail::VF) * detail::splat(1.0f / 65536.0f);
+      // u1 in (0, 1] is a normal float: the log needs none of log_v's checks.
+      const VF u = __builtin_convertvector(std::bit_cast<VI>((b >> 16) + 1u), VF) * splat(1.0f / 65536.0f);
+      const VF r = detail::sqrt_v(splat(-2.0f) * detail::log_core_v(u));
+      // The angle 2 pi m / 65536 - pi, m = the low 16 bits, reduced in integers: the same angle is
+      // 2 pi m' / 65536 with m' = m - 32768 = m ^ 0x8000 (mod 65536), = q pi/2 + phi with the
+      // quadrant q = (m' + 8192) >> 14 (mod 4) and phi = 2 pi f / 65536, f = ((m' + 8192) mod
+      // 16384) - 8192 in [-8192, 8192): |phi| <= pi/4 exactly, with no reduction error. sin and
+      // cos of phi are sincos_v's (Cephes) polynomials on that range; the quadrant swaps them
+      // and sets the signs: sin(q pi/2 + phi) = (s, c, -s, -c)[q], cos = (c, -s, -c, s)[q].
+      const VU mq = ((b & 0xffffu) ^ 0x8000u) + 0x2000u;
+      const VU q = mq >> 14;
+      const VF phi = __builtin_convertvector(std::bit_cast<VI>(mq & 0x3fffu) - 0x2000, VF) *
+                     splat(static_cast<float>(2.0 * kPi / 65536.0));
+      const VF zz = phi * phi;
+      const VF ps = ((splat(-1.9515295891e-4f) * zz + splat(8.3321608736e-3f)) * zz - splat(1.6666654611e-1f)) * zz * phi + phi;
+      const VF pc = ((splat(2.443315711809948e-5f) * zz - splat(1.388731625493765e-3f)) * zz + splat(4.166664568298827e-2f)) *
+                        zz * zz - splat(0.5f) * zz + splat(1.0f);
+      const VI swap = std::bit_cast<VI>(q & 1u) != 0;
+      const VU sneg = (q & 2u) << 30, cneg = ((q + 1u) & 2u) << 30;
+      const VF sv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel(swap, pc, ps)) ^ sneg);
+      const VF cv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel(swap, ps, pc)) ^ cneg);
+      z0.v[n] = r * cv;
+      z1.v[n] = r * sv;
     }
-  } else {
+  } else {  // the reference: the standard library's log, sin and cos per lane
+    Pack<T, W> u1, u2;
     T a1[W], a2[W];
     for (int i = 0; i < W; ++i) {
       a1[i] = static_cast<T>((bits[i] >> 16) + 1u) * T(1.0 / 65536.0);
@@ -574,13 +696,13 @@ inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, Pack<T, W>& z
     }
     u1 = Pack<T, W>::load(a1);
     u2 = Pack<T, W>::load(a2);
+    const Pack<T, W> r = sqrt(Pack<T, W>(T(-2)) * log(u1));
+    // The angle 2 pi u2 - pi in [-pi, pi).
+    Pack<T, W> s, c;
+    sincos(Pack<T, W>(T(2.0 * kPi)) * u2 - Pack<T, W>(T(kPi)), s, c);
+    z0 = r * c;
+    z1 = r * s;
   }
-  const Pack<T, W> r = sqrt(Pack<T, W>(T(-2)) * log(u1));
-  // The angle 2 pi u2 - pi in [-pi, pi): a symmetric range for the reduction.
-  Pack<T, W> s, c;
-  sincos(Pack<T, W>(T(2.0 * kPi)) * u2 - Pack<T, W>(T(kPi)), s, c);
-  z0 = r * c;
-  z1 = r * s;
 }
 #undef ARS_PACK_MAP
 
@@ -627,6 +749,53 @@ struct NumTraits<ars::simd::Pack<T, W>> : NumTraits<T> {
   }
 ARS_MPPI_DECLARE_PACK_TABLE(float, simd::kLanes<float>)
 ARS_MPPI_DECLARE_PACK_TABLE(double, simd::kLanes<double>)
+
+namespace ars::model {
+/// The tyre on float lanes (the MPPI's rollouts): AxleTyre::forces's combined slip and Magic
+/// Formula, explicitly specialised so that the rollouts take the bounded-argument kernels
+/// (simd::detail::atan_tyre_v, sin_tyre_v) in place of the general atan and sin, and one
+/// division per axle: the normalised slips are products with the reciprocal peak slips and both
+/// direction cosines share 1 / rho. The equations are forces()'s and magic_formula()'s, in the
+/// same order; the combined slip rho >= 0 and E <= 1 (VehicleParams::check) keep every atan
+/// argument >= 0, and C <= 2 keeps C atan(.) in [0, pi], the sin kernel's range. A curve with
+/// E = 0 (the longitudinal ones) skips the inner atan: bx - 0 (bx - atan(bx)) is bx for finite bx.
+/// C > 2 (allowed by the range table, not met by any tyre here) takes the general functions.
+/// Error against the double model: ~3e-7 relative per force (the kernels' bounds above plus
+/// float rounding), the size of the general float functions' own. Double lanes and the
+/// simulator's double model keep the generic forces().
+template <>
+inline AxleForces<simd::Pack<float, simd::kLanes<float>>> AxleTyre::forces<simd::Pack<float, simd::kLanes<float>>>(
+    const simd::Pack<float, simd::kLanes<float>>& kappa, const simd::Pack<float, simd::kLanes<float>>& alpha,
+    const simd::Pack<float, simd::kLanes<float>>& Fz) const {
+  using P = simd::Pack<float, simd::kLanes<float>>;
+  constexpr double eps = 1e-9;
+  if (!(lon.C <= 2.0 && lat.C <= 2.0)) {  // generic: forces() as written
+    const P kn = kappa / P(kappa_peak);
+    const P an = alpha / P(alpha_peak);
+    const P rho = sqrt(kn * kn + an * an + P(eps * eps));
+    return {kn / rho * magic_formula(lon, P(rho * P(kappa_peak)), Fz), an / rho * magic_formula(lat, P(rho * P(alpha_peak)), Fz)};
+  }
+  const P kn = kappa * P(1.0 / kappa_peak);
+  const P an = alpha * P(1.0 / alpha_peak);
+  const P rho = sqrt(kn * kn + an * an + P(eps * eps));
+  const P inv_rho = P(1.0f) / rho;
+  // magic_formula(mf, rho * peak, Fz) with B peak folded into one constant.
+  const auto mf_sin = [&](const MagicFormula& mf, double peak) {
+    const P bx = rho * P(mf.B * peak);
+    P y = bx, r;
+    if (mf.E != 0.0) {
+      P a;
+      for (int n = 0; n < P::N; ++n) a.v[n] = simd::detail::atan_tyre_v(bx.v[n]);
+      y = bx - P(mf.E) * (bx - a);
+    }
+    const auto C = simd::detail::splat(static_cast<float>(mf.C));
+    for (int n = 0; n < P::N; ++n) r.v[n] = simd::detail::sin_tyre_v(C * simd::detail::atan_tyre_v(y.v[n]));
+    return r;
+  };
+  const P Dx = P(lon.D0 / lon.Fz0) * Fz, Dy = P(lat.D0 / lat.Fz0) * Fz;
+  return {kn * inv_rho * (Dx * mf_sin(lon, kappa_peak)), an * inv_rho * (Dy * mf_sin(lat, alpha_peak))};
+}
+}  // namespace ars::model
 
 namespace ars::control {
 

@@ -160,10 +160,25 @@ struct MppiTrackerSettings {
   /// narrowed to 0.25 m (the raceline runs 0.5 m inside the edge limit, so a 1 m zone pushed
   /// the car off its apexes), and slip penalties 100x stiffer, their limits set from the tyres
   /// (slip_peak_share).
+  ///
+  /// The steering-rate weight is 10x RaceCost's (1 s^2/rad^2, not 0.1). The model's steering
+  /// follows the command through a 0.04 s lag and a 0.6 rad/s rate limit, so any command more
+  /// than about 0.024 rad from the wheels' angle saturates the rate: the part of a command beyond
+  /// that is invisible to the cost except through this term, and at 0.1 it was nearly free. The
+  /// plan then steered bang-bang on the rate limit, and the 0.04 s of actuation latency and
+  /// steering dead time the rollouts do not see closed a relay-with-delay loop: on the road
+  /// course's exit from the hairpin (s = 2320-2370 m, 80-110 km/h, seeds 0, 6 and 9) the command
+  /// swung +-0.15-0.2 rad at about 2.5 Hz with the yaw rate +-0.5 rad/s until the car left; at
+  /// the next corner exit (s = 2570 m, seed 1) the rear at its peak slip (-0.07 rad, with drive
+  /// slip) made the same swing a spin. At 1 s^2/rad^2 a swing of 0.1 rad in one 20 ms step costs
+  /// 25, 2.5 lambda, which a chattering sample no longer repays, while the hairpin's 0.6 rad/s
+  /// still costs 0.36 per step. mppi_road, seeds 0-9: clean on 9 with the double-accurate tyre
+  /// code and 10 with the float tyre kernel, against 4 and 2 at 0.1 (docs/mppi.md).
   RaceCostSettings cost = [] {
     RaceCostSettings c = detail::race_cost_settings();
     c.w_slip_angle = 1e5;
     c.w_slip_ratio = 1e5;
+    c.w_rate[0] = 1.0;
     return c;
   }();
   /// > 0: cost.slip_angle_max and cost.slip_ratio_max are this share of the vehicle's peak slips
