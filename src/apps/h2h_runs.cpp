@@ -110,12 +110,14 @@ RunResult run_h2h(const sim::Scenario& sc) {
   planning::BehaviourPlanner behaviour(bs);
   // The passing line's own profile (its curvature, the racing line's g-g-v diagram): the speed
   // the car may carry there, which on the inside of a turn is below the racing line's.
+  // The mirror line's too, for pass_line_cap: an attack explores the track's width, either side.
+  // Built only for the knobs that use them.
   const planning::VelocityProfileSettings limits = profile_limits(sc, p);
-  const planning::SpeedProfile pass_profile =
-      planning::line_speed_profile(planning::OffsetPath<track::Track>(ref, d_pass), limits);
-  // ... and the mirror line's: an attack explores the track's width, either side.
-  const planning::SpeedProfile mirror_profile =
-      planning::line_speed_profile(planning::OffsetPath<track::Track>(ref, -d_pass), limits);
+  const auto offset_profile = [&](bool wanted, double d) {
+    return wanted ? planning::line_speed_profile(planning::OffsetPath<track::Track>(ref, d), limits) : planning::SpeedProfile{};
+  };
+  const planning::SpeedProfile pass_profile = offset_profile(pass_zones_on || pass_line_cap, d_pass);
+  const planning::SpeedProfile mirror_profile = offset_profile(pass_line_cap, -d_pass);
   planning::PassZones zones;
   if (pass_zones_on) zones = planning::PassZones(ref, ctx->line_profile, pass_profile, limits, zs);
   control::Acc acc(acc_s);

@@ -134,22 +134,23 @@ class BehaviourPlanner {
     } else if (mode_ == BehaviourMode::Stop) {
       if (rc.flag == TrackFlag::Green && dwell_over) go(BehaviourMode::Follow, t, "green flag after stop");
     } else if (mode_ == BehaviourMode::Attack) {
+      const OpponentFrenet* tgt = find_target(cars);
+      const bool passed = tgt && tgt->ds < -s_.pass_done_gap;
       if (!rc.attack_allowed || rc.flag != TrackFlag::Green) {
         go(BehaviourMode::Follow, t, rc.flag != TrackFlag::Green ? "yellow flag: attack aborted" : "attack permission withdrawn");
-      } else if (target_seen(cars) && !target_passed(cars) && dwell_over && passing_line_blocked(cars, d_pass, v_line)) {
+      } else if (tgt && !passed && dwell_over && passing_line_blocked(cars, d_pass, v_line)) {
         go(BehaviourMode::Follow, t, "passing line blocked ahead: attack aborted");
-      } else if (target_seen(cars) && !target_passed(cars) && dwell_over &&
-                 !pass_fits(room_ahead, target_gap(cars), target_speed(cars), v_line)) {
+      } else if (tgt && !passed && dwell_over && !pass_fits(room_ahead, tgt->ds, tgt->v, v_line)) {
         // Still behind or alongside: the ACC takes the target as the leader (below) and drops
         // the ego behind it before the corner, instead of both arriving there side by side.
         yielding_ = true;
         go(BehaviourMode::Follow, t, "the pass would not end before the next corner: attack aborted");
-      } else if (target_passed(cars)) {
+      } else if (passed) {
         if (dwell_over && road.lane_change_ok && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
           passing_ = false;
           go(BehaviourMode::Follow, t, "pass complete, back on the racing line");
         }
-      } else if (dwell_over && (!target_seen(cars) || target_gap(cars) > s_.attack_exit_gap)) {
+      } else if (dwell_over && (!tgt || tgt->ds > s_.attack_exit_gap)) {
         go(BehaviourMode::Follow, t, "attack target out of reach");
       }
     } else if (dwell_over) {
@@ -272,25 +273,11 @@ class BehaviourPlanner {
       if (c.ds < 0.0 && c.ds > -s_.defend_range && std::abs(c.d - d) < s_.line_halfwidth) return true;
     return false;
   }
-  bool target_seen(std::span<const OpponentFrenet> cars) const {
+  /// The attack's target among this cycle's cars; null when it is not seen.
+  const OpponentFrenet* find_target(std::span<const OpponentFrenet> cars) const {
     for (const auto& c : cars)
-      if (c.id == target_) return true;
-    return false;
-  }
-  double target_gap(std::span<const OpponentFrenet> cars) const {
-    for (const auto& c : cars)
-      if (c.id == target_) return c.ds;
-    return std::numeric_limits<double>::infinity();
-  }
-  double target_speed(std::span<const OpponentFrenet> cars) const {
-    for (const auto& c : cars)
-      if (c.id == target_) return c.v;
-    return 0.0;
-  }
-  bool target_passed(std::span<const OpponentFrenet> cars) const {
-    for (const auto& c : cars)
-      if (c.id == target_) return c.ds < -s_.pass_done_gap;
-    return false;
+      if (c.id == target_) return &c;
+    return nullptr;
   }
   void go(BehaviourMode m, double t, const char* why) {
     if (m == mode_) return;
