@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The full test suite: installs what is missing, builds the asan preset (ASan + UBSan, warnings
-# as errors), runs every test with CTest, then installs ars into a temporary prefix and builds and
-# runs tests/consumer, a separate project that imports it with find_package(ars) and compiles
-# every installed header alone and all of them together. Ends with a table of seconds per phase.
+# as errors) and runs every test with CTest. One of the tests (consumer:find_package,
+# tests/consumer/run.sh) installs ars into a folder of the build tree and builds and runs
+# tests/consumer, a separate project that imports it with find_package(ars) and compiles every
+# installed header together with GCC. Ends with a table of seconds per phase.
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
@@ -35,21 +36,9 @@ echo "== build (asan preset)"
 cmake --build --preset asan -j "$jobs"
 phase_done build
 
-echo "== unit tests, scenarios, examples (ctest)"
+echo "== unit tests, scenarios, examples, the find_package consumer (ctest)"
 ctest --preset asan -j "$jobs"
 phase_done ctest
-
-echo "== install + find_package consumer"
-prefix=$(mktemp -d)
-consumer_build=$(mktemp -d)
-trap 'rm -rf "$prefix" "$consumer_build"' EXIT
-cmake --install build/asan --prefix "$prefix" >/dev/null
-# The installed libraries carry the test build's sanitizers, so the consumer links their runtimes.
-cmake -S tests/consumer -B "$consumer_build" -G Ninja -DCMAKE_PREFIX_PATH="$prefix" -DCMAKE_BUILD_TYPE=Release \
-  "-DARS_CONSUMER_LINK_FLAGS=-fsanitize=address,undefined" >/dev/null
-cmake --build "$consumer_build" -j "$jobs"
-"$consumer_build/ars_consumer"
-phase_done consumer
 
 print_phases
 echo "== all tests passed"

@@ -630,6 +630,17 @@ list(LENGTH _alone_eigen _n_eigen)
 list(LENGTH _alone_plain _n_plain)
 message(STATUS "ars: header check: ${_n_eigen} headers after a precompiled <Eigen/Core>, ${_n_plain} with nothing in front")
 
+# The find_package(ars) consumer (tests/consumer): this build tree installed into a folder of its
+# own, then imported, compiled with the default compiler (GCC: every installed header in one
+# translation unit with strict warnings, about 60 s on one core) and run. A high COST starts it
+# first, beside the rest of the suite (RUN_SERIAL is not needed: it builds on one core).
+find_program(ARS_NINJA_PROGRAM ninja)
+if(ARS_NINJA_PROGRAM)
+  add_test(NAME consumer:find_package COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.sh
+    ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/consumer "${CMAKE_EXE_LINKER_FLAGS}")
+  set_tests_properties(consumer:find_package PROPERTIES TIMEOUT 600 COST 950)
+endif()
+
 # libFuzzer targets for the readers users hand files to (issue 18): the track CSV reader with the
 # Track it builds, and the vehicle and scenario YAML loaders (ars::io compiled again with coverage,
 # as cmake/ArsFuzz.cmake asks). Seeds: small files here, the shared circuits and the example
