@@ -115,6 +115,8 @@ const DriverKnob kDriverKnobs[] = {
      [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.speed_ramp_accel = v; }},
     {{"mppi_delay", 0.0, 1.0, "s", "kinematic MPPI: delay compensation (default: latency + steering dead time + lag)"},
      [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.delay = v; }},
+    {{"mppi_dynamic_delay", 0.0, 1.0, "s", "dynamic MPPI: delay compensation (default 0: off)"},
+     [](sim::RaceDriverSettings& d, double v) { d.mppi_settings.delay = v; }},
     {{"mppi_speed_preview", 0.0, 2.0, "s", "kinematic MPPI: the PID's target is the plan's speed this far ahead"},
      [](sim::RaceDriverSettings& d, double v) { d.mppi_kinematic_settings.speed_preview = v; }},
     {{"mppi_terminal_scale", 0.0, 1e3, "", "MPPI terminal weight in steps"},

@@ -218,3 +218,102 @@ TEST_CASE("Kinematic MPPI tracker settings: range table, window checks, allocati
   CHECK(ars_test::eigen_forbidden_allocations() == e0);
   CHECK(ok == 5);
 }
+
+namespace {
+
+// The simulator's dynamic model (RK4, 0.1 ms steps) from x over one control period per command
+// [delta, throttle, brake]: the reference for the dynamic tracker's delay compensation.
+Eigen::Matrix<double, DynState::size, 1> reference_delay(const model::VehicleParams& p,
+                                                         Eigen::Matrix<double, DynState::size, 1> x,
+                                                         const std::vector<Eigen::Vector3d>& commands, double period,
+                                                         int gear, const model::Road& road) {
+  const model::DynamicSingleTrack m(p);
+  const int n = static_cast<int>(std::lround(period / 1e-4));
+  for (const Eigen::Vector3d& u : commands)
+    for (int k = 0; k < n; ++k)
+      x = model::Rk4::step(m, x, model::DynamicSingleTrack::Input<double>(u[0], u[1], u[2]), period / n, gear, road);
+  return x;
+}
+
+}  // namespace
+
+TEST_CASE("Dynamic MPPI tracker: the delay compensation starts from the state the commands in flight reach",
+          "[control][mppi]") {
+  const model::VehicleParams p = model::av24();
+  const track::Track t = kmt_oval(1000.0, 300.0);
+  control::MppiTrackerSettings s;
+  s.mppi.rollouts = 128;
+  s.mppi.horizon = 10;
+  s.mppi.control_dt = 0.01;
+  s.mppi.seed = 5;
+  s.delay = 0.04;  // four control periods in flight
+  control::MppiTracker trk(p, s);
+  const auto speed_at = [](double) { return 45.0; };
+  control::MppiTrackerInput in;
+  in.x = model::DynamicSingleTrack(p).rolling_state(200.0, 0.3, 0.0, 40.0);
+  in.x[DynState::delta] = 0.01;  // the wheels turned a little: the primed commands hold it
+  in.s = 200.0;
+  in.gear = 5;
+  in.road = model::Road{0.0, 0.0, 1.0, 0.0};
+  const double tmax = s.model.throttle_max, bmax = s.model.brake_max;
+  const auto three = [&](const Eigen::Vector2d& u) {  // the signed pedal as throttle and brake
+    return Eigen::Vector3d(u[0], tmax * std::max(u[1], 0.0), bmax * std::max(-u[1], 0.0));
+  };
+  // Two references. (a) The rollouts' own model in double, stepped by hand at the tracker's
+  // 5 ms under the same commands: the ring's order and the pedal mapping, to rounding (1e-9).
+  // (b) The simulator's model, RK4 at 0.1 ms: the tracker's first-order linearly implicit Euler
+  // is off by about h/2 |x''| t over t = 40 ms at h = 5 ms. |x''| is bounded by 15 m/s^2 of
+  // deceleration on the position (1.5e-3 m); by the jerk of a 2 MPa brake step through the
+  // brake's lag, ~1000 m/s^3 over the last 10 ms, on the speed (0.025 -> 0.03 m/s); by the yaw
+  // rate's rise to v delta / L = 0.13 rad/s within ~0.05 s, |r'| <= 3 rad/s^2, on the yaw
+  // (3e-4 rad); by the 0.6 rad/s rate limit over the 0.04 s lag, 15 rad/s^2, on the steering
+  // (3e-4 rad).
+  const control::DynamicPedalMppiModel own(p, s.model);
+  const auto own_delay = [&](Eigen::Matrix<double, DynState::size, 1> x, const std::vector<Eigen::Vector2d>& cmds) {
+    control::DynamicPedalMppiModel m = own;
+    m.set_conditions(in.gear, in.road);
+    control::DynamicPedalMppiModel::Outputs<double> out;
+    for (const Eigen::Vector2d& u : cmds)
+      for (int j = 0; j < 2; ++j) m.step(x.data(), u.data(), 0.005, out);
+    return x;
+  };
+  const auto check_state = [&](const Eigen::Matrix<double, DynState::size, 1>& got,
+                               const std::vector<Eigen::Vector2d>& cmds) {
+    const Eigen::Matrix<double, DynState::size, 1> a = own_delay(in.x, cmds);
+    for (int i = 0; i < DynState::size; ++i) CHECK(got[i] == Approx(a[i]).margin(1e-9));
+    std::vector<Eigen::Vector3d> c3;
+    for (const Eigen::Vector2d& u : cmds) c3.push_back(three(u));
+    const Eigen::Matrix<double, DynState::size, 1> ref = reference_delay(p, in.x, c3, 0.01, in.gear, in.road);
+    CHECK(got[DynState::X] == Approx(ref[DynState::X]).margin(1.5e-3));
+    CHECK(got[DynState::Y] == Approx(ref[DynState::Y]).margin(1.5e-3));
+    CHECK(got[DynState::vx] == Approx(ref[DynState::vx]).margin(0.03));
+    CHECK(got[DynState::delta] == Approx(ref[DynState::delta]).margin(3e-4));
+    CHECK(got[DynState::psi] == Approx(ref[DynState::psi]).margin(3e-4));
+  };
+  // Step 1: nothing sent yet, the ring holds the wheels' angle and no pedal.
+  const auto& r1 = trk.step(t, speed_at, in);
+  REQUIRE(r1.status == control::MppiStatus::Ok);
+  const Eigen::Vector2d prime(0.01, 0.0);
+  check_state(trk.start_state(), {prime, prime, prime, prime});
+  CHECK(trk.start_state()[DynState::X] > in.x[DynState::X] + 0.04 * 39.0);  // it did move on
+  const Eigen::Vector2d u1 = r1.command;
+  // Step 2: the oldest primed command made way for step 1's; then the manager overrides it
+  // (2 MPa of brake: the signed pedal -2e6 / brake_max).
+  (void)trk.step(t, speed_at, in);
+  check_state(trk.start_state(), {prime, prime, prime, u1});
+  trk.set_applied(0.03, 0.0, 2.0e6);
+  (void)trk.step(t, speed_at, in);
+  check_state(trk.start_state(), {prime, prime, u1, Eigen::Vector2d(0.03, -2.0e6 / bmax)});
+  // Without the setting the rollouts start from the measured state itself.
+  control::MppiTracker plain(p, [&] {
+    control::MppiTrackerSettings q = s;
+    q.delay = 0.0;
+    return q;
+  }());
+  (void)plain.step(t, speed_at, in);
+  CHECK(plain.start_state() == in.x);
+  // Out of range: named.
+  control::MppiTrackerSettings bad = s;
+  bad.delay = -0.1;
+  CHECK_THROWS_WITH(control::MppiTracker(p, bad), Catch::Contains("delay"));
+}

@@ -131,9 +131,7 @@ class KinematicMppiTracker {
   explicit KinematicMppiTracker(const model::VehicleParams& p, const KinematicMppiTrackerSettings& s = {})
       : s_(validated(s)), wheelbase_(p.wheelbase()), window_(s_.stations(), s_.window_ds, s_.window_back),
         mppi_(KinematicMppiModel(model_settings(p, s_)), RaceCost(s_.cost), s_.mppi), kin_(p.lf, p.lr),
-        n_delay_(static_cast<int>(std::lround(s_.delay / s_.mppi.control_dt))) {
-    in_flight_.assign(static_cast<std::size_t>(std::max(n_delay_, 1)), Eigen::Vector2d::Zero());
-  }
+        in_flight_(static_cast<int>(std::lround(s_.delay / s_.mppi.control_dt))) {}
 
   [[nodiscard]] const KinematicMppiTrackerSettings& settings() const { return s_; }
   [[nodiscard]] Controller& controller() { return mppi_; }
@@ -161,10 +159,8 @@ class KinematicMppiTracker {
     xk_ = kinematic_state(in.x);
     if (!std::isfinite(in.s)) xk_[0] = std::numeric_limits<double>::quiet_NaN();  // the last command held
     if (!xk_.allFinite()) return mppi_.step(xk_);
-    if (!primed_) {  // nothing in flight yet: the wheels' angle, no acceleration
-      for (auto& u : in_flight_) u = Eigen::Vector2d(in.x[model::DynState::delta], 0.0);
-      primed_ = true;
-    }
+    if (!in_flight_.primed())  // nothing in flight yet: the wheels' angle, no acceleration
+      in_flight_.prime(Eigen::Vector2d(in.x[model::DynState::delta], 0.0));
     predict_delay();
     const double v0 = xk_[model::KinState::v], a_ramp = s_.speed_ramp_accel;
     const auto reference = [&](double s) {
@@ -177,18 +173,12 @@ class KinematicMppiTracker {
       mppi_.set_sigma(0, mppi_steer_noise(s_.steer_noise_lat_acc, wheelbase_, xk_[model::KinState::v], s_.mppi.sigma[0],
                                           s_.steer_noise_max));
     const Result& r = mppi_.step(xk_);
-    if (n_delay_ > 0) {  // the oldest in-flight command makes way for this one
-      in_flight_[static_cast<std::size_t>(head_)] = r.command;
-      newest_ = head_;
-      head_ = (head_ + 1) % n_delay_;
-    }
+    in_flight_.push(r.command);
     return r;
   }
   /// The command actually sent after the last step where it was not the MPPI's (a manager's
   /// blend or the backup): it replaces the MPPI's in the delay compensation.
-  void set_applied(double delta, double accel) {
-    if (n_delay_ > 0 && primed_) in_flight_[static_cast<std::size_t>(newest_)] = Eigen::Vector2d(delta, accel);
-  }
+  void set_applied(double delta, double accel) { in_flight_.replace_newest(Eigen::Vector2d(delta, accel)); }
 
   /// The command of the last step: road-wheel angle [rad] and acceleration [m/s^2].
   [[nodiscard]] Eigen::Vector2d command() const { return mppi_.result().command; }
@@ -216,8 +206,8 @@ class KinematicMppiTracker {
     const double h_max = 0.005, dt = s_.mppi.control_dt;
     const int sub = std::max(1, static_cast<int>(std::ceil(dt / h_max)));
     const double h = dt / sub;
-    for (int i = 0; i < n_delay_; ++i) {
-      const Eigen::Vector2d& u = in_flight_[static_cast<std::size_t>((head_ + i) % n_delay_)];
+    for (int i = 0; i < in_flight_.size(); ++i) {
+      const Eigen::Vector2d& u = in_flight_[i];
       for (int j = 0; j < sub; ++j) xk_ += h * kin_.derivative(xk_, u);
     }
   }
@@ -239,10 +229,7 @@ class KinematicMppiTracker {
   MppiLineWindow window_;
   Controller mppi_;
   model::KinematicSingleTrack kin_;
-  int n_delay_;                             ///< control periods in flight
-  std::vector<Eigen::Vector2d> in_flight_;  ///< their commands, a ring from head_ (oldest)
-  int head_ = 0, newest_ = 0;
-  bool primed_ = false;
+  MppiInFlight<2> in_flight_;  ///< the commands of the last `delay` seconds
   Controller::State xk_ = Controller::State::Zero();
 };
 

@@ -143,6 +143,46 @@ class MppiLineWindow {
   std::vector<double> x_, y_, h_, v_, wl_, wr_;
 };
 
+/// The commands still in flight between a tracker and the wheels: the last n control periods'
+/// commands, a ring read oldest first, for the trackers' delay compensation. The plant applies a
+/// command only after the actuation latency (and the steering's dead time), so the state a new
+/// command will act on is the measured one moved on under these. Storage is allocated at
+/// construction; nothing after it allocates.
+template <int Nu>
+class MppiInFlight {
+ public:
+  using Command = Eigen::Matrix<double, Nu, 1>;
+  /// n: control periods in flight (0: no delay compensation).
+  explicit MppiInFlight(int n) : n_(std::max(n, 0)), ring_(static_cast<std::size_t>(std::max(n, 1)), Command::Zero()) {}
+  [[nodiscard]] int size() const { return n_; }
+  [[nodiscard]] bool primed() const { return primed_; }
+  /// Fills the ring with one command (before the first step: what the wheels hold).
+  void prime(const Command& u) {
+    for (Command& c : ring_) c = u;
+    primed_ = true;
+  }
+  /// The i-th oldest command in flight, i in [0, size()).
+  [[nodiscard]] const Command& operator[](int i) const { return ring_[static_cast<std::size_t>((head_ + i) % n_)]; }
+  /// The command just sent: the oldest makes way for it.
+  void push(const Command& u) {
+    if (n_ == 0) return;
+    ring_[static_cast<std::size_t>(head_)] = u;
+    newest_ = head_;
+    head_ = (head_ + 1) % n_;
+  }
+  /// The command actually sent after the last push, where it was not the tracker's own (a
+  /// manager's blend, or the backup's).
+  void replace_newest(const Command& u) {
+    if (n_ > 0 && primed_) ring_[static_cast<std::size_t>(newest_)] = u;
+  }
+
+ private:
+  int n_;
+  std::vector<Command> ring_;
+  int head_ = 0, newest_ = 0;
+  bool primed_ = false;
+};
+
 struct MppiTrackerSettings {
   /// The controller (inputs: steering [rad] and the signed pedal of DynamicPedalMppiModel).
   /// Racing defaults: 1024 rollouts over 1 s (50 steps of 20 ms), noise of 0.01 rad on the
@@ -194,6 +234,12 @@ struct MppiTrackerSettings {
   /// large enough for the hairpin shakes the car at speed. 0: the fixed mppi.sigma[0] [m/s^2].
   double steer_noise_lat_acc = 2.6;
   double steer_noise_max = 0.04;  ///< the schedule's cap [rad]
+  /// > 0: delay compensation. The rollouts start from the measured state moved on by this much
+  /// with the rollouts' own model, under the commands of the last `delay` seconds (the ones
+  /// still in flight). The model has the steering's lag and rate limit but not the actuation
+  /// latency or the steering's dead time, which this is for (the race driver sets their sum,
+  /// as the LMPC's delay) [s].
+  double delay = 0.0;
   double window_ds = 2.0;        ///< station spacing of the line window [m]
   double window_back = 10.0;     ///< the window starts this far behind the car's station [m]
   double window_length = 200.0;  ///< window length: above the horizon's reach at top speed [m]
@@ -206,7 +252,7 @@ struct MppiTrackerSettings {
     model.check(rc, prefix + "model.");
     const auto n = [&](const char* f) { return prefix + f; };
     rc(n("slip_peak_share").c_str(), slip_peak_share, 0.0, 2.0)(n("steer_noise_lat_acc").c_str(), steer_noise_lat_acc, 0.0, 100.0, "m/s^2")(
-        n("steer_noise_max").c_str(), steer_noise_max, 1e-5, 1.0, "rad");
+        n("steer_noise_max").c_str(), steer_noise_max, 1e-5, 1.0, "rad")(n("delay").c_str(), delay, 0.0, 1.0, "s");
     check_mppi_window(rc, prefix, window_ds, window_back, window_length, cost.max_points);
   }
   void validate() const {
@@ -236,7 +282,8 @@ class MppiTracker {
   explicit MppiTracker(const model::VehicleParams& p, const MppiTrackerSettings& s = {})
       : s_(validated(with_slip_limits(s, p))), wheelbase_(p.wheelbase()),
         window_(s_.stations(), s_.window_ds, s_.window_back),
-        mppi_(DynamicPedalMppiModel(p, s_.model), RaceCost(s_.cost), s_.mppi) {}
+        mppi_(DynamicPedalMppiModel(p, s_.model), RaceCost(s_.cost), s_.mppi),
+        in_flight_(static_cast<int>(std::lround(s_.delay / s_.mppi.control_dt))) {}
 
   [[nodiscard]] const MppiTrackerSettings& settings() const { return s_; }
   [[nodiscard]] Controller& controller() { return mppi_; }
@@ -245,23 +292,37 @@ class MppiTracker {
   [[nodiscard]] const std::vector<double>& window_x() const { return window_.x(); }
   [[nodiscard]] const std::vector<double>& window_y() const { return window_.y(); }
 
+  /// The state the last step's rollouts started from (the measured one, moved on by the delay).
+  [[nodiscard]] const Controller::State& start_state() const { return x0_; }
+
   /// One control step. `speed_at(s)` is the speed profile along the path [m/s]. A non-finite
   /// state or station gives MppiStatus::NonFiniteState with the last command held.
   template <FollowablePath Path, typename SpeedAt>
   [[nodiscard]] const Result& step(const Path& path, const SpeedAt& speed_at, const MppiTrackerInput& in) {
-    if (!std::isfinite(in.s)) {
+    x0_ = in.x;
+    if (!std::isfinite(in.s) || !in.x.allFinite()) {
       // The controller's own non-finite path: nothing is run and the last command is held.
-      Controller::State bad = in.x;
-      bad[0] = std::numeric_limits<double>::quiet_NaN();
-      return mppi_.step(bad);
+      x0_[0] = std::numeric_limits<double>::quiet_NaN();
+      return mppi_.step(x0_);
     }
     window_.cut(path, speed_at, in.s);
     window_.apply(mppi_.cost());
     mppi_.dynamics().set_conditions(in.gear, in.road);
+    if (!in_flight_.primed())  // nothing in flight yet: the wheels' angle, no pedal
+      in_flight_.prime(Eigen::Vector2d(in.x[model::DynState::delta], 0.0));
+    predict_delay();
     if (s_.steer_noise_lat_acc > 0)
-      mppi_.set_sigma(0, mppi_steer_noise(s_.steer_noise_lat_acc, wheelbase_, in.x[model::DynState::vx], s_.mppi.sigma[0],
+      mppi_.set_sigma(0, mppi_steer_noise(s_.steer_noise_lat_acc, wheelbase_, x0_[model::DynState::vx], s_.mppi.sigma[0],
                                           s_.steer_noise_max));
-    return mppi_.step(in.x);
+    const Result& r = mppi_.step(x0_);
+    in_flight_.push(r.command);
+    return r;
+  }
+  /// The command actually sent after the last step where it was not the MPPI's (a manager's
+  /// blend or the backup): steering [rad], throttle [0, 1], brake pressure [Pa]. It replaces the
+  /// MPPI's in the delay compensation.
+  void set_applied(double delta, double throttle, double brake) {
+    in_flight_.replace_newest(Eigen::Vector2d(delta, pedal_of(throttle, brake)));
   }
 
   /// The command of the last step: steering [rad], throttle [0, 1], brake pressure [Pa].
@@ -273,12 +334,28 @@ class MppiTracker {
   /// Restart the nominal sequence from a constant command: steering [rad], throttle [0, 1],
   /// brake pressure [Pa] (after a handover from another controller).
   void reset(double delta, double throttle, double brake) {
-    const double bmax = s_.model.brake_max, tmax = s_.model.throttle_max;
-    const double pedal = brake > 0 && bmax > 0 ? -brake / bmax : tmax > 0 ? throttle / tmax : 0.0;
-    mppi_.reset(Eigen::Vector2d(delta, pedal));
+    mppi_.reset(Eigen::Vector2d(delta, pedal_of(throttle, brake)));
   }
 
  private:
+  /// The signed pedal of a throttle [0, 1] and brake pressure [Pa] (DynamicPedalMppiModel).
+  [[nodiscard]] double pedal_of(double throttle, double brake) const {
+    const double bmax = s_.model.brake_max, tmax = s_.model.throttle_max;
+    return brake > 0 && bmax > 0 ? -brake / bmax : tmax > 0 ? throttle / tmax : 0.0;
+  }
+  /// x0_ moved on by the delay under the in-flight commands, oldest first, with the rollouts'
+  /// model in double (its linearly implicit Euler, <= 5 ms steps).
+  void predict_delay() {
+    if (in_flight_.size() == 0) return;
+    const double h_max = 0.005, dt = s_.mppi.control_dt;
+    const int sub = std::max(1, static_cast<int>(std::ceil(dt / h_max)));
+    const double h = dt / sub;
+    DynamicPedalMppiModel::Outputs<double> out;
+    for (int i = 0; i < in_flight_.size(); ++i) {
+      const Eigen::Vector2d& u = in_flight_[i];
+      for (int j = 0; j < sub; ++j) mppi_.dynamics().step(x0_.data(), u.data(), h, out);
+    }
+  }
   static MppiTrackerSettings with_slip_limits(MppiTrackerSettings s, const model::VehicleParams& p) {
     if (s.slip_peak_share > 0) {
       using model::magic_formula_peak_slip;
@@ -297,6 +374,8 @@ class MppiTracker {
   double wheelbase_;  ///< [m]
   MppiLineWindow window_;
   Controller mppi_;
+  MppiInFlight<2> in_flight_;  ///< the commands of the last `delay` seconds
+  Controller::State x0_ = Controller::State::Zero();
 };
 
 }  // namespace ars::control

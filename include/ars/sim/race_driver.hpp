@@ -468,6 +468,7 @@ class RaceDriver {
     // While the backup drives, the MPPI goes on optimising from the measured state each cycle
     // with its own warm start (restarting it from the backup's constant command made every
     // return a fresh start from a straight-ahead plan: steering jumps, more switches, a spin).
+    mppi_->set_applied(c.delta, c.throttle, c.brake);
     if (lmpc_) lmpc_->override_last_command(c.delta);
     return c;
   }
