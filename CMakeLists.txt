@@ -27,6 +27,18 @@ option(ARS_WITH_CAN "Build ars::can (DBC codec, SocketCAN transport, DBW watchdo
 option(ARS_WITH_CERES "Enable ceres::Jet checks in the tests (needs Ceres)" ON)
 option(ARS_WITH_SMOOTHER "Build ars::smoother (the fixed-lag smoother, needs Ceres)" ON)
 option(ARS_WITH_TUNE "Build ars::tune (derivative-free tuning on NLopt) and ars-tune" ON)
+option(ARS_USE_LLD "Link ars's own programs with lld where the compiler is clang and lld is installed" ON)
+
+# The test build (clang) links about 90 sanitizer-instrumented programs; lld links the largest,
+# test_closed_loop, in 1.6 s against GNU ld's 7.1 s. Only ars's own programs: a directory
+# property, not part of the exported targets.
+if(ARS_USE_LLD AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  include(CheckLinkerFlag)
+  check_linker_flag(CXX "-fuse-ld=lld" ARS_HAVE_LLD)
+  if(ARS_HAVE_LLD)
+    add_link_options(-fuse-ld=lld)
+  endif()
+endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 

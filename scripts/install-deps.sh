@@ -4,10 +4,11 @@
 set -euo pipefail
 
 # Core build: compiler, CMake, Ninja, Eigen. Tests: Catch2 v2, and clang 14 with its sanitizer
-# runtimes (the asan preset: it compiles the test build in less than half GCC's time).
+# runtimes (the asan preset: it compiles the test build in less than half GCC's time), and lld
+# (it links the test build's programs in a quarter of GNU ld's time).
 # Components: yaml-cpp (ars::io), Ceres (ceres::Jet checks of the models), NLopt (ars::tune).
 # Benchmarks: Google Benchmark. DDS nodes: Cyclone DDS (C API, and idlc to generate the message types).
-packages=(g++ clang libclang-rt-14-dev cmake ninja-build pkg-config libeigen3-dev catch2 libyaml-cpp-dev libceres-dev
+packages=(g++ clang libclang-rt-14-dev lld cmake ninja-build pkg-config libeigen3-dev catch2 libyaml-cpp-dev libceres-dev
   libnlopt-cxx-dev libbenchmark-dev cyclonedds-dev cyclonedds-tools)
 
 missing=()
