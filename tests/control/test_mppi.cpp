@@ -634,3 +634,141 @@ TEST_CASE("MPPI fast paths of sin/cos and tanh give the general path's bits", "[
   CHECK(max_s(P(std::numeric_limits<float>::quiet_NaN()), P(1.0f))[0] == 1.0f);  // NaN -> b, as max_s
   CHECK(min_s(P(-1.0f), P(2.0f))[0] == -1.0f);
 }
+
+TEST_CASE("MPPI float atan fast path gives the general path's bits", "[control][mppi][numerics]") {
+  // atan_v skips its three-way reduction when every lane is within tan(pi/8): the other lanes of
+  // a vector with one lane outside must come out the same bit for bit.
+  FV small, mixed;
+  for (int l = 0; l < kVL; ++l) small[l] = mixed[l] = -0.41f + 0.82f * static_cast<float>(l) / kVL;
+  mixed[kVL - 1] = 3.0f;
+  const FV a1 = simd::detail::atan_v(small), a2 = simd::detail::atan_v(mixed);
+  for (int l = 0; l < kVL - 1; ++l) {
+    CHECK(a1[l] == a2[l]);
+    CHECK(a1[l] == Approx(std::atan(static_cast<double>(small[l]))).margin(2e-7));
+  }
+  CHECK(a2[kVL - 1] == Approx(std::atan(3.0)).margin(2e-7));
+  CHECK(std::isnan(simd::detail::atan_v(splat_v(std::numeric_limits<float>::quiet_NaN()))[0]));
+}
+
+TEST_CASE("MPPI float torque map: the prepared table gives simd::table_lookup's bits", "[control][mppi][numerics]") {
+  // The prepared float table (DynamicSingleTrack::Constants on float lanes) evaluates one
+  // segment's line with the accumulated prefix where every lane is in that segment, and the
+  // clamped sum of all segments otherwise; both must equal simd::table_lookup (the unprepared
+  // lane-wise interpolation) bit for bit, over lanes within one segment, across several, and
+  // outside the table on both sides. And both are within 1e-6 of the peak torque of LinearTable
+  // in double (measured: 5e-8).
+  using P = simd::Pack<float, simd::kLanes<float>>;
+  const auto& map = model::av24().powertrain.torque_map;
+  const model::PreparedTable<P, 9> table(map);
+  CHECK(table.one_segment_path);  // the AV-24 map's breakpoints are exact in float
+  double err = 0.0;
+  int mismatches = 0;
+  for (int i = 0; i <= 900; ++i) {
+    for (const double spread : {0.0, 1.0, 5.0, 400.0}) {
+      P q;
+      for (int l = 0; l < P::size; ++l) q.set(l, static_cast<float>(10.0 * i - 200.0 + spread * l));
+      const P y = table(q);
+      const P ref = simd::table_lookup(map, q, static_cast<P*>(nullptr));
+      for (int l = 0; l < P::size; ++l) {
+        mismatches += y[l] == ref[l] ? 0 : 1;
+        err = std::max(err, std::abs(y[l] - map(static_cast<double>(q[l]))) / 567.0);
+      }
+    }
+  }
+  INFO("max error / peak " << err);
+  CHECK(mismatches == 0);
+  CHECK(err < 1e-6);
+}
+
+TEST_CASE("MPPI dynamic policy step is the linearly implicit Euler step of the model", "[control][mppi][numerics]") {
+  // x+ = x + h f(x) / (1 + h j) on vy, r, omega_f, omega_r (j: the linear-tyre diagonal of the
+  // Jacobian, DynamicMppiModel's documentation) and x + h f(x) on the other states, computed here
+  // from the double model's derivative (gear and road given), against the policy's step with its
+  // prepared constants (model and integrator). Double lanes: 1e-12 relative (measured: 0); float
+  // lanes (float model and kernels): 5e-6 relative to the state's scale (measured: 1.3e-6, on
+  // the load-transfer lag, whose rate amplifies the tyre forces' error; 4e-8 on the others).
+  const model::VehicleParams p = model::av24();
+  const model::DynamicSingleTrack dst(p);
+  control::DynamicMppiModel pol(p);
+  const model::Road road{-0.15, 0.0, 0.95, 0.8};
+  const int gear = 5;
+  pol.set_conditions(gear, road);
+  const double h = 0.02;
+  auto x = dst.rolling_state(120.0, -40.0, 0.75, 45.0);
+  x[model::DynState::vy] = 0.4;
+  x[model::DynState::r] = 0.12;
+  x[model::DynState::omega_f] *= 1.01;
+  x[model::DynState::omega_r] *= 1.03;
+  x[model::DynState::delta] = 0.02;
+  x[model::DynState::ax_lt] = 1.5;
+  const Eigen::Vector3d u(0.03, 0.6, 0.0);
+  model::DynOutputs<double> o;
+  const auto f = dst.derivative(x, u, gear, road, nullptr, nullptr, &o);
+  const auto stiff = [](const model::MagicFormula& mf) { return mf.B * mf.C * mf.D0 / mf.Fz0; };
+  const double V = std::max(std::abs(x[model::DynState::vx]), model::DynamicSingleTrack::kSlipSpeedMin);
+  const double mu = road.mu_scale, R2 = p.wheel_radius * p.wheel_radius, G = dst.overall_ratio(gear);
+  const double Cf = stiff(p.tyre_lat_front) * o.Fz_f * mu, Cr = stiff(p.tyre_lat_rear) * o.Fz_r * mu;
+  Eigen::Matrix<double, 10, 1> j = Eigen::Matrix<double, 10, 1>::Zero();
+  j[model::DynState::vy] = (Cf + Cr) / (p.mass * V);
+  j[model::DynState::r] = (Cf * p.lf * p.lf + Cr * p.lr * p.lr) / (p.Iz * V);
+  j[model::DynState::omega_f] = stiff(p.tyre_lon_front) * o.Fz_f * mu * R2 / (p.Iw_front * V);
+  j[model::DynState::omega_r] =
+      stiff(p.tyre_lon_rear) * o.Fz_r * mu * R2 / ((p.Iw_rear + p.powertrain.engine_inertia * G * G) * V);
+  Eigen::Matrix<double, 10, 1> ref;
+  for (int i = 0; i < 10; ++i) ref[i] = x[i] + h * f[i] / (1.0 + h * j[i]);
+  const auto run = [&](auto tag, double tol) {
+    using P = decltype(tag);
+    P xs[10];
+    for (int i = 0; i < 10; ++i) xs[i] = P(x[i]);
+    const P us[3] = {P(u[0]), P(u[1]), P(u[2])};
+    control::VehicleLanes<P> out;
+    pol.step(xs, us, h, out);
+    for (int i = 0; i < 10; ++i) {
+      INFO("state " << i << ": " << static_cast<double>(xs[i][0]) << " against " << ref[i]);
+      CHECK(std::abs(static_cast<double>(xs[i][0]) - ref[i]) <= tol * std::max(1.0, std::abs(ref[i])));
+    }
+  };
+  run(simd::Pack<double, simd::kLanes<double>>{}, 1e-12);
+  run(simd::Pack<float, simd::kLanes<float>>{}, 5e-6);
+}
+
+TEST_CASE("RaceCost's cached first projection pass gives a fresh projection's bits", "[control][mppi]") {
+  // The first of the two Gauss-Newton passes reuses the last second pass's station where every
+  // lane is on it again; lanes whose cache is cleared before every step (so every pass gathers)
+  // must give the same costs and station indices bit for bit, along a rollout that crosses many
+  // stations.
+  using P = simd::Pack<float, simd::kLanes<float>>;
+  const Circle c(40.0);
+  control::RaceCost cost;
+  c.apply(cost);
+  const double x0[4] = {0.0, 0.3, 0.0, 40.0};
+  cost.begin(x0, 0.02, 50);
+  control::RaceCost::Lanes<P> a, b;
+  cost.init(a);
+  cost.init(b);
+  P hard_a(0.0f), hard_b(0.0f);
+  const P u[2] = {P(0.0f), P(0.0f)};
+  control::VehicleLanes<P> o{};
+  int hits = 0;
+  for (int t = 0; t < 50; ++t) {
+    // Lanes on a circle of slightly different radii, 0.8 m per step (~0.4 stations).
+    for (int l = 0; l < P::size; ++l) {
+      const double ang = 0.8 * (t + 1) / Circle::Rc, rr = Circle::Rc - 1.0 + 0.15 * l;
+      o.X.set(l, static_cast<float>(rr * std::sin(ang)));
+      o.Y.set(l, static_cast<float>(Circle::Rc - rr * std::cos(ang)));
+    }
+    o.v = P(39.0f);
+    for (int& i : b.idx) i = -1;
+    bool same_station = true;
+    for (int l = 0; l < P::size; ++l) same_station = same_station && a.idx[l] == static_cast<int>(a.sigma[l]);
+    hits += same_station ? 1 : 0;
+    const P ca = cost.stage(t, static_cast<const P*>(nullptr), u, u, o, a, hard_a);
+    const P cb = cost.stage(t, static_cast<const P*>(nullptr), u, u, o, b, hard_b);
+    for (int l = 0; l < P::size; ++l) {
+      CHECK(ca[l] == cb[l]);
+      CHECK(a.sigma[l] == b.sigma[l]);
+      CHECK(a.idx[l] == b.idx[l]);
+    }
+  }
+  CHECK(hits > 10);  // the cached path was taken
+}

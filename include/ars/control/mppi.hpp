@@ -228,6 +228,11 @@ class RaceCost {
     P sigma;  ///< continuous station index
     P d;      ///< last lateral offset [m]
     P ev;     ///< last speed error [m/s]
+    /// The station of the last projection's second pass, per lane: its index (-1: none yet) and
+    /// its record's position and tangent. The next step's first pass starts from the station of
+    /// that pass's foot point, which is the same one unless the foot point left its segment.
+    int idx[P::size];
+    P sx, sy, c, sn;
   };
 
   explicit RaceCost(const RaceCostSettings& s = {}) : s_(s) {
@@ -272,8 +277,10 @@ class RaceCost {
     }
   }
   /// Opponents' predicted centres: xy[(o * horizon + t) * 2 + {0, 1}] for o < n, t < horizon (the
-  /// controller's T; positions at the end of each prediction step). n = 0 removes them.
-  void set_opponents(int n, int horizon, const double* xy) {
+  /// controller's T; positions at the end of each prediction step). n = 0 removes them. Not
+  /// inlined (once per step, cold): inlined into a caller with a small array, GCC 12 at -O3
+  /// warned (-Warray-bounds) about the copy on the argument paths that throw before it.
+  ARS_MPPI_NOINLINE void set_opponents(int n, int horizon, const double* xy) {
     if (n < 0 || n > kMaxOpponents || (n > 0 && (horizon < 1 || horizon > s_.max_horizon)))
       throw InputError("RaceCost::set_opponents: n must be in 0..4 and horizon in 1..max_horizon");
     for (int k = 0; k < n * horizon * 2; ++k) opp_[static_cast<std::size_t>(k)] = xy[k];
@@ -304,6 +311,8 @@ class RaceCost {
   void init(Lanes<P>& ls) const {
     ls.sigma = P(sigma0_);
     ls.d = ls.ev = P(0.0);
+    for (int& i : ls.idx) i = -1;
+    ls.sx = ls.sy = ls.c = ls.sn = P(0.0);
   }
 
   template <typename P, std::size_t Nu, typename Out>
@@ -311,7 +320,7 @@ class RaceCost {
                         P& hard) const {
     using T = typename P::value_type;
     P d, vref, wl, wr;
-    project(o.X, o.Y, ls.sigma, d, vref, wl, wr);
+    project(o.X, o.Y, ls, d, vref, wl, wr);
     const P ev = o.v - vref;
     ls.d = d;
     ls.ev = ev;
@@ -360,14 +369,18 @@ class RaceCost {
   // The lanes' station indices are computed as vectors, then each lane's record is loaded
   // (independent loads, not a per-lane dependency chain), then the geometry is vector arithmetic.
   template <typename P>
-  void gather(const P& sigma, int (&idx)[P::size], P& sx, P& sy, P& c, P& sn) const {
+  void station_index(const P& sigma, int (&idx)[P::size]) const {
+    using T = typename P::value_type;
+    // NaN -> 0 (vmax keeps the second operand when the comparison fails), then <= n - 2.
+    const P sc = simd::vmin(simd::vmax(sigma, P(T(0))), P(static_cast<T>(n_ - 2)));
+    simd::to_int(sc, idx);
+  }
+  template <typename P>
+  void gather(const int (&idx)[P::size], P& sx, P& sy, P& c, P& sn) const {
     using T = typename P::value_type;
     constexpr int W = P::size;
     const Station<T>* st = nullptr;
     if constexpr (std::is_same_v<T, float>) st = st_f_.data(); else st = st_d_.data();
-    // NaN -> 0 (vmax keeps the second operand when the comparison fails), then <= n - 2.
-    const P sc = simd::vmin(simd::vmax(sigma, P(T(0))), P(static_cast<T>(n_ - 2)));
-    simd::to_int(sc, idx);
     if constexpr (std::is_same_v<T, float>) {
       static_assert(offsetof(Station<float>, y) == offsetof(Station<float>, x) + sizeof(float) &&
                     offsetof(Station<float>, s) == offsetof(Station<float>, x) + 3 * sizeof(float));
@@ -394,7 +407,7 @@ class RaceCost {
   }
 
   template <typename P>
-  void project(const P& X, const P& Y, P& sigma, P& d, P& vref, P& wl, P& wr) const {
+  void project(const P& X, const P& Y, Lanes<P>& ls, P& d, P& vref, P& wl, P& wr) const {
     using T = typename P::value_type;
     constexpr int W = P::size;
     const Station<T>* st = nullptr;
@@ -402,12 +415,28 @@ class RaceCost {
     const P inv_ds(static_cast<T>(1.0 / ds_));
     int idx[W];
     P sx, sy, c, sn, dx, dy;
+    P& sigma = ls.sigma;
     for (int pass = 0; pass < 2; ++pass) {
-      gather(sigma, idx, sx, sy, c, sn);
+      station_index(sigma, idx);
+      // The first pass reuses the last second pass's records where every lane is on the same
+      // station again (the values are the ones a gather would load: the same bits).
+      if (pass == 0 && simd::same_ints<W>(idx, ls.idx)) {
+        sx = ls.sx;
+        sy = ls.sy;
+        c = ls.c;
+        sn = ls.sn;
+      } else {
+        gather(idx, sx, sy, c, sn);
+      }
       dx = X - sx;
       dy = Y - sy;
       sigma = simd::from_int<T, W>(idx) + (dx * c + dy * sn) * inv_ds;
     }
+    for (int l = 0; l < W; ++l) ls.idx[l] = idx[l];
+    ls.sx = sx;
+    ls.sy = sy;
+    ls.c = c;
+    ls.sn = sn;
     // The second pass's station is the foot point's segment (rollouts move < 1 station/step).
     d = dy * c - dx * sn;
     const P f = simd::vmin(simd::vmax(sigma - simd::from_int<T, W>(idx), P(T(0))), P(T(1)));
@@ -648,14 +677,41 @@ class Mppi {
     return true;
   }
 
+  /// The standard normal draws of step t of one block, z_i into eps[t * nu + i] (replaced by the
+  /// applied samples in the rollout loop).
+  void draw_step(int k0, int t, P* eps) const {
+    constexpr int kPairs = (kNu + 1) / 2;
+    const auto T = static_cast<std::uint32_t>(T_);
+    std::uint32_t bits[W];
+    P z[2 * kPairs];
+    for (int j = 0; j < kPairs; ++j) {
+      for (int l = 0; l < W; ++l)
+        bits[l] = rng_.bits((static_cast<std::uint32_t>(k0 + l) * T + static_cast<std::uint32_t>(t)) * kPairs +
+                            static_cast<std::uint32_t>(j));
+      simd::normal_pair(bits, z[2 * j], z[2 * j + 1]);
+    }
+    for (int i = 0; i < kNu; ++i) eps[t * kNu + i] = z[i];
+  }
+  /// All the steps' draws of one block, before its rollouts: a loop without a dependency from one
+  /// step to the next, so that the generator and Box-Muller pipeline freely instead of waiting
+  /// behind each step's dynamics (kept out of the rollout loop's code, not inlined).
+  ARS_MPPI_NOINLINE ARS_MPPI_FLATTEN void draw_normals(int k0, P* eps) const {
+    for (int t = 0; t < T_; ++t) draw_step(k0, t, eps);
+  }
+  /// Where the draws are made (the same counters, so the same bits either way): before the block's
+  /// rollouts with 32-byte vectors and more (AVX2 and AVX-512 packs, where the rollout step is
+  /// bound by the vector units' throughput: 1.75 -> 1.63 ms for the dynamic benchmark row, 0.87 ->
+  /// 0.79 ms for the kinematic), inside the step loop with 16-byte vectors (the x86-64 baseline,
+  /// where the step is bound more by its chain of dependent operations and the independent
+  /// draws fill it: 5.56 -> 5.20 ms, 2.53 -> 2.29 ms the other way round).
+  static constexpr bool kDrawFirst = simd::kVectorBytes >= 32;
+
   ARS_MPPI_FLATTEN void rollout_chunk(int chunk, int worker) {
     Scratch& sc = scratch_[static_cast<std::size_t>(worker)];
     Chunk& out = chunks_[static_cast<std::size_t>(chunk)];
     const int k_begin = chunk * kChunk;
     const int n_in_chunk = std::min(kChunk, K_ - k_begin);
     const int n_blocks = (n_in_chunk + W - 1) / W;
-    constexpr int kPairs = (kNu + 1) / 2;
-    const auto T = static_cast<std::uint32_t>(T_);
     const double gamma = s_.control_cost_scale * s_.lambda;
     std::array<P, kNu> gain, sig, lo, hi;
     for (int i = 0; i < kNu; ++i) {
@@ -678,19 +734,13 @@ class Mppi {
       typename Dynamics::template Outputs<P> o;
       P S(Real(0)), hard(Real(0));
       P* eps = sc.eps.data() + static_cast<std::size_t>(b) * T_ * kNu;
-      std::uint32_t bits[W];
+      if constexpr (kDrawFirst) draw_normals(k0, eps);
       for (int t = 0; t < T_; ++t) {
-        P z[2 * kPairs];
-        for (int j = 0; j < kPairs; ++j) {
-          for (int l = 0; l < W; ++l)
-            bits[l] = rng_.bits((static_cast<std::uint32_t>(k0 + l) * T + static_cast<std::uint32_t>(t)) * kPairs +
-                                static_cast<std::uint32_t>(j));
-          simd::normal_pair(bits, z[2 * j], z[2 * j + 1]);
-        }
+        if constexpr (!kDrawFirst) draw_step(k0, t, eps);
         P v[kNu];
         for (int i = 0; i < kNu; ++i) {
           const P un(nominal_[idx(t, i)]);
-          v[i] = clamp_s(un + sig[i] * z[i], lo[i], hi[i]);
+          v[i] = clamp_s(un + sig[i] * eps[t * kNu + i], lo[i], hi[i]);
           const P e = v[i] - un;
           eps[t * kNu + i] = e;
           S += gain[i] * un * e;  // gamma u^T Sigma^-1 eps (step 2)

@@ -40,7 +40,7 @@
 #include "ars/model/kinematic_single_track.hpp"
 #include "ars/model/params.hpp"
 
-#if (defined(__AVX2__) && defined(__FMA__)) || defined(__AVX512F__)
+#if (defined(__AVX2__) && defined(__FMA__)) || defined(__AVX512F__) || defined(__AVX__) || defined(__SSE4_1__)
 #include <immintrin.h>
 #elif defined(__SSE2__)
 #include <emmintrin.h>
@@ -55,6 +55,15 @@
 #define ARS_MPPI_FLATTEN [[gnu::flatten]]
 #else
 #define ARS_MPPI_FLATTEN
+#endif
+#endif
+
+/// Keeps a function out of its callers (and out of ARS_MPPI_FLATTEN's inlining).
+#ifndef ARS_MPPI_NOINLINE
+#if defined(__GNUC__)
+#define ARS_MPPI_NOINLINE [[gnu::noinline]]
+#else
+#define ARS_MPPI_NOINLINE
 #endif
 #endif
 
@@ -98,6 +107,21 @@ template <> struct Vec<double> {
 template <typename V, typename I>
 [[nodiscard]] inline V vsel(I m, V a, V b) noexcept {
   return std::bit_cast<V>((std::bit_cast<I>(a) & m) | (std::bit_cast<I>(b) & ~m));
+}
+/// Bit select on the sign bit of each lane of m: a where it is set, b where it is clear (one
+/// BLENDVPS where the target has it; an arithmetic shift to a full mask and vsel otherwise).
+template <typename V, typename U>
+[[nodiscard]] inline V vsel_sign(U m, V a, V b) noexcept {
+#if defined(__AVX__)
+  if constexpr (sizeof(V) == 32 && sizeof(a[0]) == 4)
+    return std::bit_cast<V>(_mm256_blendv_ps(std::bit_cast<__m256>(b), std::bit_cast<__m256>(a), std::bit_cast<__m256>(m)));
+#endif
+#if defined(__SSE4_1__)
+  if constexpr (sizeof(V) == 16 && sizeof(a[0]) == 4)
+    return std::bit_cast<V>(_mm_blendv_ps(std::bit_cast<__m128>(b), std::bit_cast<__m128>(a), std::bit_cast<__m128>(m)));
+#endif
+  using I = decltype(std::bit_cast<V>(a) == a);
+  return vsel(std::bit_cast<I>(m) >> (8 * sizeof(a[0]) - 1), a, b);
 }
 /// The x86 MAXPS / MINPS semantics: a > b ? a : b and a < b ? a : b (b where either is NaN). Used
 /// where a compare-and-select has exactly this form, so the result is the same bit for bit; with
@@ -321,15 +345,22 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   const VF zero{}, one = splat(1.0f);
   const VU sx = std::bit_cast<VU>(x) & 0x80000000u;  // odd: |x| in, the sign back at the end
   const VF ax = std::bit_cast<VF>(std::bit_cast<VU>(x) ^ sx);
+  // Every lane within |x| <= tan(pi/8) (the models' slip ratios vy / vx of a car that is not
+  // sliding): the reduction below picks num = |x|, den = 1 and y0 = 0 there, so the polynomial
+  // applies to |x| itself (|x| / 1 and 0 + y are exact: the same bits, without the selects and
+  // the division).
+  const auto poly = [](VF xr) {
+    const VF z = xr * xr;
+    return (((splat(8.05374449538e-2f) * z - splat(1.38776856032e-1f)) * z + splat(1.99777106478e-1f)) * z -
+            splat(3.33329491539e-1f)) * z * xr + xr;
+  };
+  if (all_v(~(ax > splat(0.4142135623730950f)))) return std::bit_cast<VF>(std::bit_cast<VU>(poly(ax)) ^ sx);
   const VI big = ax > splat(2.414213562373095f);
   const VI mid = ax > splat(0.4142135623730950f);
   const VF num = vsel(big, -one, vsel(mid, ax - one, ax));
   const VF den = vsel(big, ax, vsel(mid, ax + one, one));
   const VF y0 = vsel(big, splat(1.5707963267948966f), vsel(mid, splat(0.7853981633974483f), zero));
-  const VF xr = num / den;
-  const VF z = xr * xr;
-  const VF y = y0 + (((splat(8.05374449538e-2f) * z - splat(1.38776856032e-1f)) * z + splat(1.99777106478e-1f)) * z -
-                     splat(3.33329491539e-1f)) * z * xr + xr;
+  const VF y = y0 + poly(num / den);
   return std::bit_cast<VF>(std::bit_cast<VU>(y) ^ sx);
 }
 
@@ -366,7 +397,9 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   const VF m0 = std::bit_cast<VF>((b & 0x007fffffu) | 0x3f000000u);  // [0.5, 1)
   const VI lo = m0 < splat(0.707106781186547524f);
   e += lo;  // -1 where lo
-  const VF m = vsel(lo, m0 + m0 - splat(1.0f), m0 - splat(1.0f));
+  // lo ? 2 m0 - 1 : m0 - 1, as (m0 - 1) + (lo ? m0 : +0): m0 - 1 and 2 m0 - 1 are exact either
+  // way (Sterbenz; 2 m0 - 1 < 0.5 is a multiple of 2^-24), so the same bits, one operation less.
+  const VF m = (m0 - splat(1.0f)) + std::bit_cast<VF>(std::bit_cast<VI>(m0) & lo);
   const VF z = m * m;
   VF y = ((((((((splat(7.0376836292e-2f) * m - splat(1.1514610310e-1f)) * m + splat(1.1676998740e-1f)) * m -
                splat(1.2420140846e-1f)) * m + splat(1.4249322787e-1f)) * m - splat(1.6668057665e-1f)) * m +
@@ -524,6 +557,13 @@ inline void sincos(const Pack<T, W>& a, Pack<T, W>& s, Pack<T, W>& c) noexcept {
   }
 }
 
+/// model::sin_cos on packs (found by argument-dependent lookup): sincos above, one reduction for
+/// both; the lanes get the separate sin and cos's bits.
+template <typename T, int W>
+inline void sin_cos(const Pack<T, W>& a, Pack<T, W>& s, Pack<T, W>& c) noexcept {
+  sincos(a, s, c);
+}
+
 /// Piecewise-linear table lookup on lanes: y0 + sum_i slope_i clamp(q - x_{i-1}, 0, x_i - x_{i-1}),
 /// which is LinearTable's interpolation (held constant outside) without the segment search.
 template <std::size_t N, typename T, int W>
@@ -621,6 +661,26 @@ inline void gather_fields(const Rec* rec, std::size_t offset, const int* idx, Pa
   }
 }
 
+/// Whether the W ints at a and b are all equal (vector compares of the pack's width).
+template <int W>
+[[nodiscard]] inline bool same_ints(const int* a, const int* b) noexcept {
+  constexpr int L = detail::Vec<float>::L;
+  if constexpr (W % L == 0) {
+    detail::VI d{};
+    for (int n = 0; n < W / L; ++n) {
+      detail::VI x, y;
+      std::memcpy(&x, a + n * L, sizeof(x));
+      std::memcpy(&y, b + n * L, sizeof(y));
+      d |= x ^ y;
+    }
+    return detail::all_v(d == 0);
+  } else {
+    bool same = true;
+    for (int l = 0; l < W; ++l) same &= a[l] == b[l];
+    return same;
+  }
+}
+
 /// Lane-wise truncation to int of values in int range (static_cast<int> per lane), and back.
 template <typename T, int W>
 inline void to_int(const Pack<T, W>& x, int* out) noexcept {
@@ -672,18 +732,21 @@ inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, Pack<T, W>& z
       // 16384) - 8192 in [-8192, 8192): |phi| <= pi/4 exactly, with no reduction error. sin and
       // cos of phi are sincos_v's (Cephes) polynomials on that range; the quadrant swaps them
       // and sets the signs: sin(q pi/2 + phi) = (s, c, -s, -c)[q], cos = (c, -s, -c, s)[q].
-      const VU mq = ((b & 0xffffu) ^ 0x8000u) + 0x2000u;
-      const VU q = mq >> 14;
+      // mq's low 16 bits are those of ((m ^ 0x8000) + 0x2000) whatever b's high half is, and only
+      // they are used: the quadrant's two bits are mq's bits 14 and 15.
+      const VU mq = (b ^ 0x8000u) + 0x2000u;
       const VF phi = __builtin_convertvector(std::bit_cast<VI>(mq & 0x3fffu) - 0x2000, VF) *
                      splat(static_cast<float>(2.0 * kPi / 65536.0));
       const VF zz = phi * phi;
       const VF ps = ((splat(-1.9515295891e-4f) * zz + splat(8.3321608736e-3f)) * zz - splat(1.6666654611e-1f)) * zz * phi + phi;
       const VF pc = ((splat(2.443315711809948e-5f) * zz - splat(1.388731625493765e-3f)) * zz + splat(4.166664568298827e-2f)) *
                         zz * zz - splat(0.5f) * zz + splat(1.0f);
-      const VI swap = std::bit_cast<VI>(q & 1u) != 0;
-      const VU sneg = (q & 2u) << 30, cneg = ((q + 1u) & 2u) << 30;
-      const VF sv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel(swap, pc, ps)) ^ sneg);
-      const VF cv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel(swap, ps, pc)) ^ cneg);
+      // The quadrant's bits moved to the sign bit: q & 1 (bit 14, the swap: a select on the sign
+      // bit) and q & 2 (bit 15, sin's sign); cos's sign is bit 1 of q + 1, (q & 2) ^ (q & 1) << 1.
+      const VU swap = mq << 17;
+      const VU sneg = (mq << 16) & 0x80000000u, cneg = sneg ^ (swap & 0x80000000u);
+      const VF sv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel_sign(swap, pc, ps)) ^ sneg);
+      const VF cv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel_sign(swap, ps, pc)) ^ cneg);
       z0.v[n] = r * cv;
       z1.v[n] = r * sv;
     }
@@ -751,49 +814,149 @@ ARS_MPPI_DECLARE_PACK_TABLE(float, simd::kLanes<float>)
 ARS_MPPI_DECLARE_PACK_TABLE(double, simd::kLanes<double>)
 
 namespace ars::model {
+/// The torque map on float lanes, held for the rollouts (DynamicSingleTrack::Constants): the
+/// segments' start, length and slope converted to float and broadcast once, then simd::table_lookup's
+/// interpolation y0 + sum_i slope_i clamp(q - x_i, 0, len_i) with the same values in the same order
+/// (the same bits as that lookup). When every lane lies in one segment k (the rollouts' engine
+/// speeds in one gear mostly do), the terms below k are slope_i len_i and those above are zero, so
+/// the sum is its prefix up to k, accumulated once here by the same operations, plus
+/// slope_k (q - x_k): the same bits again, for one multiply-add. That needs each clamp below k to
+/// return len_i exactly, which holds where the breakpoints and their differences are exact in
+/// float (checked here; otherwise every call takes the sum).
+template <std::size_t N, int W>
+struct PreparedTable<simd::Pack<float, W>, N> {
+  using P = simd::Pack<float, W>;
+  using V = typename P::V;
+  V x0[N - 1]{}, x1[N - 1]{}, len[N - 1]{}, slope[N - 1]{}, prefix[N]{};
+  float xs[N]{};
+  bool one_segment_path = true;
+
+  explicit PreparedTable(const LinearTable<N>& t) {
+    for (std::size_t i = 0; i < N; ++i) {
+      xs[i] = static_cast<float>(t.x[i]);
+      one_segment_path = one_segment_path && static_cast<double>(xs[i]) == t.x[i];
+    }
+    prefix[0] = V{} + static_cast<float>(t.y[0]);
+    for (std::size_t i = 1; i < N; ++i) {
+      x0[i - 1] = V{} + xs[i - 1];
+      x1[i - 1] = V{} + xs[i];
+      len[i - 1] = V{} + static_cast<float>(t.x[i] - t.x[i - 1]);
+      slope[i - 1] = V{} + static_cast<float>((t.y[i] - t.y[i - 1]) / (t.x[i] - t.x[i - 1]));
+      one_segment_path = one_segment_path && xs[i] - xs[i - 1] == static_cast<float>(t.x[i] - t.x[i - 1]);
+      prefix[i] = madd(slope[i - 1], len[i - 1], prefix[i - 1]);
+    }
+  }
+
+  [[nodiscard]] P operator()(const P& q) const noexcept {
+    P y;
+    if (one_segment_path) {
+      // The first lane's segment (a NaN or a lane outside the table ends in the sum below).
+      const float q0 = q.v[0][0];
+      std::size_t k = 0;
+      while (k + 2 < N && !(q0 <= xs[k + 1])) ++k;
+      simd::detail::VI in = simd::detail::VI{} == 0;
+      for (int n = 0; n < P::N; ++n) in &= (q.v[n] >= x0[k]) & (q.v[n] <= x1[k]);
+      if (simd::detail::all_v(in)) {
+        for (int n = 0; n < P::N; ++n) y.v[n] = madd(slope[k], q.v[n] - x0[k], prefix[k]);
+        return y;
+      }
+    }
+    for (int n = 0; n < P::N; ++n) {
+      V a = prefix[0];
+      for (std::size_t i = 0; i + 1 < N; ++i) {
+        const V u = q.v[n] - x0[i];
+        a = madd(slope[i], simd::detail::vmaxi(V{}, simd::detail::vmini(len[i], u)), a);
+      }
+      y.v[n] = a;
+    }
+    return y;
+  }
+
+ private:
+  /// a b + c, fused where the target has FMA (as the compiler contracts table_lookup's a += b c
+  /// there), so that the prefix above and the sum round alike.
+  static V madd(V a, V b, V c) noexcept {
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+    if constexpr (sizeof(V) == 64) return std::bit_cast<V>(_mm512_fmadd_ps(std::bit_cast<__m512>(a), std::bit_cast<__m512>(b), std::bit_cast<__m512>(c)));
+#elif defined(__AVX2__) && defined(__FMA__)
+    if constexpr (sizeof(V) == 32) return std::bit_cast<V>(_mm256_fmadd_ps(std::bit_cast<__m256>(a), std::bit_cast<__m256>(b), std::bit_cast<__m256>(c)));
+#endif
+    return a * b + c;
+  }
+};
+
 /// The tyre on float lanes (the MPPI's rollouts): AxleTyre::forces's combined slip and Magic
-/// Formula, explicitly specialised so that the rollouts take the bounded-argument kernels
-/// (simd::detail::atan_tyre_v, sin_tyre_v) in place of the general atan and sin, and one
-/// division per axle: the normalised slips are products with the reciprocal peak slips and both
-/// direction cosines share 1 / rho. The equations are forces()'s and magic_formula()'s, in the
-/// same order; the combined slip rho >= 0 and E <= 1 (VehicleParams::check) keep every atan
-/// argument >= 0, and C <= 2 keeps C atan(.) in [0, pi], the sin kernel's range. A curve with
-/// E = 0 (the longitudinal ones) skips the inner atan: bx - 0 (bx - atan(bx)) is bx for finite bx.
-/// C > 2 (allowed by the range table, not met by any tyre here) takes the general functions.
+/// Formula with the bounded-argument kernels (simd::detail::atan_tyre_v, sin_tyre_v) in place of
+/// the general atan and sin, and one division per axle: the normalised slips are products with
+/// the reciprocal peak slips and both direction cosines share 1 / rho. The constants (reciprocal
+/// peaks, B peak, E, C, D0 / Fz0) are converted once, when the rollouts' model constants are set
+/// up, not on every call. The equations are forces()'s and magic_formula()'s, in the same order;
+/// the combined slip rho >= 0 and E <= 1 (VehicleParams::check) keep every atan argument >= 0,
+/// and C <= 2 keeps C atan(.) in [0, pi], the sin kernel's range. A curve with E = 0 (the
+/// longitudinal ones) skips the inner atan: bx - 0 (bx - atan(bx)) is bx for finite bx. C > 2
+/// (allowed by the range table, not met by any tyre here) takes the general functions.
 /// Error against the double model: ~3e-7 relative per force (the kernels' bounds above plus
 /// float rounding), the size of the general float functions' own. Double lanes and the
 /// simulator's double model keep the generic forces().
+template <int W>
+struct PreparedAxleTyre<simd::Pack<float, W>> {
+  using P = simd::Pack<float, W>;
+  using V = typename P::V;
+  struct Curve {
+    P B_peak, E, D;  ///< B times the peak slip, E, D0 / Fz0
+    V C;
+    bool has_E;
+  };
+  static constexpr double kEps = 1e-9;  ///< forces()'s regularisation
+  AxleTyre tyre;
+  P inv_kappa_peak, inv_alpha_peak, eps2;
+  Curve lon, lat;
+  bool bounded;  ///< C <= 2 on both curves: the bounded kernels apply
+
+  explicit PreparedAxleTyre(const AxleTyre& t)
+      : tyre(t), inv_kappa_peak(1.0 / t.kappa_peak), inv_alpha_peak(1.0 / t.alpha_peak), eps2(kEps * kEps),
+        lon(curve(t.lon, t.kappa_peak)), lat(curve(t.lat, t.alpha_peak)), bounded(t.lon.C <= 2.0 && t.lat.C <= 2.0) {}
+
+  [[nodiscard]] AxleForces<P> operator()(const P& kappa, const P& alpha, const P& Fz) const {
+    if (!bounded) {  // generic: forces() as written
+      const P kn = kappa / P(tyre.kappa_peak);
+      const P an = alpha / P(tyre.alpha_peak);
+      const P rho = sqrt(kn * kn + an * an + eps2);
+      return {kn / rho * magic_formula(tyre.lon, P(rho * P(tyre.kappa_peak)), Fz),
+              an / rho * magic_formula(tyre.lat, P(rho * P(tyre.alpha_peak)), Fz)};
+    }
+    const P kn = kappa * inv_kappa_peak;
+    const P an = alpha * inv_alpha_peak;
+    const P rho = sqrt(kn * kn + an * an + eps2);
+    const P inv_rho = P(1.0f) / rho;
+    // magic_formula(mf, rho * peak, Fz) with B peak folded into one constant.
+    const auto mf_sin = [&](const Curve& c) {
+      const P bx = rho * c.B_peak;
+      P y = bx, r;
+      if (c.has_E) {
+        P a;
+        for (int n = 0; n < P::N; ++n) a.v[n] = simd::detail::atan_tyre_v(bx.v[n]);
+        y = bx - c.E * (bx - a);
+      }
+      for (int n = 0; n < P::N; ++n) r.v[n] = simd::detail::sin_tyre_v(c.C * simd::detail::atan_tyre_v(y.v[n]));
+      return r;
+    };
+    const P Dx = lon.D * Fz, Dy = lat.D * Fz;
+    return {kn * inv_rho * (Dx * mf_sin(lon)), an * inv_rho * (Dy * mf_sin(lat))};
+  }
+
+ private:
+  static Curve curve(const MagicFormula& mf, double peak) {
+    return {P(mf.B * peak), P(mf.E), P(mf.D0 / mf.Fz0), V{} + static_cast<float>(mf.C), mf.E != 0.0};
+  }
+};
+
+/// AxleTyre::forces on the float pack: the prepared kernel above (its constants set up per call).
 template <>
 inline AxleForces<simd::Pack<float, simd::kLanes<float>>> AxleTyre::forces<simd::Pack<float, simd::kLanes<float>>>(
     const simd::Pack<float, simd::kLanes<float>>& kappa, const simd::Pack<float, simd::kLanes<float>>& alpha,
     const simd::Pack<float, simd::kLanes<float>>& Fz) const {
-  using P = simd::Pack<float, simd::kLanes<float>>;
-  constexpr double eps = 1e-9;
-  if (!(lon.C <= 2.0 && lat.C <= 2.0)) {  // generic: forces() as written
-    const P kn = kappa / P(kappa_peak);
-    const P an = alpha / P(alpha_peak);
-    const P rho = sqrt(kn * kn + an * an + P(eps * eps));
-    return {kn / rho * magic_formula(lon, P(rho * P(kappa_peak)), Fz), an / rho * magic_formula(lat, P(rho * P(alpha_peak)), Fz)};
-  }
-  const P kn = kappa * P(1.0 / kappa_peak);
-  const P an = alpha * P(1.0 / alpha_peak);
-  const P rho = sqrt(kn * kn + an * an + P(eps * eps));
-  const P inv_rho = P(1.0f) / rho;
-  // magic_formula(mf, rho * peak, Fz) with B peak folded into one constant.
-  const auto mf_sin = [&](const MagicFormula& mf, double peak) {
-    const P bx = rho * P(mf.B * peak);
-    P y = bx, r;
-    if (mf.E != 0.0) {
-      P a;
-      for (int n = 0; n < P::N; ++n) a.v[n] = simd::detail::atan_tyre_v(bx.v[n]);
-      y = bx - P(mf.E) * (bx - a);
-    }
-    const auto C = simd::detail::splat(static_cast<float>(mf.C));
-    for (int n = 0; n < P::N; ++n) r.v[n] = simd::detail::sin_tyre_v(C * simd::detail::atan_tyre_v(y.v[n]));
-    return r;
-  };
-  const P Dx = P(lon.D0 / lon.Fz0) * Fz, Dy = P(lat.D0 / lat.Fz0) * Fz;
-  return {kn * inv_rho * (Dx * mf_sin(lon, kappa_peak)), an * inv_rho * (Dy * mf_sin(lat, alpha_peak))};
+  return PreparedAxleTyre<simd::Pack<float, simd::kLanes<float>>>(*this)(kappa, alpha, Fz);
 }
 }  // namespace ars::model
 
@@ -906,25 +1069,24 @@ class DynamicMppiModel {
   template <typename P> using Outputs = VehicleLanes<P>;
 
   explicit DynamicMppiModel(const model::VehicleParams& p = model::av24(), const DynamicMppiModelSettings& s = {})
-      : s_(s), model_(p) {
+      : s_(s), model_(p), ck_f_(stiffness(p.tyre_lon_front)), ck_r_(stiffness(p.tyre_lon_rear)),
+        ca_f_(stiffness(p.tyre_lat_front)), ca_r_(stiffness(p.tyre_lat_rear)), pf_(*this), pd_(*this) {
     RangeCheck rc;
     s.check(rc);
     if (!(s.brake_max <= p.brakes.pressure_max))
       rc.fail("brake_max = " + std::to_string(s.brake_max) + " Pa is above the vehicle's brakes.pressure_max = " +
               std::to_string(p.brakes.pressure_max) + " Pa");
     rc.throw_if_any("DynamicMppiModelSettings");
-    const auto stiff = [](const model::MagicFormula& mf) { return mf.B * mf.C * mf.D0 / mf.Fz0; };
-    ck_f_ = stiff(p.tyre_lon_front);
-    ck_r_ = stiff(p.tyre_lon_rear);
-    ca_f_ = stiff(p.tyre_lat_front);
-    ca_r_ = stiff(p.tyre_lat_rear);
   }
   [[nodiscard]] const model::DynamicSingleTrack& model() const { return model_; }
   /// Gear and road the horizon is predicted in (held over the horizon; set before each step).
+  /// The constants of the rollouts' model evaluations follow them (see Prepared).
   void set_conditions(int gear, const model::Road& road) {
     gear_ = gear;
     road_ = road;
     road_trig_ = model::RoadTrig(road);
+    pf_ = Prepared<PF>(*this);
+    pd_ = Prepared<PD>(*this);
   }
   [[nodiscard]] int gear() const { return gear_; }
   [[nodiscard]] const model::Road& road() const { return road_; }
@@ -945,24 +1107,58 @@ class DynamicMppiModel {
 
   template <typename P>
   ARS_MPPI_FLATTEN void step(P* x, const P* u, double dt, Outputs<P>& out) const {
+    if constexpr (std::is_same_v<P, PF>) {
+      step(pf_, x, u, dt, out);
+    } else if constexpr (std::is_same_v<P, PD>) {
+      step(pd_, x, u, dt, out);
+    } else {
+      step(Prepared<P>(*this), x, u, dt, out);
+    }
+  }
+
+ private:
+  using PF = simd::Pack<float, simd::kLanes<float>>;
+  using PD = simd::Pack<double, simd::kLanes<double>>;
+
+  /// Every constant of one step on lanes of type P for the current gear and road: the model's
+  /// (model::DynamicSingleTrack::Constants, the values its equations use, converted once) and the
+  /// integrator's below. Rebuilt by set_conditions; held for the two pack types the controller
+  /// uses (a copy of the policy holds its own: no pointers into the policy) and built per step
+  /// for any other.
+  template <typename P>
+  struct Prepared {
+    model::DynamicSingleTrack::Constants<P> model;
+    P slip_speed_min, mu, ca_f, ca_r, k_wf, k_wr, inv_m, lf2, lr2, inv_Iz;
+    explicit Prepared(const DynamicMppiModel& d) : Prepared(d, d.model_.params(), d.model_.overall_ratio(d.gear_)) {}
+
+   private:
+    Prepared(const DynamicMppiModel& d, const model::VehicleParams& p, double G)
+        : model(d.model_, d.gear_, d.road_, d.road_trig_), slip_speed_min(model::DynamicSingleTrack::kSlipSpeedMin),
+          mu(d.road_.mu_scale), ca_f(d.ca_f_), ca_r(d.ca_r_),
+          k_wf(d.ck_f_ * (p.wheel_radius * p.wheel_radius) / p.Iw_front),
+          k_wr(d.ck_r_ * (p.wheel_radius * p.wheel_radius) / (p.Iw_rear + p.powertrain.engine_inertia * G * G)),
+          inv_m(1.0 / p.mass), lf2(p.lf * p.lf), lr2(p.lr * p.lr), inv_Iz(1.0 / p.Iz) {}
+  };
+
+  static double stiffness(const model::MagicFormula& mf) { return mf.B * mf.C * mf.D0 / mf.Fz0; }
+
+  template <typename P>
+  void step(const Prepared<P>& c, P* x, const P* u, double dt, Outputs<P>& out) const {
     using S = model::DynState;
-    const model::VehicleParams& p = model_.params();
     Eigen::Matrix<P, kNx, 1> xs;
     for (int i = 0; i < kNx; ++i) xs[i] = x[i];
     const Eigen::Matrix<P, kNu, 1> us(u[0], u[1], u[2]);
     model::DynOutputs<P> o;
-    const Eigen::Matrix<P, kNx, 1> xd = model_.derivative(xs, us, gear_, road_, road_trig_, &o);
+    const Eigen::Matrix<P, kNx, 1> xd = model_.derivative(xs, us, c.model, &o);
     const P h(dt);
-    const P den = max_s(abs_s(x[S::vx]), P(model::DynamicSingleTrack::kSlipSpeedMin));
-    const P mu(road_.mu_scale);
+    const P den = max_s(abs_s(x[S::vx]), c.slip_speed_min);
+    const P mu = c.mu;
     const P inv_den = P(1.0) / den;
-    const double G = model_.overall_ratio(gear_);
-    const double R2 = p.wheel_radius * p.wheel_radius;
-    const P Cf = P(ca_f_) * o.Fz_f * mu, Cr = P(ca_r_) * o.Fz_r * mu;
-    const P j_wf = P(ck_f_ * R2 / p.Iw_front) * o.Fz_f * mu * inv_den;
-    const P j_wr = P(ck_r_ * R2 / (p.Iw_rear + p.powertrain.engine_inertia * G * G)) * o.Fz_r * mu * inv_den;
-    const P j_vy = (Cf + Cr) * P(1.0 / p.mass) * inv_den;
-    const P j_r = (Cf * P(p.lf * p.lf) + Cr * P(p.lr * p.lr)) * P(1.0 / p.Iz) * inv_den;
+    const P Cf = c.ca_f * o.Fz_f * mu, Cr = c.ca_r * o.Fz_r * mu;
+    const P j_wf = c.k_wf * o.Fz_f * mu * inv_den;
+    const P j_wr = c.k_wr * o.Fz_r * mu * inv_den;
+    const P j_vy = (Cf + Cr) * c.inv_m * inv_den;
+    const P j_r = (Cf * c.lf2 + Cr * c.lr2) * c.inv_Iz * inv_den;
     for (int i : {S::X, S::Y, S::psi, S::vx, S::delta, S::ax_lt}) x[i] += h * xd[i];
     x[S::vy] += h * xd[S::vy] / (P(1.0) + h * j_vy);
     x[S::r] += h * xd[S::r] / (P(1.0) + h * j_r);
@@ -978,13 +1174,14 @@ class DynamicMppiModel {
     out.kappa_r = o.kappa_r;
   }
 
- private:
   DynamicMppiModelSettings s_;
   model::DynamicSingleTrack model_;
   double ck_f_ = 0, ck_r_ = 0, ca_f_ = 0, ca_r_ = 0;  ///< B C D0 / Fz0 per axle [1/rad or -]
   int gear_ = 4;
   model::Road road_{};
   model::RoadTrig road_trig_{road_};  ///< the road's bank and grade trigonometry, once per set_conditions
+  Prepared<PF> pf_;
+  Prepared<PD> pd_;
 };
 
 /// The dynamic policy with one signed pedal instead of separate throttle and brake: inputs

@@ -74,4 +74,17 @@ struct AxleTyre {
   }
 };
 
+/// An axle's tyre held with whatever the scalar type needs set up once (see
+/// DynamicSingleTrack::Constants). Generic: AxleTyre::forces on a copy of the tyre, so every
+/// scalar computes what forces() computes. The MPPI's float packs specialise it
+/// (ars/control/mppi_kernels.hpp): the same equations with their constants converted once.
+template <typename T>
+struct PreparedAxleTyre {
+  AxleTyre tyre;
+  explicit PreparedAxleTyre(const AxleTyre& t) : tyre(t) {}
+  [[nodiscard]] AxleForces<T> operator()(const T& kappa, const T& alpha, const T& Fz) const {
+    return tyre.forces(kappa, alpha, Fz);
+  }
+};
+
 }  // namespace ars::model
