@@ -48,3 +48,10 @@ if(ARS_HAVE_MARCH_X86_64_V3 AND TARGET bench_mppi)
   ars_add_benchmark(bench_mppi_avx2 ${CMAKE_CURRENT_SOURCE_DIR}/bench_mppi.cpp)
   target_compile_options(bench_mppi_avx2 PRIVATE -march=x86-64-v3)
 endif()
+# And for AVX-512 (x86-64-v4: F, BW, CD, DQ, VL): the packs are 64-byte vectors there.
+check_cxx_compiler_flag(-march=x86-64-v4 ARS_HAVE_MARCH_X86_64_V4)
+if(ARS_HAVE_MARCH_X86_64_V4 AND TARGET bench_mppi)
+  ars_add_benchmark(bench_mppi_avx512 ${CMAKE_CURRENT_SOURCE_DIR}/bench_mppi.cpp)
+  # GCC 12 warns on its own AVX-512 intrinsics' undefined-register idiom (__Y = __Y) in Eigen and here.
+  target_compile_options(bench_mppi_avx512 PRIVATE -march=x86-64-v4 "$<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized;-Wno-uninitialized>")
+endif()

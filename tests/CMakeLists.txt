@@ -534,6 +534,19 @@ if(ARS_CXX_HAS_MARCH_V3 AND ARS_HOST_RUNS_AVX2)
     target_compile_options(test_mppi_avx2 PRIVATE -O0)
   endif()
 endif()
+# And for AVX-512 (64-byte vectors, the 16-lane record gather): in the optimised builds only, not
+# the sanitizer test build, whose compile time is CI's budget; `ctest -L mppi` runs it there.
+check_cxx_compiler_flag(-march=x86-64-v4 ARS_CXX_HAS_MARCH_V4)
+if(ARS_CXX_HAS_MARCH_V4 AND NOT ARS_UNIT_TESTS_AT_O0)
+  check_cxx_source_runs("int main() { __builtin_cpu_init(); return __builtin_cpu_supports(\"avx512f\") && __builtin_cpu_supports(\"avx512dq\") && __builtin_cpu_supports(\"avx512bw\") && __builtin_cpu_supports(\"avx512vl\") ? 0 : 1; }"
+    ARS_HOST_RUNS_AVX512)
+endif()
+if(ARS_CXX_HAS_MARCH_V4 AND ARS_HOST_RUNS_AVX512 AND NOT ARS_UNIT_TESTS_AT_O0)
+  ars_add_test(test_mppi_avx512 PCH NONE ${CMAKE_CURRENT_SOURCE_DIR}/control/test_mppi.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/alloc_counter.cpp)
+  # GCC 12 warns on its own AVX-512 intrinsics' undefined-register idiom (__Y = __Y) in Eigen and here.
+  target_compile_options(test_mppi_avx512 PRIVATE -march=x86-64-v4 "$<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized;-Wno-uninitialized>")
+endif()
 
 # Header hygiene: every public header compiles alone (a translation unit that includes only it,
 # twice). Parsing is all it takes, so -fsyntax-only, here in the clang test build where it costs

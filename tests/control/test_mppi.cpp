@@ -650,6 +650,41 @@ TEST_CASE("MPPI float atan fast path gives the general path's bits", "[control][
   CHECK(std::isnan(simd::detail::atan_v(splat_v(std::numeric_limits<float>::quiet_NaN()))[0]));
 }
 
+TEST_CASE("MPPI record gather: every lane gets its own record's fields", "[control][mppi][numerics]") {
+  // simd::gather_fields (the raceline lookup's transpose, one vector path per width: 4, 8 and 16
+  // float lanes per vector) against reading each lane's record one by one. The values are only
+  // moved, so they must match exactly, for 2 and 4 fields, at every offset a 10-float record
+  // allows, with repeated, reversed and scattered indices.
+  using P = simd::Pack<float, simd::kLanes<float>>;
+  struct Rec {
+    float f[10];
+  };
+  std::vector<Rec> recs(97);
+  for (std::size_t r = 0; r < recs.size(); ++r)
+    for (int k = 0; k < 10; ++k) recs[r].f[k] = static_cast<float>(1000 * r + static_cast<std::size_t>(k)) + 0.25f;
+  int mismatches = 0, checked = 0;
+  for (int pattern = 0; pattern < 4; ++pattern) {
+    int idx[P::size];
+    for (int l = 0; l < P::size; ++l) {
+      const int scattered = (37 * l + 11) % 97;
+      idx[l] = pattern == 0 ? l : pattern == 1 ? P::size - 1 - l : pattern == 2 ? 5 : scattered;
+    }
+    for (std::size_t offset = 0; offset + 4 <= 10; ++offset) {
+      P out4[4], out2[2];
+      simd::gather_fields<4>(recs.data(), offset, idx, out4);
+      simd::gather_fields<2>(recs.data(), offset, idx, out2);
+      for (int l = 0; l < P::size; ++l) {
+        const float* f = recs[static_cast<std::size_t>(idx[l])].f + offset;
+        for (int k = 0; k < 4; ++k, ++checked) mismatches += out4[k][l] == f[k] ? 0 : 1;
+        for (int k = 0; k < 2; ++k, ++checked) mismatches += out2[k][l] == f[k] ? 0 : 1;
+      }
+    }
+  }
+  INFO(checked << " fields checked on " << P::size << " lanes");
+  CHECK(checked == 4 * 7 * 6 * P::size);
+  CHECK(mismatches == 0);
+}
+
 TEST_CASE("MPPI float torque map: the prepared table gives simd::table_lookup's bits", "[control][mppi][numerics]") {
   // The prepared float table (DynamicSingleTrack::Constants on float lanes) evaluates one
   // segment's line with the accumulated prefix where every lane is in that segment, and the

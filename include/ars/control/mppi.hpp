@@ -791,15 +791,24 @@ class Mppi {
         out.eta2 += w * w;
       }
     }
-    for (int t = 0; t < T_; ++t) {
-      for (int i = 0; i < kNu; ++i) {
-        P acc(Real(0));
-        for (int b = 0; b < n_blocks; ++b)
-          acc += w_blocks[b] * sc.eps[(static_cast<std::size_t>(b) * T_ + t) * kNu + i];
-        double sum = 0.0;
-        for (int l = 0; l < W; ++l) sum += static_cast<double>(acc[l]);
-        out.A[idx(t, i)] = sum;
+    // sum_k w_k eps_k per (t, i), j = t kNu + i = idx(t, i): each lane sum in double, lane by lane
+    // in order (that order is the result's bits). kGroup of them at once: the sums are independent
+    // chains of additions, so interleaved they overlap instead of each waiting on its own latency.
+    constexpr int kGroup = 8;
+    const int n_j = T_ * kNu;
+    const std::size_t block_stride = static_cast<std::size_t>(T_) * kNu;
+    for (int j0 = 0; j0 < n_j; j0 += kGroup) {
+      const int n_g = std::min(kGroup, n_j - j0);
+      P acc[kGroup];
+      for (int g = 0; g < kGroup; ++g) {
+        acc[g] = P(Real(0));
+        if (g >= n_g) continue;
+        for (int b = 0; b < n_blocks; ++b) acc[g] += w_blocks[b] * sc.eps[static_cast<std::size_t>(b) * block_stride + j0 + g];
       }
+      double sum[kGroup] = {};
+      for (int l = 0; l < W; ++l)
+        for (int g = 0; g < kGroup; ++g) sum[g] += static_cast<double>(acc[g][l]);
+      for (int g = 0; g < n_g; ++g) out.A[static_cast<std::size_t>(j0 + g)] = sum[g];
     }
   }
 

@@ -591,8 +591,9 @@ template <std::size_t N, typename T, int W>
 /// (rec an array of records of `Rec` type, offset in floats) into out[0..Nf-1], lane l. It is an
 /// array-of-structures to structure-of-arrays transpose: one 16- or 8-byte load per lane and
 /// shuffles, where per-lane scalar stores followed by a vector load would stall on the store
-/// forwarding. On 4 and 8 float lanes per vector; other widths take the per-lane loop. The values
-/// are moved, not computed: the result is the same either way.
+/// forwarding. On 4, 8 and 16 float lanes per vector (SSE2, AVX2, AVX-512: each 16-byte part of a
+/// vector holds four records, transposed in place); other widths take the per-lane loop. The
+/// values are moved, not computed: the result is the same either way.
 template <int Nf, typename Rec, int W>
 inline void gather_fields(const Rec* rec, std::size_t offset, const int* idx, Pack<float, W>* out) noexcept {
   static_assert(Nf == 2 || Nf == 4, "2 or 4 fields");
@@ -600,7 +601,44 @@ inline void gather_fields(const Rec* rec, std::size_t offset, const int* idx, Pa
   const auto ptr = [&](int l) {
     return reinterpret_cast<const char*>(rec + idx[l]) + offset * sizeof(float);
   };
-  if constexpr (L == 4 || L == 8) {
+  if constexpr (L == 16) {
+    // Records l0 + 4j + k (j the 16-byte part, k = 0..3) in part j of r[k]; the same 4 x 4
+    // transpose as below in each of the four parts (indices 16.. are the second operand's).
+    typedef float F4 __attribute__((vector_size(16)));
+    typedef float F2 __attribute__((vector_size(8)));
+    typedef float F8 __attribute__((vector_size(32)));
+    using V = typename Pack<float, W>::V;
+    const auto load = [&](int l) {
+      if constexpr (Nf == 4) {
+        F4 f;
+        std::memcpy(&f, ptr(l), sizeof(f));
+        return f;
+      } else {
+        F2 f;
+        std::memcpy(&f, ptr(l), sizeof(f));
+        return F4(__builtin_shufflevector(f, f, 0, 1, 0, 1));
+      }
+    };
+    for (int n = 0; n < Pack<float, W>::N; ++n) {
+      const int l0 = n * L;
+      V r[4];
+      for (int k = 0; k < 4; ++k) {
+        const F8 a = __builtin_shufflevector(load(l0 + k), load(l0 + 4 + k), 0, 1, 2, 3, 4, 5, 6, 7);
+        const F8 b = __builtin_shufflevector(load(l0 + 8 + k), load(l0 + 12 + k), 0, 1, 2, 3, 4, 5, 6, 7);
+        r[k] = __builtin_shufflevector(a, b, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+      }
+      const V t0 = __builtin_shufflevector(r[0], r[1], 0, 16, 1, 17, 4, 20, 5, 21, 8, 24, 9, 25, 12, 28, 13, 29);
+      const V t1 = __builtin_shufflevector(r[2], r[3], 0, 16, 1, 17, 4, 20, 5, 21, 8, 24, 9, 25, 12, 28, 13, 29);
+      out[0].v[n] = __builtin_shufflevector(t0, t1, 0, 1, 16, 17, 4, 5, 20, 21, 8, 9, 24, 25, 12, 13, 28, 29);
+      out[1].v[n] = __builtin_shufflevector(t0, t1, 2, 3, 18, 19, 6, 7, 22, 23, 10, 11, 26, 27, 14, 15, 30, 31);
+      if constexpr (Nf == 4) {
+        const V t2 = __builtin_shufflevector(r[0], r[1], 2, 18, 3, 19, 6, 22, 7, 23, 10, 26, 11, 27, 14, 30, 15, 31);
+        const V t3 = __builtin_shufflevector(r[2], r[3], 2, 18, 3, 19, 6, 22, 7, 23, 10, 26, 11, 27, 14, 30, 15, 31);
+        out[2].v[n] = __builtin_shufflevector(t2, t3, 0, 1, 16, 17, 4, 5, 20, 21, 8, 9, 24, 25, 12, 13, 28, 29);
+        out[3].v[n] = __builtin_shufflevector(t2, t3, 2, 3, 18, 19, 6, 7, 22, 23, 10, 11, 26, 27, 14, 15, 30, 31);
+      }
+    }
+  } else if constexpr (L == 4 || L == 8) {
     typedef float F4 __attribute__((vector_size(16)));
     typedef float F2 __attribute__((vector_size(8)));
     using V = typename Pack<float, W>::V;
