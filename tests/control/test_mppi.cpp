@@ -542,11 +542,35 @@ TEST_CASE("MPPI float tyre forces agree with the double model's", "[control][mpp
   // over kappa in [-1, 1], alpha in [-0.4, 0.4] rad and three loads, both AV-24 axles. Measured:
   // 3.9e-7 of the axle's peak force; bound 1e-6 (a few ulps of each of the ~15 float operations
   // on the way, and 100x below a force error the rollouts would show).
+  // The tabulated shapes (PreparedAxleTyre with tabulate, the AVX2 and AVX-512 builds' rollout
+  // tyres: 16 quintic pieces in u = rho / (1 + rho)) the same way, and out to 20x the peak slips:
+  // the fit's 6e-7 of the peak (measured in double over the AV-24 curves) plus float rounding;
+  // measured 8.0e-7 (AVX2 and AVX-512); bound 2e-6, 50x below a force error the rollouts would show.
   using P = simd::Pack<float, simd::kLanes<float>>;
   const model::VehicleParams p = model::av24();
   const model::AxleTyre axles[] = {{p.tyre_lon_front, p.tyre_lat_front}, {p.tyre_lon_rear, p.tyre_lat_rear}};
-  double err = 0.0;
+  double err = 0.0, err_table = 0.0;
   for (const auto& t : axles) {
+    const model::PreparedAxleTyre<P> tabled(t, true);
+    CHECK(tabled.tabled == simd::detail::kHasShapeTable);
+    for (const double Fz : {500.0, 3000.0, 8000.0}) {
+      const double peak_t = std::max(t.lon.D0 / t.lon.Fz0, t.lat.D0 / t.lat.Fz0) * Fz;
+      for (int i = -100; i <= 100; ++i) {
+        for (int j = -40; j <= 40; ++j) {
+          P k, a, f;
+          for (int l = 0; l < P::size; ++l) {
+            k.set(l, static_cast<float>(0.02 * i * t.kappa_peak * (1.0 + 0.01 * l)));  // to +-20 peaks
+            a.set(l, static_cast<float>(0.5 * j * t.alpha_peak));
+            f.set(l, static_cast<float>(Fz));
+          }
+          const auto F = tabled(k, a, f);
+          for (int l = 0; l < P::size; ++l) {
+            const auto D = t.forces(static_cast<double>(k[l]), static_cast<double>(a[l]), Fz);
+            err_table = std::max({err_table, std::abs(F.Fx[l] - D.Fx) / peak_t, std::abs(F.Fy[l] - D.Fy) / peak_t});
+          }
+        }
+      }
+    }
     for (const double Fz : {500.0, 3000.0, 8000.0}) {
       const double peak = std::max(t.lon.D0 / t.lon.Fz0, t.lat.D0 / t.lat.Fz0) * Fz;
       for (int i = -100; i <= 100; ++i) {
@@ -566,8 +590,9 @@ TEST_CASE("MPPI float tyre forces agree with the double model's", "[control][mpp
       }
     }
   }
-  INFO("max |F_float - F_double| / peak = " << err);
+  INFO("max |F_float - F_double| / peak = " << err << ", tabulated " << err_table);
   CHECK(err < 1e-6);
+  CHECK(err_table < 2e-6);
   // Pure slip stays pure: zero slip gives zero force, exactly.
   const auto F0 = axles[0].forces(P(0.0f), P(0.05f), P(3000.0f));
   CHECK(F0.Fx[0] == 0.0f);

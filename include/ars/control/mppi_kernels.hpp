@@ -486,6 +486,82 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
                 splat(-1.666665822e-01f)) * z;
   return u * q + u;
 }
+
+/// A function of one variable on [0, 1] as 16 polynomial pieces of degree 5, evaluated on lanes by
+/// a permute of each coefficient (the segment index picks the lane's coefficient from a register:
+/// one VPERMPS on 16 float lanes, two and a blend on 8) and Horner's rule with FMA. For the tyre's
+/// shape functions (PreparedAxleTyre), where it replaces an atan-atan-sin chain. Only the AVX2 and
+/// AVX-512 builds have it (kHasShapeTable): the x86-64 baseline has no variable permute.
+struct ShapeTable {
+  static constexpr int kSegments = 16;
+  static constexpr int kDegree = 5;
+  alignas(64) float c[kDegree + 1][kSegments]{};  ///< c[j][s]: coefficient of t^j on segment s, t in [0, 1]
+
+  /// Interpolates f at the Chebyshev points of each segment [s, s + 1] / 16 (in double, then the
+  /// coefficients rounded to float). For smooth f the error falls as (1/16)^6 (tested in
+  /// tests/control/test_mppi.cpp against the tyre's own formula).
+  template <typename F>
+  static ShapeTable fit(const F& f) {
+    ShapeTable tb;
+    constexpr int n = kDegree + 1;
+    for (int s = 0; s < kSegments; ++s) {
+      double tn[n], dd[n];
+      for (int i = 0; i < n; ++i) {
+        tn[i] = 0.5 - 0.5 * std::cos(kPi * (i + 0.5) / n);
+        dd[i] = f((s + tn[i]) / kSegments);
+      }
+      for (int j = 1; j < n; ++j)  // Newton's divided differences
+        for (int i = n - 1; i >= j; --i) dd[i] = (dd[i] - dd[i - 1]) / (tn[i] - tn[i - j]);
+      double m[n] = {dd[n - 1]};  // the Newton form expanded to powers of t
+      for (int i = n - 2, deg = 0; i >= 0; --i, ++deg) {
+        m[deg + 1] = m[deg];
+        for (int k = deg; k >= 1; --k) m[k] = m[k - 1] - tn[i] * m[k];
+        m[0] = dd[i] - tn[i] * m[0];
+      }
+      for (int j = 0; j < n; ++j) tb.c[j][s] = static_cast<float>(m[j]);
+    }
+    return tb;
+  }
+};
+
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+inline constexpr bool kHasShapeTable = sizeof(VF) == 64;
+#elif defined(__AVX2__) && defined(__FMA__)
+inline constexpr bool kHasShapeTable = sizeof(VF) == 32;
+#else
+inline constexpr bool kHasShapeTable = false;
+#endif
+
+/// The table at x = 16 u for u in [0, 1] (segment min(floor(x), 15), t = x - segment). NaN gives
+/// NaN (t is NaN whatever segment the conversion's integer indefinite picks).
+[[nodiscard]] inline VF shape_table_v([[maybe_unused]] const ShapeTable& tb, [[maybe_unused]] VF x) noexcept {
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+  if constexpr (sizeof(VF) == 64) {
+    const __m512 xv = std::bit_cast<__m512>(x);
+    const __m512i i = _mm512_min_epi32(_mm512_cvttps_epi32(xv), _mm512_set1_epi32(ShapeTable::kSegments - 1));
+    const __m512 t = _mm512_sub_ps(xv, _mm512_cvtepi32_ps(i));
+    __m512 y = _mm512_permutexvar_ps(i, _mm512_load_ps(tb.c[ShapeTable::kDegree]));
+    for (int j = ShapeTable::kDegree - 1; j >= 0; --j)
+      y = _mm512_fmadd_ps(y, t, _mm512_permutexvar_ps(i, _mm512_load_ps(tb.c[j])));
+    return std::bit_cast<VF>(y);
+  }
+#elif defined(__AVX2__) && defined(__FMA__)
+  if constexpr (sizeof(VF) == 32) {
+    const __m256 xv = std::bit_cast<__m256>(x);
+    const __m256i i = _mm256_min_epi32(_mm256_cvttps_epi32(xv), _mm256_set1_epi32(ShapeTable::kSegments - 1));
+    const __m256 t = _mm256_sub_ps(xv, _mm256_cvtepi32_ps(i));
+    const __m256 upper = _mm256_castsi256_ps(_mm256_slli_epi32(i, 28));  // bit 3 of the segment, as a sign
+    const auto coeff = [&](int j) {
+      return _mm256_blendv_ps(_mm256_permutevar8x32_ps(_mm256_load_ps(tb.c[j]), i),
+                              _mm256_permutevar8x32_ps(_mm256_load_ps(tb.c[j] + 8), i), upper);
+    };
+    __m256 y = coeff(ShapeTable::kDegree);
+    for (int j = ShapeTable::kDegree - 1; j >= 0; --j) y = _mm256_fmadd_ps(y, t, coeff(j));
+    return std::bit_cast<VF>(y);
+  }
+#endif
+  return x * splat(kNaNf);  // not reached: callers check kHasShapeTable
+}
 }  // namespace detail
 
 // ---- elementary functions on packs (found by ADL from the models' `using std::sin; sin(x)`) ----
@@ -950,12 +1026,48 @@ struct PreparedAxleTyre<simd::Pack<float, W>> {
   P inv_kappa_peak, inv_alpha_peak, eps2;
   Curve lon, lat;
   bool bounded;  ///< C <= 2 on both curves: the bounded kernels apply
+  bool tabled = false;  ///< the shape tables below are fitted and used
+  simd::detail::ShapeTable lon_shape, lat_shape;
 
-  explicit PreparedAxleTyre(const AxleTyre& t)
+  /// The bounded kernels. With `tabulate` (and an AVX2 or AVX-512 build, bounded curves), each
+  /// curve's shape is fitted once as a table instead (see shape() below): about 20 us, so for
+  /// holders that keep the object, not for a call's temporary.
+  explicit PreparedAxleTyre(const AxleTyre& t, bool tabulate = false)
       : tyre(t), inv_kappa_peak(1.0 / t.kappa_peak), inv_alpha_peak(1.0 / t.alpha_peak), eps2(kEps * kEps),
-        lon(curve(t.lon, t.kappa_peak)), lat(curve(t.lat, t.alpha_peak)), bounded(t.lon.C <= 2.0 && t.lat.C <= 2.0) {}
+        lon(curve(t.lon, t.kappa_peak)), lat(curve(t.lat, t.alpha_peak)), bounded(t.lon.C <= 2.0 && t.lat.C <= 2.0) {
+    if (tabulate && bounded && simd::detail::kHasShapeTable) {
+      lon_shape = simd::detail::ShapeTable::fit([&](double u) { return shape(t.lon, t.kappa_peak, u); });
+      lat_shape = simd::detail::ShapeTable::fit([&](double u) { return shape(t.lat, t.alpha_peak, u); });
+      tabled = true;
+    }
+  }
+
+  /// The pure-slip curve per unit combined slip, h(rho) = sin(C atan(B p rho - E (B p rho -
+  /// atan(B p rho)))) / rho (p the peak slip; h(0) = C B p), as a function of u = rho / (1 + rho)
+  /// in [0, 1): forces() is then kn D Fz h_lon(rho) and an D Fz h_lat(rho), the same equations
+  /// without the direction cosines' division, and u maps every slip, however large, into the table.
+  /// h is smooth in u (h ~ sin(C pi / 2) / rho = O(1 - u) as rho grows).
+  [[nodiscard]] static double shape(const MagicFormula& mf, double peak, double u) {
+    const double rho = u / (1.0 - u);
+    const double bp = mf.B * peak;
+    if (rho < 1e-12) return mf.C * bp;
+    const double bx = bp * rho;
+    return std::sin(mf.C * std::atan(bx - mf.E * (bx - std::atan(bx)))) / rho;
+  }
 
   [[nodiscard]] AxleForces<P> operator()(const P& kappa, const P& alpha, const P& Fz) const {
+    if (tabled) {
+      const P kn = kappa * inv_kappa_peak;
+      const P an = alpha * inv_alpha_peak;
+      const P rho = sqrt(kn * kn + an * an + eps2);
+      const P x = P(float(simd::detail::ShapeTable::kSegments)) * rho / (P(1.0f) + rho);  // 16 u
+      P hx, hy;
+      for (int n = 0; n < P::N; ++n) {
+        hx.v[n] = simd::detail::shape_table_v(lon_shape, x.v[n]);
+        hy.v[n] = simd::detail::shape_table_v(lat_shape, x.v[n]);
+      }
+      return {kn * (lon.D * Fz * hx), an * (lat.D * Fz * hy)};
+    }
     if (!bounded) {  // generic: forces() as written
       const P kn = kappa / P(tyre.kappa_peak);
       const P an = alpha / P(tyre.alpha_peak);
@@ -1170,8 +1282,14 @@ class DynamicMppiModel {
     explicit Prepared(const DynamicMppiModel& d) : Prepared(d, d.model_.params(), d.model_.overall_ratio(d.gear_)) {}
 
    private:
+    static model::DynamicSingleTrack::Constants<P> constants(const DynamicMppiModel& d) {
+      if constexpr (std::is_same_v<P, PF>)  // the tyres tabulated once, at construction
+        return {d.model_, d.gear_, d.road_, d.road_trig_, d.tyre_f_, d.tyre_r_};
+      else
+        return {d.model_, d.gear_, d.road_, d.road_trig_};
+    }
     Prepared(const DynamicMppiModel& d, const model::VehicleParams& p, double G)
-        : model(d.model_, d.gear_, d.road_, d.road_trig_), slip_speed_min(model::DynamicSingleTrack::kSlipSpeedMin),
+        : model(constants(d)), slip_speed_min(model::DynamicSingleTrack::kSlipSpeedMin),
           mu(d.road_.mu_scale), ca_f(d.ca_f_), ca_r(d.ca_r_),
           k_wf(d.ck_f_ * (p.wheel_radius * p.wheel_radius) / p.Iw_front),
           k_wr(d.ck_r_ * (p.wheel_radius * p.wheel_radius) / (p.Iw_rear + p.powertrain.engine_inertia * G * G)),
@@ -1218,6 +1336,9 @@ class DynamicMppiModel {
   int gear_ = 4;
   model::Road road_{};
   model::RoadTrig road_trig_{road_};  ///< the road's bank and grade trigonometry, once per set_conditions
+  /// The float lanes' tyres, tabulated once (model::PreparedAxleTyre); copied into pf_ by each
+  /// set_conditions.
+  model::PreparedAxleTyre<PF> tyre_f_{model_.front_tyre(), true}, tyre_r_{model_.rear_tyre(), true};
   Prepared<PF> pf_;
   Prepared<PD> pd_;
 };

@@ -157,6 +157,11 @@ class DynamicSingleTrack {
   struct Constants {
     Constants(const DynamicSingleTrack& model, int gear, const Road& road, const RoadTrig& trig)
         : Constants(model.p_, model.front_, model.rear_, model.overall_ratio(gear), road, trig) {}
+    /// The same with the axles' tyres prepared by the caller (kept across calls where preparing
+    /// them costs more than a copy: the MPPI's tabulated float tyres).
+    Constants(const DynamicSingleTrack& model, int gear, const Road& road, const RoadTrig& trig,
+              const PreparedAxleTyre<T>& front_tyre, const PreparedAxleTyre<T>& rear_tyre)
+        : Constants(model.p_, front_tyre, rear_tyre, model.overall_ratio(gear), road, trig) {}
 
     T lf, lr, R, slip_speed_min;
     T half_rho;           ///< 0.5 rho_air
@@ -172,7 +177,8 @@ class DynamicSingleTrack {
     PreparedTable<T, std::tuple_size_v<decltype(Powertrain{}.torque_map.x)>> torque_map;
 
    private:
-    Constants(const VehicleParams& p, const AxleTyre& f, const AxleTyre& r, double g, const Road& road, const RoadTrig& trig)
+    template <typename Tyre>
+    Constants(const VehicleParams& p, const Tyre& f, const Tyre& r, double g, const Road& road, const RoadTrig& trig)
         : lf(T(p.lf)), lr(T(p.lr)), R(T(p.wheel_radius)), slip_speed_min(T(kSlipSpeedMin)),
           half_rho(T(0.5 * p.rho_air)), g_normal(T(kGravity * trig.cb * trig.cg)), tan_bank(T(trig.tb)),
           m(T(p.mass)), h_over_L(T(p.h_cog / p.wheelbase())), lr_over_L(T(p.lr / p.wheelbase())),
