@@ -543,9 +543,10 @@ TEST_CASE("MPPI float tyre forces agree with the double model's", "[control][mpp
   // 3.9e-7 of the axle's peak force; bound 1e-6 (a few ulps of each of the ~15 float operations
   // on the way, and 100x below a force error the rollouts would show).
   // The tabulated shapes (PreparedAxleTyre with tabulate, the AVX2 and AVX-512 builds' rollout
-  // tyres: 16 quintic pieces in u = rho / (1 + rho)) the same way, and out to 20x the peak slips:
-  // the fit's 6e-7 of the peak (measured in double over the AV-24 curves) plus float rounding;
-  // measured 8.0e-7 (AVX2 and AVX-512); bound 2e-6, 50x below a force error the rollouts would show.
+  // tyres: 8 or 16 quintic pieces in u = rho / (1 + rho)) the same way, out to 20x the peak
+  // slips: the fit's 3e-7 (8 pieces) or 4e-9 (16) of the peak, measured in double over the AV-24
+  // curves, plus float rounding; measured 8.3e-7 (AVX2) and 8.0e-7 (AVX-512); bound 2e-6, 50x
+  // below a force error the rollouts would show.
   using P = simd::Pack<float, simd::kLanes<float>>;
   const model::VehicleParams p = model::av24();
   const model::AxleTyre axles[] = {{p.tyre_lon_front, p.tyre_lat_front}, {p.tyre_lon_rear, p.tyre_lat_rear}};

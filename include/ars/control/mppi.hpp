@@ -688,7 +688,10 @@ class Mppi {
       for (int l = 0; l < W; ++l)
         bits[l] = rng_.bits((static_cast<std::uint32_t>(k0 + l) * T + static_cast<std::uint32_t>(t)) * kPairs +
                             static_cast<std::uint32_t>(j));
-      simd::normal_pair(bits, z[2 * j], z[2 * j + 1]);
+      if (2 * j + 1 < kNu)
+        simd::normal_pair(bits, z[2 * j], z[2 * j + 1]);
+      else  // an odd kNu's last pair: its second draw is not used
+        simd::normal_pair<Real, W, false>(bits, z[2 * j], z[2 * j + 1]);
     }
     for (int i = 0; i < kNu; ++i) eps[t * kNu + i] = z[i];
   }

@@ -487,19 +487,20 @@ inline void sincos_v(VF x, VF& s, VF& c) noexcept {
   return u * q + u;
 }
 
-/// A function of one variable on [0, 1] as 16 polynomial pieces of degree 5, evaluated on lanes by
-/// a permute of each coefficient (the segment index picks the lane's coefficient from a register:
-/// one VPERMPS on 16 float lanes, two and a blend on 8) and Horner's rule with FMA. For the tyre's
-/// shape functions (PreparedAxleTyre), where it replaces an atan-atan-sin chain. Only the AVX2 and
-/// AVX-512 builds have it (kHasShapeTable): the x86-64 baseline has no variable permute.
+/// A function of one variable on [0, 1] as polynomial pieces of degree 5, one piece per float lane
+/// of a vector (16 with AVX-512, 8 with AVX2), evaluated on lanes by one permute per coefficient
+/// (VPERMPS: the segment index picks each lane's coefficient from a register) and Horner's rule
+/// with FMA. For the tyre's shape functions (PreparedAxleTyre), where it replaces an atan-atan-sin
+/// chain. Only the AVX2 and AVX-512 builds have it (kHasShapeTable): the x86-64 baseline has no
+/// variable permute.
 struct ShapeTable {
-  static constexpr int kSegments = 16;
+  static constexpr int kSegments = sizeof(VF) == 64 ? 16 : 8;
   static constexpr int kDegree = 5;
   alignas(64) float c[kDegree + 1][kSegments]{};  ///< c[j][s]: coefficient of t^j on segment s, t in [0, 1]
 
-  /// Interpolates f at the Chebyshev points of each segment [s, s + 1] / 16 (in double, then the
-  /// coefficients rounded to float). For smooth f the error falls as (1/16)^6 (tested in
-  /// tests/control/test_mppi.cpp against the tyre's own formula).
+  /// Interpolates f at the Chebyshev points of each segment [s, s + 1] / kSegments (in double,
+  /// then the coefficients rounded to float). For smooth f the error falls as kSegments^-6
+  /// (tested in tests/control/test_mppi.cpp against the tyre's own formula).
   template <typename F>
   static ShapeTable fit(const F& f) {
     ShapeTable tb;
@@ -532,8 +533,8 @@ inline constexpr bool kHasShapeTable = sizeof(VF) == 32;
 inline constexpr bool kHasShapeTable = false;
 #endif
 
-/// The table at x = 16 u for u in [0, 1] (segment min(floor(x), 15), t = x - segment). NaN gives
-/// NaN (t is NaN whatever segment the conversion's integer indefinite picks).
+/// The table at x = kSegments u for u in [0, 1] (segment min(floor(x), kSegments - 1), t = x -
+/// segment). NaN gives NaN (t is NaN whatever segment the conversion's integer indefinite picks).
 [[nodiscard]] inline VF shape_table_v([[maybe_unused]] const ShapeTable& tb, [[maybe_unused]] VF x) noexcept {
 #if defined(__AVX512F__) && defined(__AVX512DQ__)
   if constexpr (sizeof(VF) == 64) {
@@ -550,13 +551,9 @@ inline constexpr bool kHasShapeTable = false;
     const __m256 xv = std::bit_cast<__m256>(x);
     const __m256i i = _mm256_min_epi32(_mm256_cvttps_epi32(xv), _mm256_set1_epi32(ShapeTable::kSegments - 1));
     const __m256 t = _mm256_sub_ps(xv, _mm256_cvtepi32_ps(i));
-    const __m256 upper = _mm256_castsi256_ps(_mm256_slli_epi32(i, 28));  // bit 3 of the segment, as a sign
-    const auto coeff = [&](int j) {
-      return _mm256_blendv_ps(_mm256_permutevar8x32_ps(_mm256_load_ps(tb.c[j]), i),
-                              _mm256_permutevar8x32_ps(_mm256_load_ps(tb.c[j] + 8), i), upper);
-    };
-    __m256 y = coeff(ShapeTable::kDegree);
-    for (int j = ShapeTable::kDegree - 1; j >= 0; --j) y = _mm256_fmadd_ps(y, t, coeff(j));
+    __m256 y = _mm256_permutevar8x32_ps(_mm256_load_ps(tb.c[ShapeTable::kDegree]), i);
+    for (int j = ShapeTable::kDegree - 1; j >= 0; --j)
+      y = _mm256_fmadd_ps(y, t, _mm256_permutevar8x32_ps(_mm256_load_ps(tb.c[j]), i));
     return std::bit_cast<VF>(y);
   }
 #endif
@@ -827,8 +824,9 @@ template <typename T, int W>
 /// A standard normal pair per lane from 32 counter bits (Box & Muller 1958): 16 bits for the radius
 /// (u1 in (0, 1], so |z| <= sqrt(32 ln 2) = 4.71: the 2.5e-6 tail beyond is cut) and 16 for the
 /// angle. The variance bias of the 16-bit radius is -1e-4 relative (E[-ln u1] = 1 - ln(2 pi N)/(2N)).
-template <typename T, int W>
-inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, Pack<T, W>& z1) noexcept {
+/// kSecond = false computes z0 alone (the same bits; z1 is left as it was): for an odd draw count.
+template <typename T, int W, bool kSecond = true>
+inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, [[maybe_unused]] Pack<T, W>& z1) noexcept {
   if constexpr (std::is_same_v<T, float>) {
     using detail::splat;
     using detail::VF;
@@ -859,10 +857,12 @@ inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, Pack<T, W>& z
       // bit) and q & 2 (bit 15, sin's sign); cos's sign is bit 1 of q + 1, (q & 2) ^ (q & 1) << 1.
       const VU swap = mq << 17;
       const VU sneg = (mq << 16) & 0x80000000u, cneg = sneg ^ (swap & 0x80000000u);
-      const VF sv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel_sign(swap, pc, ps)) ^ sneg);
       const VF cv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel_sign(swap, ps, pc)) ^ cneg);
       z0.v[n] = r * cv;
-      z1.v[n] = r * sv;
+      if constexpr (kSecond) {
+        const VF sv = std::bit_cast<VF>(std::bit_cast<VU>(detail::vsel_sign(swap, pc, ps)) ^ sneg);
+        z1.v[n] = r * sv;
+      }
     }
   } else {  // the reference: the standard library's log, sin and cos per lane
     Pack<T, W> u1, u2;
@@ -878,7 +878,7 @@ inline void normal_pair(const std::uint32_t* bits, Pack<T, W>& z0, Pack<T, W>& z
     Pack<T, W> s, c;
     sincos(Pack<T, W>(T(2.0 * kPi)) * u2 - Pack<T, W>(T(kPi)), s, c);
     z0 = r * c;
-    z1 = r * s;
+    if constexpr (kSecond) z1 = r * s;
   }
 }
 #undef ARS_PACK_MAP
@@ -1060,7 +1060,7 @@ struct PreparedAxleTyre<simd::Pack<float, W>> {
       const P kn = kappa * inv_kappa_peak;
       const P an = alpha * inv_alpha_peak;
       const P rho = sqrt(kn * kn + an * an + eps2);
-      const P x = P(float(simd::detail::ShapeTable::kSegments)) * rho / (P(1.0f) + rho);  // 16 u
+      const P x = P(float(simd::detail::ShapeTable::kSegments)) * rho / (P(1.0f) + rho);  // kSegments u
       P hx, hy;
       for (int n = 0; n < P::N; ++n) {
         hx.v[n] = simd::detail::shape_table_v(lon_shape, x.v[n]);
