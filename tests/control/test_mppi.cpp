@@ -550,46 +550,40 @@ TEST_CASE("MPPI float tyre forces agree with the double model's", "[control][mpp
   using P = simd::Pack<float, simd::kLanes<float>>;
   const model::VehicleParams p = model::av24();
   const model::AxleTyre axles[] = {{p.tyre_lon_front, p.tyre_lat_front}, {p.tyre_lon_rear, p.tyre_lat_rear}};
-  double err = 0.0, err_table = 0.0;
-  for (const auto& t : axles) {
-    const model::PreparedAxleTyre<P> tabled(t, true);
-    CHECK(tabled.tabled == simd::detail::kHasShapeTable);
-    for (const double Fz : {500.0, 3000.0, 8000.0}) {
-      const double peak_t = std::max(t.lon.D0 / t.lon.Fz0, t.lat.D0 / t.lat.Fz0) * Fz;
-      for (int i = -100; i <= 100; ++i) {
-        for (int j = -40; j <= 40; ++j) {
-          P k, a, f;
-          for (int l = 0; l < P::size; ++l) {
-            k.set(l, static_cast<float>(0.02 * i * t.kappa_peak * (1.0 + 0.01 * l)));  // to +-20 peaks
-            a.set(l, static_cast<float>(0.5 * j * t.alpha_peak));
-            f.set(l, static_cast<float>(Fz));
-          }
-          const auto F = tabled(k, a, f);
-          for (int l = 0; l < P::size; ++l) {
-            const auto D = t.forces(static_cast<double>(k[l]), static_cast<double>(a[l]), Fz);
-            err_table = std::max({err_table, std::abs(F.Fx[l] - D.Fx) / peak_t, std::abs(F.Fy[l] - D.Fy) / peak_t});
-          }
-        }
-      }
-    }
+  // The largest force error over the grid, relative to the axle's peak force: float forces F
+  // (on lanes) against the double model at slips kappa(i, l) and alpha(j).
+  const auto max_error = [](const model::AxleTyre& t, const auto& F, const auto& kappa, const auto& alpha) {
+    double e = 0.0;
     for (const double Fz : {500.0, 3000.0, 8000.0}) {
       const double peak = std::max(t.lon.D0 / t.lon.Fz0, t.lat.D0 / t.lat.Fz0) * Fz;
       for (int i = -100; i <= 100; ++i) {
         for (int j = -40; j <= 40; ++j) {
           P k, a, f;
           for (int l = 0; l < P::size; ++l) {
-            k.set(l, static_cast<float>(0.01 * i + 1e-4 * l));
-            a.set(l, static_cast<float>(0.01 * j));
+            k.set(l, static_cast<float>(kappa(i, l)));
+            a.set(l, static_cast<float>(alpha(j)));
             f.set(l, static_cast<float>(Fz));
           }
-          const auto F = t.forces(k, a, f);
+          const auto Ff = F(k, a, f);
           for (int l = 0; l < P::size; ++l) {
             const auto D = t.forces(static_cast<double>(k[l]), static_cast<double>(a[l]), Fz);
-            err = std::max({err, std::abs(F.Fx[l] - D.Fx) / peak, std::abs(F.Fy[l] - D.Fy) / peak});
+            e = std::max({e, std::abs(Ff.Fx[l] - D.Fx) / peak, std::abs(Ff.Fy[l] - D.Fy) / peak});
           }
         }
       }
     }
+    return e;
+  };
+  double err = 0.0, err_table = 0.0;
+  for (const auto& t : axles) {
+    const model::PreparedAxleTyre<P> tabled(t, true);
+    CHECK(tabled.tabled == simd::detail::kHasShapeTable);
+    err_table = std::max(err_table, max_error(t, tabled,  // to +-20 peak slips
+                                              [&](int i, int l) { return 0.02 * i * t.kappa_peak * (1.0 + 0.01 * l); },
+                                              [&](int j) { return 0.5 * j * t.alpha_peak; }));
+    err = std::max(err, max_error(
+                            t, [&](const P& k, const P& a, const P& f) { return t.forces(k, a, f); },
+                            [](int i, int l) { return 0.01 * i + 1e-4 * l; }, [](int j) { return 0.01 * j; }));
   }
   INFO("max |F_float - F_double| / peak = " << err << ", tabulated " << err_table);
   CHECK(err < 1e-6);

@@ -674,24 +674,26 @@ inline void gather_fields(const Rec* rec, std::size_t offset, const int* idx, Pa
   const auto ptr = [&](int l) {
     return reinterpret_cast<const char*>(rec + idx[l]) + offset * sizeof(float);
   };
+  // One 16-byte load per record (or one 8-byte load, widened in registers: the upper two lanes
+  // are not used), shared by the vector paths below.
+  typedef float F4 __attribute__((vector_size(16)));
+  typedef float F2 __attribute__((vector_size(8)));
+  [[maybe_unused]] const auto load = [&](int l) {
+    if constexpr (Nf == 4) {
+      F4 f;
+      std::memcpy(&f, ptr(l), sizeof(f));
+      return f;
+    } else {
+      F2 f;
+      std::memcpy(&f, ptr(l), sizeof(f));
+      return F4(__builtin_shufflevector(f, f, 0, 1, 0, 1));
+    }
+  };
   if constexpr (L == 16) {
     // Records l0 + 4j + k (j the 16-byte part, k = 0..3) in part j of r[k]; the same 4 x 4
     // transpose as below in each of the four parts (indices 16.. are the second operand's).
-    typedef float F4 __attribute__((vector_size(16)));
-    typedef float F2 __attribute__((vector_size(8)));
     typedef float F8 __attribute__((vector_size(32)));
     using V = typename Pack<float, W>::V;
-    const auto load = [&](int l) {
-      if constexpr (Nf == 4) {
-        F4 f;
-        std::memcpy(&f, ptr(l), sizeof(f));
-        return f;
-      } else {
-        F2 f;
-        std::memcpy(&f, ptr(l), sizeof(f));
-        return F4(__builtin_shufflevector(f, f, 0, 1, 0, 1));
-      }
-    };
     for (int n = 0; n < Pack<float, W>::N; ++n) {
       const int l0 = n * L;
       V r[4];
@@ -712,20 +714,7 @@ inline void gather_fields(const Rec* rec, std::size_t offset, const int* idx, Pa
       }
     }
   } else if constexpr (L == 4 || L == 8) {
-    typedef float F4 __attribute__((vector_size(16)));
-    typedef float F2 __attribute__((vector_size(8)));
     using V = typename Pack<float, W>::V;
-    const auto load = [&](int l) {
-      if constexpr (Nf == 4) {
-        F4 f;
-        std::memcpy(&f, ptr(l), sizeof(f));
-        return f;
-      } else {  // one 8-byte load, widened in registers (the upper two lanes are not used)
-        F2 f;
-        std::memcpy(&f, ptr(l), sizeof(f));
-        return F4(__builtin_shufflevector(f, f, 0, 1, 0, 1));
-      }
-    };
     for (int n = 0; n < Pack<float, W>::N; ++n) {
       const int l0 = n * L;
       V r[4];
