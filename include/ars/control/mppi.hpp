@@ -222,6 +222,7 @@ class RaceCost {
   template <typename T>
   struct Station {
     T x, y, c, s, v, dv, wl, dwl, wr, dwr;
+    T nx, ny, nc, ns;  ///< the next station's x, y, c, s (the last station's own)
   };
   template <typename P>
   struct Lanes {
@@ -269,11 +270,13 @@ class RaceCost {
     for (int i = 0; i < n; ++i) {
       const auto k = static_cast<std::size_t>(i);
       const auto k1 = static_cast<std::size_t>(std::min(i + 1, n - 1));
-      st_d_[k] = {px_[k], py_[k], cx_[k], sy_[k], v_[k], v_[k1] - v_[k], wl_[k], wl_[k1] - wl_[k], wr_[k], wr_[k1] - wr_[k]};
+      st_d_[k] = {px_[k], py_[k], cx_[k], sy_[k], v_[k], v_[k1] - v_[k], wl_[k], wl_[k1] - wl_[k], wr_[k], wr_[k1] - wr_[k],
+                  px_[k1], py_[k1], cx_[k1], sy_[k1]};
       const Station<double>& d = st_d_[k];
-      st_f_[k] = {static_cast<float>(d.x), static_cast<float>(d.y), static_cast<float>(d.c), static_cast<float>(d.s),
-                  static_cast<float>(d.v), static_cast<float>(d.dv), static_cast<float>(d.wl), static_cast<float>(d.dwl),
-                  static_cast<float>(d.wr), static_cast<float>(d.dwr)};
+      st_f_[k] = {static_cast<float>(d.x),  static_cast<float>(d.y),  static_cast<float>(d.c),   static_cast<float>(d.s),
+                  static_cast<float>(d.v),  static_cast<float>(d.dv), static_cast<float>(d.wl),  static_cast<float>(d.dwl),
+                  static_cast<float>(d.wr), static_cast<float>(d.dwr), static_cast<float>(d.nx), static_cast<float>(d.ny),
+                  static_cast<float>(d.nc), static_cast<float>(d.ns)};
     }
   }
   /// Opponents' predicted centres: xy[(o * horizon + t) * 2 + {0, 1}] for o < n, t < horizon (the
@@ -375,7 +378,8 @@ class RaceCost {
     const P sc = simd::vmin(simd::vmax(sigma, P(T(0))), P(static_cast<T>(n_ - 2)));
     simd::to_int(sc, idx);
   }
-  template <typename P>
+  /// The lanes' stations' position and tangent (x, y, c, s), or with kNext the next station's.
+  template <bool kNext = false, typename P>
   void gather(const int (&idx)[P::size], P& sx, P& sy, P& c, P& sn) const {
     using T = typename P::value_type;
     constexpr int W = P::size;
@@ -383,9 +387,10 @@ class RaceCost {
     if constexpr (std::is_same_v<T, float>) st = st_f_.data(); else st = st_d_.data();
     if constexpr (std::is_same_v<T, float>) {
       static_assert(offsetof(Station<float>, y) == offsetof(Station<float>, x) + sizeof(float) &&
-                    offsetof(Station<float>, s) == offsetof(Station<float>, x) + 3 * sizeof(float));
+                    offsetof(Station<float>, s) == offsetof(Station<float>, x) + 3 * sizeof(float) &&
+                    offsetof(Station<float>, ns) == offsetof(Station<float>, nx) + 3 * sizeof(float));
       P f4[4];
-      simd::gather_fields<4>(st, offsetof(Station<float>, x) / sizeof(float), idx, f4);
+      simd::gather_fields<4>(st, (kNext ? offsetof(Station<float>, nx) : offsetof(Station<float>, x)) / sizeof(float), idx, f4);
       sx = f4[0];
       sy = f4[1];
       c = f4[2];
@@ -394,10 +399,10 @@ class RaceCost {
       T a[W], b[W], e[W], f[W];
       for (int l = 0; l < W; ++l) {
         const Station<T>& q = st[idx[l]];
-        a[l] = q.x;
-        b[l] = q.y;
-        e[l] = q.c;
-        f[l] = q.s;
+        a[l] = kNext ? q.nx : q.x;
+        b[l] = kNext ? q.ny : q.y;
+        e[l] = kNext ? q.nc : q.c;
+        f[l] = kNext ? q.ns : q.s;
       }
       sx = P::load(a);
       sy = P::load(b);
@@ -438,8 +443,15 @@ class RaceCost {
     ls.c = c;
     ls.sn = sn;
     // The second pass's station is the foot point's segment (rollouts move < 1 station/step).
-    d = dy * c - dx * sn;
+    // The lateral offset is interpolated between those from the segment's two stations (each
+    // along its own normal): continuous where a rollout passes to the next segment, where the
+    // one station's offset alone jumps by about ds^2 / (2 R) (13 cm in a 15 m hairpin at ds = 2
+    // m), a step in the cost that float and double rollouts take at different steps.
     const P f = simd::vmin(simd::vmax(sigma - simd::from_int<T, W>(idx), P(T(0))), P(T(1)));
+    P nx, ny, nc, ns;
+    gather<true>(idx, nx, ny, nc, ns);
+    const P d0 = dy * c - dx * sn;
+    d = d0 + f * (((Y - ny) * nc - (X - nx) * ns) - d0);
     if constexpr (std::is_same_v<T, float>) {
       static_assert(offsetof(Station<float>, dwl) == offsetof(Station<float>, v) + 3 * sizeof(float) &&
                     offsetof(Station<float>, dwr) == offsetof(Station<float>, wr) + sizeof(float));
@@ -677,29 +689,40 @@ class Mppi {
     return true;
   }
 
-  /// The standard normal draws of step t of one block, z_i into eps[t * nu + i] (replaced by the
-  /// applied samples in the rollout loop).
-  void draw_step(int k0, int t, P* eps) const {
-    constexpr int kPairs = (kNu + 1) / 2;
-    const auto T = static_cast<std::uint32_t>(T_);
+  /// The standard normal draws of one block: draw n = t kNu + i of lane l (into eps[n], replaced
+  /// by the applied samples in the rollout loop) is half of the Box-Muller pair n / 2 of its
+  /// rollout k, counter k pairs_total() + n / 2, pairs_total() = ceil(T kNu / 2). With an odd kNu
+  /// (throttle and brake as two inputs) a pair spans two steps, so no draw is thrown away; with
+  /// an even kNu the counters are those of one pair set per step.
+  [[nodiscard]] std::uint32_t pairs_total() const { return (static_cast<std::uint32_t>(T_) * kNu + 1u) / 2u; }
+  template <bool kSecond = true>
+  void draw_pair(int k0, std::uint32_t pair, P& z0, P& z1) const {
+    const std::uint32_t total = pairs_total();
     std::uint32_t bits[W];
-    P z[2 * kPairs];
-    for (int j = 0; j < kPairs; ++j) {
-      for (int l = 0; l < W; ++l)
-        bits[l] = rng_.bits((static_cast<std::uint32_t>(k0 + l) * T + static_cast<std::uint32_t>(t)) * kPairs +
-                            static_cast<std::uint32_t>(j));
-      if (2 * j + 1 < kNu)
-        simd::normal_pair(bits, z[2 * j], z[2 * j + 1]);
-      else  // an odd kNu's last pair: its second draw is not used
-        simd::normal_pair<Real, W, false>(bits, z[2 * j], z[2 * j + 1]);
+    for (int l = 0; l < W; ++l) bits[l] = rng_.bits(static_cast<std::uint32_t>(k0 + l) * total + pair);
+    simd::normal_pair<Real, W, kSecond>(bits, z0, z1);
+  }
+  /// Step t's draws alone (the pairs it touches; one that spans two steps is drawn in each, the
+  /// same bits both times).
+  void draw_step(int k0, int t, P* eps) const {
+    const int n0 = t * kNu, n1 = n0 + kNu;
+    for (int pr = n0 / 2; 2 * pr < n1; ++pr) {
+      P z[2];
+      draw_pair(k0, static_cast<std::uint32_t>(pr), z[0], z[1]);
+      for (int h = 0; h < 2; ++h)
+        if (2 * pr + h >= n0 && 2 * pr + h < n1) eps[2 * pr + h] = z[h];
     }
-    for (int i = 0; i < kNu; ++i) eps[t * kNu + i] = z[i];
   }
   /// All the steps' draws of one block, before its rollouts: a loop without a dependency from one
   /// step to the next, so that the generator and Box-Muller pipeline freely instead of waiting
   /// behind each step's dynamics (kept out of the rollout loop's code, not inlined).
   ARS_MPPI_NOINLINE ARS_MPPI_FLATTEN void draw_normals(int k0, P* eps) const {
-    for (int t = 0; t < T_; ++t) draw_step(k0, t, eps);
+    const int n = T_ * kNu;
+    for (int pr = 0; 2 * pr + 1 < n; ++pr) draw_pair(k0, static_cast<std::uint32_t>(pr), eps[2 * pr], eps[2 * pr + 1]);
+    if (n % 2 != 0) {  // the last pair's second draw is not used
+      P unused;
+      draw_pair<false>(k0, static_cast<std::uint32_t>(n / 2), eps[n - 1], unused);
+    }
   }
   /// Where the draws are made (the same counters, so the same bits either way): before the block's
   /// rollouts with 32-byte vectors and more (AVX2 and AVX-512 packs, where the rollout step is
