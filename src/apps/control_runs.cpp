@@ -48,6 +48,8 @@ const DriverKnob kDriverKnobs[] = {
      [](sim::RaceDriverSettings& d, double v) { d.longitudinal.brake_on_profile = v != 0.0; }},
     {{"brake_above_cap", 0.0, 1.0, "", "brake above a speed cap where the profile decelerates", ParamType::Flag},
      [](sim::RaceDriverSettings& d, double v) { d.longitudinal.brake_above_cap = v != 0.0; }},
+    {{"cap_handover", 0.0, 1.0, "s", "a speed cap hands over to the profile's braking this long before it crosses"},
+     [](sim::RaceDriverSettings& d, double v) { d.longitudinal.cap_handover = v; }},
     {{"grip_adaptation", 0.0, 1.0, "", "estimate the grip online and switch profiles", ParamType::Flag},
      [](sim::RaceDriverSettings& d, double v) { d.grip_adaptation = v != 0.0; }},
     {{"grip_min_samples", 1.0, 1e6, "", "excited samples before the first profile switch", ParamType::Integer},

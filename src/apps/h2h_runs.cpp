@@ -486,6 +486,11 @@ std::vector<ScenarioModule> h2h_modules() {
     // scenarios' cautious one: braking for a car in a banked turn must keep the side grip. Grip
     // adaptation as in the time trials: the sweep's plants are unknown.
     s.params = grip_adaptive_params();
+    // Behind the ACC's leader, or under any cap, the brakes bite 0.1 s before the profile's
+    // braking curve falls below the cap instead of 0.06 s after it (LongitudinalSettings::
+    // cap_handover): joined late, the curve planned at 0.9 of the tyres leaves the car above it
+    // into the turn-in, where the sweep's seeds 61 and 127 spun on a trail-braked entry.
+    s.params["cap_handover"] = 0.1;
     return s;
   };
   m.scenarios.push_back(h2h("h2h_pass_lvms", "Attack allowed: pass a car at 0.9 x the ego's speed on the parallel line, LVMS",

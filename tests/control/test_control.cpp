@@ -4,6 +4,8 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <utility>
+#include <vector>
 
 #include "ars/control/longitudinal.hpp"
 #include "ars/control/pure_pursuit.hpp"
@@ -103,6 +105,91 @@ TEST_CASE("longitudinal law: above a cap where the profile brakes, the brake PID
   control::LongitudinalController plain(p);
   plain.set_speed_cap(44.7);
   CHECK(plain.step(46.0, -8.0, 45.3, 8000, 4.0, 0.01).mode == M::Coast);
+}
+
+TEST_CASE("longitudinal law: cap_handover brakes along the profile once it falls below the cap within the lead",
+          "[control][longitudinal]") {
+  const model::VehicleParams p = model::av24();
+  using M = control::LongitudinalCommand::Mode;
+  // Under a cap of 44 m/s at 44 m/s, the profile at 45 m/s braking at 10 m/s^2: it crosses the
+  // cap in (45 - 44) / 10 = 0.1 s.
+  const double cap = 44.0, v = 44.0, v_prof = 45.0, a_prof = -10.0;
+  const double q = 0.5 * p.rho_air * v * v;
+  const double resist = q * p.cd_a + p.c_rr * (p.mass * kGravity + q * (p.cl_a_front + p.cl_a_rear));
+  // A lead beyond the crossing: the profile's branch at the cap's speed (e = 0), so the brake
+  // pressure is the profile's feed-forward alone, the force m a less drag and rolling
+  // resistance through the brakes' torque per pascal.
+  for (const double lead : {0.15, 0.5}) {
+    control::LongitudinalSettings st;
+    st.cap_handover = lead;
+    control::LongitudinalController c(p, st);
+    c.set_speed_cap(cap);
+    const auto cmd = c.step(v_prof, a_prof, v, 6000, 4.0, 0.01);
+    CHECK(cmd.mode == M::Brake);
+    CHECK(cmd.throttle == 0.0);
+    CHECK(cmd.brake * p.brakes.torque_per_pa / p.wheel_radius == Approx(-(p.mass * a_prof + resist)).epsilon(1e-9));
+  }
+  // A lead short of the crossing, and none (the default): the cap binds, the car holds its speed.
+  for (const double lead : {0.05, 0.0}) {
+    control::LongitudinalSettings st;
+    st.cap_handover = lead;
+    control::LongitudinalController c(p, st);
+    c.set_speed_cap(cap);
+    const auto cmd = c.step(v_prof, a_prof, v, 6000, 4.0, 0.01);
+    CHECK(cmd.mode != M::Brake);
+    CHECK(cmd.brake == 0.0);
+  }
+  // A profile that is not braking never hands over, whatever the lead.
+  control::LongitudinalSettings st;
+  st.cap_handover = 1.0;
+  control::LongitudinalController c(p, st);
+  c.set_speed_cap(cap);
+  CHECK(c.step(v_prof, 0.5, v, 6000, 4.0, 0.01).brake == 0.0);
+  // Out of range: refused.
+  st.cap_handover = 1.5;
+  CHECK_THROWS(control::LongitudinalController(p, st));
+}
+
+TEST_CASE("longitudinal law: with cap_handover a car under a cap joins a braking curve without running above it",
+          "[control][longitudinal]") {
+  // A point mass on the law, its commands 0.06 s late (the actuation delay and the brakes'
+  // build-up seen in the sweep's seed 61) and its braking capped at the tyres' 11 m/s^2, held
+  // at a 44 m/s cap until the profile's 10 m/s^2 braking curve toward a 30 m/s corner crosses
+  // it. Physically the car cannot get ahead of the curve by more than the delay's worth,
+  // 10 m/s^2 x 0.06 s = 0.6 m/s, and with a lead of at least the delay it stays on or under it.
+  const model::VehicleParams p = model::av24();
+  const double a_curve = 10.0, v_apex = 30.0, s_apex = 400.0, cap = 44.0, dt = 0.01, G = 4.0;
+  const auto profile = [&](double s) {
+    const double v = std::sqrt(v_apex * v_apex + 2.0 * a_curve * std::max(s_apex - s, 0.0));
+    return std::pair{std::min(v, 60.0), v < 60.0 && s < s_apex ? -a_curve : 0.0};
+  };
+  const auto worst_overshoot = [&](double lead) {
+    control::LongitudinalSettings st;
+    st.cap_handover = lead;
+    control::LongitudinalController c(p, st);
+    c.set_speed_cap(cap);
+    std::vector<control::LongitudinalCommand> sent(6);  // the delay line, oldest first
+    double s = 0.0, v = cap, worst = -1e9;
+    for (int k = 0; s < s_apex; ++k) {
+      const auto [v_p, a_p] = profile(s);
+      const double rpm = v / p.wheel_radius * G * 60.0 / (2.0 * kPi);
+      sent.push_back(c.step(v_p, a_p, v, rpm, G, dt));
+      const control::LongitudinalCommand u = sent.front();
+      sent.erase(sent.begin());
+      const double q = 0.5 * p.rho_air * v * v;
+      const double resist = q * p.cd_a + p.c_rr * (p.mass * kGravity + q * (p.cl_a_front + p.cl_a_rear));
+      const double drive = u.throttle * p.powertrain.torque_map(rpm) * G * p.powertrain.efficiency / p.wheel_radius;
+      const double brake = std::min(u.brake * p.brakes.torque_per_pa / p.wheel_radius, 11.0 * p.mass);
+      v += (drive - brake - resist) / p.mass * dt;
+      s += v * dt;
+      worst = std::max(worst, v - profile(s).first);
+    }
+    return worst;
+  };
+  const double without = worst_overshoot(0.0), with = worst_overshoot(0.1);
+  CHECK(without > 0.3);                 // the late join: above the curve by about the delay's worth
+  CHECK(without < 10.0 * 0.06 + 0.15);  // and no more than that (the bound, plus a control step)
+  CHECK(with < 0.05);                   // on or under the curve
 }
 
 TEST_CASE("throttle integrator does not wind up while saturated", "[control][longitudinal]") {

@@ -41,6 +41,17 @@ struct LongitudinalSettings {
   /// decelerates (see step()). Off by default: it removed the head-to-head sweep's two spins
   /// behind an ACC cap and changed its 200-run total no more than seed-to-seed noise.
   bool brake_above_cap = false;
+  /// A cap hands over to the profile's braking this long before the profile falls below it
+  /// [s] (0 .. 1; 0: at the crossing, as before). Under a cap the law holds the cap's speed
+  /// with no feed-forward of the profile, and the brakes take the actuation delay and their
+  /// build-up to bite once the profile's braking curve crosses it: the car joins that curve
+  /// above it, and at the tyres' braking limit cannot get back down to it before the turn-in
+  /// (head-to-head sweep seed 61: under an ACC cap at 157 km/h, the curve crossed at 10.5
+  /// m/s^2, full pressure 0.06 s later, the car 1.4 km/h above the curve into the turn-in and
+  /// spinning there, where the car approaching free runs 2 km/h below it). With a lead, the
+  /// profile's branch, its feed-forward and brake PID take over once v_raceline + a_raceline
+  /// lead < v_max, so the car reaches the curve already braking at its rate.
+  double cap_handover = 0.0;
 
   /// The range table, into rc (names prefixed by `prefix` where a larger struct holds this one).
   /// Nothing was checked before; the bounds are assumed, wide of every tuning in use: gains
@@ -54,7 +65,8 @@ struct LongitudinalSettings {
         n("throttle.kd").c_str(), throttle.kd, 0.0, 100.0, "s/m")(n("throttle.i_limit").c_str(), throttle.i_limit, 0.0, 1.0)(
         n("brake.kp").c_str(), brake.kp, 0.0, 1e8, "Pa/(m/s)")(n("brake.ki").c_str(), brake.ki, 0.0, 1e8, "Pa/m")(
         n("brake.kd").c_str(), brake.kd, 0.0, 1e8, "Pa s/m")(n("brake.i_limit").c_str(), brake.i_limit, 0.0, 5e7, "Pa")(
-        n("deadband").c_str(), deadband, 0.0, 1.0)(n("v_max").c_str(), v_max, 0.0, INFINITY, "m/s");
+        n("deadband").c_str(), deadband, 0.0, 1.0)(n("v_max").c_str(), v_max, 0.0, INFINITY, "m/s")(
+        n("cap_handover").c_str(), cap_handover, 0.0, 1.0, "s");
   }
   /// Throws std::invalid_argument naming every field outside its range.
   void validate() const {
@@ -86,7 +98,8 @@ class LongitudinalController {
     // min, not the paper's printed max(v_max, v_raceline): an evident typo (see the file comment).
     const double v_target = std::min(v_raceline, s_.v_max);
     const double e = v_target - v;
-    const bool capped = v_raceline > s_.v_max;
+    // cap_handover: a profile braking down through the cap within the lead counts as binding.
+    const bool capped = v_raceline > s_.v_max && !(a_raceline < 0.0 && v_raceline + a_raceline * s_.cap_handover < s_.v_max);
     const double a_ff = capped ? 0.0 : a_raceline;
     // Force the tyres must deliver for acceleration a against drag and rolling resistance [N].
     const auto force = [&](double a) {
