@@ -116,26 +116,26 @@ TEST_CASE("longitudinal law: cap_handover brakes along the profile once it falls
   const double cap = 44.0, v = 44.0, v_prof = 45.0, a_prof = -10.0;
   const double q = 0.5 * p.rho_air * v * v;
   const double resist = q * p.cd_a + p.c_rr * (p.mass * kGravity + q * (p.cl_a_front + p.cl_a_rear));
-  // A lead beyond the crossing: the profile's branch at the cap's speed (e = 0), so the brake
-  // pressure is the profile's feed-forward alone, the force m a less drag and rolling
-  // resistance through the brakes' torque per pascal.
-  for (const double lead : {0.15, 0.5}) {
+  // One step of a fresh law under the cap with the given lead.
+  const auto first_command = [&](double lead) {
     control::LongitudinalSettings st;
     st.cap_handover = lead;
     control::LongitudinalController c(p, st);
     c.set_speed_cap(cap);
-    const auto cmd = c.step(v_prof, a_prof, v, 6000, 4.0, 0.01);
+    return c.step(v_prof, a_prof, v, 6000, 4.0, 0.01);
+  };
+  // A lead beyond the crossing: the profile's branch at the cap's speed (e = 0), so the brake
+  // pressure is the profile's feed-forward alone, the force m a less drag and rolling
+  // resistance through the brakes' torque per pascal.
+  for (const double lead : {0.15, 0.5}) {
+    const auto cmd = first_command(lead);
     CHECK(cmd.mode == M::Brake);
     CHECK(cmd.throttle == 0.0);
     CHECK(cmd.brake * p.brakes.torque_per_pa / p.wheel_radius == Approx(-(p.mass * a_prof + resist)).epsilon(1e-9));
   }
   // A lead short of the crossing, and none (the default): the cap binds, the car holds its speed.
   for (const double lead : {0.05, 0.0}) {
-    control::LongitudinalSettings st;
-    st.cap_handover = lead;
-    control::LongitudinalController c(p, st);
-    c.set_speed_cap(cap);
-    const auto cmd = c.step(v_prof, a_prof, v, 6000, 4.0, 0.01);
+    const auto cmd = first_command(lead);
     CHECK(cmd.mode != M::Brake);
     CHECK(cmd.brake == 0.0);
   }
