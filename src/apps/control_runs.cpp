@@ -60,6 +60,8 @@ const DriverKnob kDriverKnobs[] = {
      [](sim::RaceDriverSettings& d, double v) { d.grip.time_constant = v; }},
     {{"grip_urgent", 0.0, 0.5, "", "grip shortfall that switches profile at once"},
      [](sim::RaceDriverSettings& d, double v) { d.grip_urgent = v; }},
+    {{"grip_tolerance", 0.0, 0.5, "", "grip shortfall below the active profile that switches it down (on a straight)"},
+     [](sim::RaceDriverSettings& d, double v) { d.grip_tolerance = v; }},
     {{"grip_start_scale", 0.5, 1.0, "", "grip scale of the profile the run starts on"},
      [](sim::RaceDriverSettings& d, double v) { d.grip_start_scale = v; }},
     {{"mppi_rollouts", 64.0, 65536.0, "", "MPPI rollouts K", ParamType::Integer},

@@ -491,6 +491,11 @@ std::vector<ScenarioModule> h2h_modules() {
     // cap_handover): joined late, the curve planned at 0.9 of the tyres leaves the car above it
     // into the turn-in, where the sweep's seeds 61 and 127 spun on a trail-braked entry.
     s.params["cap_handover"] = 0.1;
+    // The grip plan steps down once the estimate is 1 % below it, not 3 % (the time trials'
+    // hysteresis): following or alongside, the car cannot pick its line or its braking point, and
+    // the sweep's first-left-hander runs drove a 0.92 plan on plants of 0.905-0.917. Seeds
+    // 1-400: 384 clean against 378 (10 fixed, 4 broken; docs/planning.md, session 16).
+    s.params["grip_tolerance"] = 0.01;
     return s;
   };
   m.scenarios.push_back(h2h("h2h_pass_lvms", "Attack allowed: pass a car at 0.9 x the ego's speed on the parallel line, LVMS",
