@@ -1045,19 +1045,7 @@ struct PreparedAxleTyre<simd::Pack<float, W>> {
   }
 
   [[nodiscard]] AxleForces<P> operator()(const P& kappa, const P& alpha, const P& Fz) const {
-    if (tabled) {
-      const P kn = kappa * inv_kappa_peak;
-      const P an = alpha * inv_alpha_peak;
-      const P rho = sqrt(kn * kn + an * an + eps2);
-      const P x = P(float(simd::detail::ShapeTable::kSegments)) * rho / (P(1.0f) + rho);  // kSegments u
-      P hx, hy;
-      for (int n = 0; n < P::N; ++n) {
-        hx.v[n] = simd::detail::shape_table_v(lon_shape, x.v[n]);
-        hy.v[n] = simd::detail::shape_table_v(lat_shape, x.v[n]);
-      }
-      return {kn * (lon.D * Fz * hx), an * (lat.D * Fz * hy)};
-    }
-    if (!bounded) {  // generic: forces() as written
+    if (!bounded) {  // generic: forces() as written (never tabulated)
       const P kn = kappa / P(tyre.kappa_peak);
       const P an = alpha / P(tyre.alpha_peak);
       const P rho = sqrt(kn * kn + an * an + eps2);
@@ -1067,6 +1055,15 @@ struct PreparedAxleTyre<simd::Pack<float, W>> {
     const P kn = kappa * inv_kappa_peak;
     const P an = alpha * inv_alpha_peak;
     const P rho = sqrt(kn * kn + an * an + eps2);
+    if (tabled) {
+      const P x = P(float(simd::detail::ShapeTable::kSegments)) * rho / (P(1.0f) + rho);  // kSegments u
+      P hx, hy;
+      for (int n = 0; n < P::N; ++n) {
+        hx.v[n] = simd::detail::shape_table_v(lon_shape, x.v[n]);
+        hy.v[n] = simd::detail::shape_table_v(lat_shape, x.v[n]);
+      }
+      return {kn * (lon.D * Fz * hx), an * (lat.D * Fz * hy)};
+    }
     const P inv_rho = P(1.0f) / rho;
     // magic_formula(mf, rho * peak, Fz) with B peak folded into one constant.
     const auto mf_sin = [&](const Curve& c) {
