@@ -105,3 +105,46 @@ TEST_CASE("acc: limits to [0, v_line], rate limits, no leader, bad input", "[acc
   bad.d0 = -1.0;
   CHECK_THROWS_WITH(Acc(bad), Catch::Contains("k_d") && Catch::Contains("d0"));
 }
+
+TEMPLATE_TEST_CASE("acc: the safe following speed by hand", "[acc][safe_gap]", double, float) {
+  using T = TestType;
+  SafeGapSettings s;  // 8 m/s^2 both, 0.1 s, 2 m
+  // room = 30 - 2 + 20^2 / 16 = 53 m; v = 8 (sqrt(0.01 + 106 / 8) - 0.1) = 28.3228 m/s.
+  CHECK(safe_following_speed<T>(s, T(30), T(20)) == Approx(8.0 * (std::sqrt(0.01 + 106.0 / 8.0) - 0.1)).epsilon(1e-6));
+  // No reaction time: the stopping distances alone, v^2 = v_lead^2 + 2 a (gap - min_gap).
+  s.reaction = 0.0;
+  CHECK(safe_following_speed<T>(s, T(12), T(30)) == Approx(std::sqrt(900.0 + 160.0)).epsilon(1e-6));
+  // Closer than min_gap behind a stopped car: stand still.
+  CHECK(safe_following_speed<T>(s, T(1), T(0)) == T(0));
+}
+
+TEST_CASE("acc: from the safe following speed the ego stops min_gap short of a braking car", "[acc][safe_gap]") {
+  // Point masses, 1 ms steps: the car ahead brakes at b in [0, lead_decel] from t = 0, the ego
+  // keeps its speed for the reaction time and then brakes at decel. From the safe speed the
+  // closest approach must be min_gap (the bound is reached when b = lead_decel), within the
+  // trapezoidal stepping's error at the speed's kinks (a_max dt^2, well under 0.04 m); from 1 m/s more it must fall short of it.
+  SafeGapSettings s;
+  s.lead_decel = 10.0;
+  const auto closest = [&](double gap, double v_e, double v_l, double b) {
+    double g = gap, lo = gap;
+    for (int k = 0; k < 200000 && (v_e > 0.0 || v_l > 0.0); ++k) {
+      const double a_e = double(k) * 1e-3 >= s.reaction - 1e-9 ? s.decel : 0.0;
+      const double ve1 = std::max(0.0, v_e - a_e * 1e-3), vl1 = std::max(0.0, v_l - b * 1e-3);
+      g += 0.5 * ((vl1 + v_l) - (ve1 + v_e)) * 1e-3;
+      v_e = ve1;
+      v_l = vl1;
+      lo = std::min(lo, g);
+    }
+    return lo;
+  };
+  for (const double gap : {3.0, 15.0, 60.0})
+    for (const double v_l : {0.0, 20.0, 60.0}) {
+      const double v = safe_following_speed(s, gap, v_l);
+      for (const double b : {0.0, 4.0, 8.0, 10.0}) CHECK(closest(gap, v, v_l, b) >= s.min_gap - 0.04);
+      CHECK(closest(gap, v, v_l, 10.0) == Approx(s.min_gap).margin(0.04));
+      CHECK(closest(gap, v + 1.0, v_l, 10.0) < s.min_gap - 0.1);
+    }
+  SafeGapSettings bad;
+  bad.lead_decel = 4.0;  // below decel: the end state would not be the closest one
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("lead_decel"));
+}

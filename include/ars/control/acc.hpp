@@ -118,4 +118,44 @@ class Acc {
   double v_ = 0.0;
 };
 
+/// The safety envelope under any speed law that follows a car (the responsibility-sensitive
+/// safety distance of Shalev-Shwartz, Shammah and Shashua 2017, "On a Formal Model of Safe and
+/// Scalable Self-driving Cars", Definition 1, with no acceleration during the response time):
+/// the ego, after `reaction`, brakes at `decel`; the car ahead may brake at up to `lead_decel`
+/// from now. Both to a stop, the ego keeps `min_gap` of the bumper gap it has now.
+struct SafeGapSettings {
+  double decel = 8.0;       ///< [m/s^2] the braking the ego counts on, 0.5..20
+  double lead_decel = 8.0;  ///< [m/s^2] the hardest braking assumed of the car ahead, decel..20
+  double reaction = 0.1;    ///< [s] from the cap to the brakes (actuation and a control cycle), 0..2
+  double min_gap = 2.0;     ///< [m] bumper to bumper left when both have stopped, 0..50
+
+  void check(RangeCheck& rc) const {
+    rc("decel", decel, 0.5, 20.0, "m/s^2")("lead_decel", lead_decel, decel, 20.0, "m/s^2")(
+        "reaction", reaction, 0.0, 2.0, "s")("min_gap", min_gap, 0.0, 50.0, "m");
+  }
+  void validate() const {
+    RangeCheck rc;
+    check(rc);
+    rc.throw_if_any("SafeGapSettings");
+  }
+};
+
+/// The highest speed [m/s] at which the ego may be `gap` [m] (bumper to bumper, along the line)
+/// behind a car at `v_lead` [m/s] and still stop `min_gap` short of it whatever that car does
+/// within lead_decel: the positive root v of
+///   v reaction + v^2 / (2 decel) = gap - min_gap + v_lead^2 / (2 lead_decel),
+/// 0 where the right side is negative. With lead_decel >= decel the gap shrinks monotonically
+/// while the ego is the faster, so the end state is the closest one (tests/test_acc.cpp checks
+/// it against point masses). Non-finite input gives NaN: the caller's boundary rejects it.
+template <class T>
+[[nodiscard]] T safe_following_speed(const SafeGapSettings& s, T gap, T v_lead) {
+  using std::max;
+  using std::sqrt;
+  const T a = T(s.decel), rho = T(s.reaction);
+  const T room = gap - T(s.min_gap) + v_lead * v_lead / (T(2) * T(s.lead_decel));
+  if (!(room > T(0))) return room == room ? T(0) : room;
+  // v = a (-rho + sqrt(rho^2 + 2 room / a))
+  return a * (sqrt(rho * rho + T(2) * room / a) - rho);
+}
+
 }  // namespace ars::control
