@@ -98,15 +98,10 @@ RunResult run_radar(const sim::Scenario& sc_in) {
   if (sc.estimator) est = attach_estimator(*ctx);
   // The LiDARs' world is the track's (walls, poles, gantry); the scenario's cars, moving or
   // stopped (speed_scale 0), are the simulator's opponents and in every sweep as boxes.
-  std::unique_ptr<sim::LidarPerception> lidar;
-  if (use_lidar) lidar = std::make_unique<sim::LidarPerception>(ctx->track, ls);
-  PerceptionBundle per = attach_perception_with(*ctx, ps, bool(est.filter), lidar ? lidar->lidar_fovs()
-                                                                                   : std::vector<perception::LidarFov>{});
+  PerceptionBundle per = use_lidar ? attach_perception(*ctx, ps, bool(est.filter), ls, sc.t_max)
+                                   : attach_perception(*ctx, ps, bool(est.filter));
   sim::RadarPerception* perception = per.perception.get();
-  if (lidar) {
-    lidar->reserve_samples(static_cast<std::size_t>(sc.t_max * 3.0 * ls.lidar.rate_hz * 4.0));
-    lidar->attach(*ctx->sim, *perception);
-  }
+  const sim::LidarPerception* lidar = per.lidar.get();
   // ACC (Follow mode): the leader is the nearest confirmed track ahead on the ego's line, in the
   // track's Frenet frame; its speed is the track velocity along the track. The gap the ACC sees
   // is the tracker's; the one scored below is the truth's (centre to centre along the track).
@@ -393,6 +388,17 @@ sim::OpponentSpec opponent(std::string name, double s0, double offset, double sc
 
 PerceptionBundle attach_perception(RaceContext& ctx, const sim::RadarPerceptionSettings& ps, bool on_estimate) {
   return attach_perception_with(ctx, ps, on_estimate, {});
+}
+
+PerceptionBundle attach_perception(RaceContext& ctx, const sim::RadarPerceptionSettings& ps, bool on_estimate,
+                                   const sim::LidarPerceptionSettings& ls, double t_max) {
+  auto lidar = std::make_shared<sim::LidarPerception>(ctx.track, ls);
+  PerceptionBundle b = attach_perception_with(ctx, ps, on_estimate, lidar->lidar_fovs());
+  // Up to four boxes a sweep from each sensor; t_max is bounded by the scenario loader.
+  lidar->reserve_samples(static_cast<std::size_t>(std::max(t_max, 0.0) * 3.0 * ls.lidar.rate_hz * 4.0));
+  lidar->attach(*ctx.sim, *b.perception);
+  b.lidar = std::move(lidar);
+  return b;
 }
 
 namespace {

@@ -21,6 +21,8 @@ struct SimEstimatorConfig;       // ars/sim/sim_estimator.hpp
 class SimEstimator;             // ars/sim/sim_estimator.hpp
 class RadarPerception;           // ars/sim/radar.hpp
 struct RadarPerceptionSettings;  // ars/sim/radar.hpp
+class LidarPerception;           // ars/sim/lidar_perception.hpp
+struct LidarPerceptionSettings;  // ars/sim/lidar_perception.hpp
 }  // namespace ars::sim
 
 namespace ars::apps {
@@ -155,10 +157,19 @@ struct EstimatorBundle {
 /// from the estimate the driver got (the truth until the estimator's first fix).
 struct PerceptionBundle {
   std::shared_ptr<sim::RadarPerception> perception;
+  /// The three LiDARs whose boxes go into the same tracker (attach_perception with LiDAR
+  /// settings), or null.
+  std::shared_ptr<sim::LidarPerception> lidar;
   /// Call every control tick with the ground truth and the estimate (after est.filter).
   std::function<void(const sim::EgoObservation& truth, const sim::EgoObservation& seen)> observe;
 };
 [[nodiscard]] PerceptionBundle attach_perception(RaceContext& ctx, const sim::RadarPerceptionSettings& ps, bool on_estimate);
+/// The same with the three LiDARs (ARS3's radar-LiDAR perception, sim/lidar_perception.hpp):
+/// their 10 Hz sweeps' boxes go into the radar's tracker, which then expects tracks in their
+/// fields of view too (the full circle: a car beside the ego, between the radars' fields of
+/// view, is seen). `t_max` [s] sizes the LiDAR metrics' per-box samples.
+[[nodiscard]] PerceptionBundle attach_perception(RaceContext& ctx, const sim::RadarPerceptionSettings& ps, bool on_estimate,
+                                                 const sim::LidarPerceptionSettings& ls, double t_max);
 /// The estimator configuration a race run's scenario asks for (its params), as attach_estimator
 /// uses it: the DDS simulator bridge builds the same sensors from it.
 [[nodiscard]] sim::SimEstimatorConfig estimator_config(const sim::Scenario& sc);
