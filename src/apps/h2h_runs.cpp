@@ -22,6 +22,7 @@
 #include "ars/planning/frenet.hpp"
 #include "ars/planning/offset_path.hpp"
 #include "ars/planning/pass_zones.hpp"
+#include "ars/sim/lidar_perception.hpp"
 #include "ars/sim/radar.hpp"
 #include "scenario_runner.hpp"
 
@@ -89,6 +90,9 @@ RunResult run_h2h(const sim::Scenario& sc) {
   zs.kappa_max = fs.kappa_max;
   zs.lane_change_use = param(sc, "lane_change_use", zs.lane_change_use);
   const bool pass_zones_on = param(sc, "pass_zones", 0.0) != 0.0;
+  // Only the lane-change rule of the zones (PassZones::lane_change_ok): no move out or back where
+  // the racing line already uses more than lane_change_use of the side grip.
+  const bool lane_change_rule = pass_zones_on || param(sc, "lane_change_rule", 0.0) != 0.0;
   const bool pass_line_cap = param(sc, "pass_line_cap", 0.0) != 0.0;
   try {
     acc_s.validate();
@@ -102,7 +106,15 @@ RunResult run_h2h(const sim::Scenario& sc) {
   if (sc.estimator) est = attach_estimator(*ctx);
   sim::RadarPerceptionSettings ps;
   ps.radar.seed = sc.seed * 7919 + 17;
-  PerceptionBundle per = attach_perception(*ctx, ps, bool(est.filter));
+  // ARS3's perception: the three LiDARs' boxes in the radars' tracker. The two radars look
+  // fore and aft (+-60 deg each); a car alongside is seen by the LiDARs alone.
+  const bool use_lidar = param(sc, "lidar", 0.0) != 0.0;
+  sim::LidarPerceptionSettings ls;
+  ls.lidar.seed = sc.seed * 7919 + 29;
+  ls.lidar.lines = static_cast<int>(param(sc, "lidar_lines", ls.lidar.lines));
+  ls.lidar.columns = static_cast<int>(param(sc, "lidar_columns", ls.lidar.columns));
+  PerceptionBundle per = use_lidar ? attach_perception(*ctx, ps, bool(est.filter), ls, sc.t_max)
+                                   : attach_perception(*ctx, ps, bool(est.filter));
   planning::OffsetPath<track::Track> path(ref, 0.0);
   DriverBundle inner = make_race_driver(*ctx, path);
   auto planner = std::make_unique<planning::FrenetPlanner<track::Track>>(ref, fs);
@@ -120,6 +132,7 @@ RunResult run_h2h(const sim::Scenario& sc) {
   const planning::SpeedProfile mirror_profile = offset_profile(pass_line_cap, -d_pass);
   planning::PassZones zones;
   if (pass_zones_on) zones = planning::PassZones(ref, ctx->line_profile, pass_profile, limits, zs);
+  else if (lane_change_rule) zones = planning::PassZones(ref, ctx->line_profile, ctx->line_profile, limits, zs);
   control::Acc acc(acc_s);
   acc.reset(sc.start_speed_kph / 3.6);
   planning::RaceControl rc;
@@ -186,6 +199,21 @@ RunResult run_h2h(const sim::Scenario& sc) {
     return std::max(a, kMinBraking);
   };
   const double in_the_way = 0.5 * (fs.ego_width + fs.opp_width) + fs.lat_margin;  // [m] centre to centre
+  // With safe_gap, a safety envelope under the plan (control::safe_following_speed): the speed
+  // from which the car stops behind any car wholly ahead in its path, whatever that car does
+  // within lead_decel. The plan's collision check sees predictions; this sees the gap. Measured
+  // on the sweep's hardest seeds it does not pay: by the time a merge puts a car in the path the
+  // brakes are at their limit already, and the prediction on the profile (profile_prediction)
+  // is what keeps the plan from such merges. Off by default.
+  const bool safe_gap_on = param(sc, "safe_gap", 0.0) != 0.0;
+  control::SafeGapSettings safe_s;
+  safe_s.min_gap = param(sc, "safe_min_gap", 3.0);
+  safe_s.reaction = 0.1;  // the 0.04 s actuation latency, a control cycle, the cars' 20 Hz refresh
+  // A car in the path: within the two footprints' half widths and kPathMargin [m] of the ego's
+  // offset now, or of the plan's at a time (up to kPathHorizon [s]) when the car is still ahead.
+  constexpr double kPathMargin = 0.5, kPathHorizon = 1.5, kSafeRange = 150.0;
+  const double in_path_width = 0.5 * (fs.ego_width + fs.opp_width) + kPathMargin;
+  double t_cars = 0.0;  // [s] when `cars` was measured
   long dropped_tracks = 0;
 
   DriverBundle h2h = inner;
@@ -201,6 +229,7 @@ RunResult run_h2h(const sim::Scenario& sc) {
       t_next_plan += dt_plan;
       // Opponents from the tracker, in the Frenet frame of the ego's line.
       cars.clear();
+      t_cars = seen.t;
       int n_pred = 0;
       for (const auto& tr : per.perception->tracker().tracks()) {
         if (!tr.confirmed()) continue;
@@ -241,7 +270,8 @@ RunResult run_h2h(const sim::Scenario& sc) {
         else
           perception::predict(m, perception::PredictionModel::ConstantSpeed, pred_s, preds[std::size_t(n_pred++)]);
       }
-      const planning::PassRoom room{zones.room_ahead(fe.s), zones.lane_change_ok(fe.s)};
+      const planning::PassRoom room{pass_zones_on ? zones.room_ahead(fe.s) : std::numeric_limits<double>::infinity(),
+                                    zones.lane_change_ok(fe.s), !pass_zones_on};
       dec = behaviour.step(seen.t, 0.0, d_pass, v_line, cars, rc, room);
       const control::AccResult a = acc_tyre_limit
                                        ? acc.step(dec.gap, dec.v_lead, v, v_line, dec.has_leader, dt_plan, braking_left(fe.s, v))
@@ -270,8 +300,11 @@ RunResult run_h2h(const sim::Scenario& sc) {
       // Only an attack explores the track's width; otherwise the car keeps its line (or the
       // passing line it is on) and the profile and the ACC set its speed.
       // Where no lane change may begin, the car holds the offset it has (an attack's exploring
-      // plan would otherwise swing back across to the passing line there).
-      const double d_goal = !room.lane_change_ok ? x0.d : dec.passing_line ? d_pass : 0.0;
+      // plan would otherwise swing back across to the passing line there), unless it is moving
+      // back toward its line and the room allows that anywhere (the lane-change rule alone).
+      const double d_want = dec.passing_line ? d_pass : 0.0;
+      const bool moving_back = std::abs(d_want) < std::abs(x0.d);
+      const double d_goal = room.lane_change_ok || (moving_back && room.move_back_anywhere) ? d_want : x0.d;
       const planning::FrenetGoal goal{d_goal, v_des, &ctx->line_profile, inner.grip_scale(),
                                       dec.mode == planning::BehaviourMode::Attack && room.lane_change_ok};
       const planning::FrenetResult r = planner->plan(x0, goal, std::span(preds.data(), std::size_t(n_pred)));
@@ -344,6 +377,24 @@ RunResult run_h2h(const sim::Scenario& sc) {
       fallback_t = seen.t;
     } else {
       fallback_t = -1.0;
+    }
+    if (safe_gap_on) {
+      // Both cars at the same braking: the car ahead corners where the ego will, on the same
+      // kind of tyres. (The ego's braking left mid-corner, 1-2 m/s^2 at the limit, against a
+      // car ahead at 8 asks for a stop from 150 m back: sweep seeds 77 and 155 braked so in the
+      // S-bend and spun.)
+      const control::SafeGapSettings& g = safe_s;
+      const double half_lengths = 0.5 * (fs.ego_length + fs.opp_length), age = seen.t - t_cars;
+      for (const auto& c : cars) {
+        // Only a car wholly ahead: beside one (the footprints overlapping along the line) the
+        // brakes cannot help, and slowing there while the plan moves over puts the ego into it.
+        const double ds = c.ds - (v - c.v) * age;  // moved on to now at the speeds measured
+        if (!(ds > half_lengths) || ds > kSafeRange) continue;
+        bool in_path = std::abs(c.d - fe.d) < in_path_width;
+        for (double tau = 0.25; have_plan && !in_path && tau <= kPathHorizon + 1e-9; tau += 0.25)
+          in_path = ds - (v - c.v) * tau > half_lengths && std::abs(c.d - plan_at(seen.t - t_plan + tau).d) < in_path_width;
+        if (in_path) cap = std::min(cap, control::safe_following_speed(g, ds - half_lengths, c.v));
+      }
     }
     inner.set_speed_cap(std::max(cap, 0.0));
     if (dec.has_leader && v_des < v_line - 1.0) time_behind += seen.t - t_prev;
@@ -457,8 +508,14 @@ std::vector<ScenarioModule> h2h_modules() {
                             {"acc_tyre_limit", 0.0, 1.0, "", "the ACC and the fallback brake within the tyres' remaining braking", ParamType::Flag},
                             {"pass_zones", 0.0, 1.0, "", "no pass that would end side by side where the passing line is slower", ParamType::Flag},
                             {"pass_zone_share", 0.5, 1.0, "", "a zone: the passing line below this share of the racing line's speed"},
+                            {"safe_gap", 0.0, 1.0, "", "never faster than the speed that stops behind a car ahead in the path", ParamType::Flag},
+                            {"safe_min_gap", 0.0, 50.0, "m", "the safety envelope's bumper gap left at a stop"},
+                            {"lane_change_rule", 0.0, 1.0, "", "the zones' lane-change rule alone (no pass zones)", ParamType::Flag},
                             {"lane_change_use", 0.1, 1.0, "", "no lane change where the racing line uses more of the side grip"},
                             {"pass_line_cap", 0.0, 1.0, "", "toward the passing line, cap the speed by its own profile", ParamType::Flag},
+                            {"lidar", 0.0, 1.0, "", "the three LiDARs' boxes fused into the radars' tracker (ARS3)", ParamType::Flag},
+                            {"lidar_lines", 2.0, 4096.0, "", "LiDAR scan lines per sensor", ParamType::Integer},
+                            {"lidar_columns", 2.0, 20000.0, "", "LiDAR columns per sweep", ParamType::Integer},
                             {"n_lateral", 1.0, 64.0, "", "planner end offsets", ParamType::Integer},
                             {"n_time", 1.0, 16.0, "", "planner durations", ParamType::Integer},
                             {"n_speed", 1.0, 64.0, "", "planner end speeds", ParamType::Integer}});
@@ -496,6 +553,22 @@ std::vector<ScenarioModule> h2h_modules() {
     // the sweep's first-left-hander runs drove a 0.92 plan on plants of 0.905-0.917. Seeds
     // 1-400: 384 clean against 378 (10 fixed, 4 broken; docs/planning.md, session 16).
     s.params["grip_tolerance"] = 0.01;
+    // Session 17 (docs/planning.md), seeds 1-200 of the sweep 190 -> 198 clean:
+    // - ARS3's LiDARs in the tracker: the radars look fore and aft, and a car beside the ego was
+    //   lost after 3 s of coasting and merged into (seeds 8, 185). 16 lines of 150 columns, an
+    //   eighth of the 32 x 300 default, see a car alongside; the radars see far ahead. Twice the
+    //   radar-only run's cost, against 4.5 x at 32 x 300.
+    s.params["lidar"] = 1.0;
+    s.params["lidar_lines"] = 16.0;
+    s.params["lidar_columns"] = 150.0;
+    // - No attack begun where the line already asks the tyres for over 80 % of their side grip
+    //   (seeds 97, 173, 179: a lane change to the inside of the first left-hander on a weak
+    //   plant); the move back is allowed anywhere.
+    s.params["lane_change_rule"] = 1.0;
+    // - The cars predicted on the line's profile at their own pace: at constant speed a car
+    //   braking for a corner is predicted to pull away, and the plan merged in behind it there
+    //   (seeds 67, 73, 89, 117, 153).
+    s.params["profile_prediction"] = 1.0;
     return s;
   };
   m.scenarios.push_back(h2h("h2h_pass_lvms", "Attack allowed: pass a car at 0.9 x the ego's speed on the parallel line, LVMS",

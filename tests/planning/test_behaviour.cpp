@@ -2,6 +2,7 @@
 // give, by hand; plus hysteresis (no chattering on a gap that hovers at a threshold).
 #include <catch2/catch.hpp>
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -147,4 +148,34 @@ TEST_CASE("behaviour: no chattering on a gap hovering at the attack threshold", 
   BehaviourSettings bad;
   bad.attack_exit_gap = 10.0;  // below attack_gap: no hysteresis
   CHECK_THROWS_WITH(BehaviourPlanner(bad), Catch::Contains("attack_exit_gap"));
+}
+
+TEST_CASE("behaviour: a busy stretch stops an attack's move out, and the move back only with pass zones", "[behaviour]") {
+  const double v_line = 60.0;
+  const std::vector<OpponentFrenet> slow_ahead{{1, 60.0, 0.0, 50.0}};
+  const std::vector<OpponentFrenet> passed{{1, -20.0, 0.0, 50.0}};
+  // The lane-change rule alone: no lane change may begin here, a move back may.
+  const PassRoom busy{std::numeric_limits<double>::infinity(), false, true};  // move_back_anywhere
+  // With pass zones the move back waits for the stretch to end too.
+  const PassRoom busy_zones{std::numeric_limits<double>::infinity(), false, false};
+  const PassRoom free_road{};
+  {
+    BehaviourPlanner bp;
+    CHECK(bp.step(0.0, 0.0, 4.0, v_line, slow_ahead, green(true), busy).mode == BehaviourMode::Follow);
+    CHECK(bp.step(0.1, 0.0, 4.0, v_line, slow_ahead, green(true), free_road).mode == BehaviourMode::Attack);
+    // Passed after the 1 s dwell, in a busy stretch: back on the racing line.
+    const BehaviourDecision d = bp.step(1.5, 0.0, 4.0, v_line, passed, green(true), busy);
+    CHECK(d.mode == BehaviourMode::Follow);
+    CHECK_FALSE(d.passing_line);
+  }
+  {
+    BehaviourPlanner bp;
+    REQUIRE(bp.step(0.0, 0.0, 4.0, v_line, slow_ahead, green(true), free_road).mode == BehaviourMode::Attack);
+    const BehaviourDecision d = bp.step(1.5, 0.0, 4.0, v_line, passed, green(true), busy_zones);
+    CHECK(d.mode == BehaviourMode::Attack);
+    CHECK(d.passing_line);
+    const BehaviourDecision e = bp.step(1.6, 0.0, 4.0, v_line, passed, green(true), free_road);
+    CHECK(e.mode == BehaviourMode::Follow);
+    CHECK_FALSE(e.passing_line);
+  }
 }

@@ -90,6 +90,10 @@ struct PassRoom {
   /// Whether a lane change may begin here (the racing line leaves the tyres side grip): the
   /// attack's move out and the moves back wait for it.
   bool lane_change_ok = true;
+  /// Whether a move back onto the racing line may begin where lane_change_ok is false (with
+  /// pass zones it waits; with the lane-change rule alone a car still on the passing line goes
+  /// back where it can: that line may be the inside of a turn the steering does not reach).
+  bool move_back_anywhere = false;
 };
 
 /// What the planner decided this cycle.
@@ -146,7 +150,7 @@ class BehaviourPlanner {
         yielding_ = true;
         go(BehaviourMode::Follow, t, "the pass would not end before the next corner: attack aborted");
       } else if (passed) {
-        if (dwell_over && road.lane_change_ok && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
+        if (dwell_over && (road.lane_change_ok || road.move_back_anywhere) && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
           passing_ = false;
           go(BehaviourMode::Follow, t, "pass complete, back on the racing line");
         }
@@ -163,7 +167,7 @@ class BehaviourPlanner {
         passing_ = true;
         yielding_ = false;
         go(BehaviourMode::Attack, t, "leader within attack gap, passing line clear, attack allowed");
-      } else if (passing_ && road.lane_change_ok && (yielding_ ? slot_free(cars, d_line) : line_clear(cars, d_line)) &&
+      } else if (passing_ && (road.lane_change_ok || road.move_back_anywhere) && (yielding_ ? slot_free(cars, d_line) : line_clear(cars, d_line)) &&
                  no_sandwich(cars, d_line)) {
         // An aborted attack returns to the racing line once it is free; one given up before a
         // corner as soon as no car is beside or just behind on it: behind the car it gave up
