@@ -168,6 +168,7 @@ RunResult run_h2h(const sim::Scenario& sc) {
   // A plan leaves the line where its offset passes kOffLine [m] anywhere: its speeds, not the
   // line's profile, are for that path.
   constexpr double kOffLine = 0.5;
+  constexpr double kLaneChangeBegun = 0.5;  // [m] the driven plan ends this close to the goal offset
   const auto off_line = [](const planning::FrenetTrajectory& tr) {
     for (int i = 0; i < tr.n; ++i)
       if (std::abs(tr.points[std::size_t(i)].d) > kOffLine) return true;
@@ -302,9 +303,13 @@ RunResult run_h2h(const sim::Scenario& sc) {
       // Where no lane change may begin, the car holds the offset it has (an attack's exploring
       // plan would otherwise swing back across to the passing line there), unless it is moving
       // back toward its line and the room allows that anywhere (the lane-change rule alone).
+      // A lane change the plan being driven has begun toward that offset is completed, not
+      // frozen half-way alongside a car (sweep seeds 348 and 384: held at 3.1 m beside it into
+      // LVMS's first turn, the plan braked at 12.9 m/s^2 there).
       const double d_want = dec.passing_line ? d_pass : 0.0;
       const bool moving_back = std::abs(d_want) < std::abs(x0.d);
-      const double d_goal = room.lane_change_ok || (moving_back && room.move_back_anywhere) ? d_want : x0.d;
+      const bool begun = have_plan && std::abs(plan->points[std::size_t(plan->n - 1)].d - d_want) < kLaneChangeBegun;
+      const double d_goal = room.lane_change_ok || begun || (moving_back && room.move_back_anywhere) ? d_want : x0.d;
       const planning::FrenetGoal goal{d_goal, v_des, &ctx->line_profile, inner.grip_scale(),
                                       dec.mode == planning::BehaviourMode::Attack && room.lane_change_ok};
       const planning::FrenetResult r = planner->plan(x0, goal, std::span(preds.data(), std::size_t(n_pred)));
