@@ -388,7 +388,6 @@ RunResult run_h2h(const sim::Scenario& sc) {
       // kind of tyres. (The ego's braking left mid-corner, 1-2 m/s^2 at the limit, against a
       // car ahead at 8 asks for a stop from 150 m back: sweep seeds 77 and 155 braked so in the
       // S-bend and spun.)
-      const control::SafeGapSettings& g = safe_s;
       const double half_lengths = 0.5 * (fs.ego_length + fs.opp_length), age = seen.t - t_cars;
       for (const auto& c : cars) {
         // Only a car wholly ahead: beside one (the footprints overlapping along the line) the
@@ -398,7 +397,7 @@ RunResult run_h2h(const sim::Scenario& sc) {
         bool in_path = std::abs(c.d - fe.d) < in_path_width;
         for (double tau = 0.25; have_plan && !in_path && tau <= kPathHorizon + 1e-9; tau += 0.25)
           in_path = ds - (v - c.v) * tau > half_lengths && std::abs(c.d - plan_at(seen.t - t_plan + tau).d) < in_path_width;
-        if (in_path) cap = std::min(cap, control::safe_following_speed(g, ds - half_lengths, c.v));
+        if (in_path) cap = std::min(cap, control::safe_following_speed(safe_s, ds - half_lengths, c.v));
       }
     }
     inner.set_speed_cap(std::max(cap, 0.0));
@@ -478,8 +477,9 @@ RunResult run_h2h(const sim::Scenario& sc) {
   s.set_int("tracks_beyond_planner", dropped_tracks);
   s.set("plan_checked_mean", plans > 0 ? double(checked) / double(plans) : 0.0);
   s.set_int("behaviour_transitions", static_cast<long long>(behaviour.transitions()));
-  s.set_int("pass_zones", zones.zones());
-  s.set("pass_zone_length_m", zones.zone_length());
+  // With the lane-change rule alone the zones are built for lane_change_ok only: none reported.
+  s.set_int("pass_zones", pass_zones_on ? zones.zones() : 0);
+  s.set("pass_zone_length_m", pass_zones_on ? zones.zone_length() : 0.0);
   s.set("no_lane_change_m", zones.busy_length());
   std::ostringstream log;
   log << "[";

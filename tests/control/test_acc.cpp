@@ -122,7 +122,8 @@ TEST_CASE("acc: from the safe following speed the ego stops min_gap short of a b
   // Point masses, 1 ms steps: the car ahead brakes at b in [0, lead_decel] from t = 0, the ego
   // keeps its speed for the reaction time and then brakes at decel. From the safe speed the
   // closest approach must be min_gap (the bound is reached when b = lead_decel), within the
-  // trapezoidal stepping's error at the speed's kinks (a_max dt^2, well under 0.04 m); from 1 m/s more it must fall short of it.
+  // trapezoidal stepping's error at the speeds' kinks (of order a dt^2, well under the 0.04 m
+  // allowed); from 1 m/s more it must fall short of it by over 0.1 m.
   SafeGapSettings s;
   s.lead_decel = 10.0;
   const auto closest = [&](double gap, double v_e, double v_l, double b) {

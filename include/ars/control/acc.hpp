@@ -149,7 +149,6 @@ struct SafeGapSettings {
 /// it against point masses). Non-finite input gives NaN: the caller's boundary rejects it.
 template <class T>
 [[nodiscard]] T safe_following_speed(const SafeGapSettings& s, T gap, T v_lead) {
-  using std::max;
   using std::sqrt;
   const T a = T(s.decel), rho = T(s.reaction);
   const T room = gap - T(s.min_gap) + v_lead * v_lead / (T(2) * T(s.lead_decel));

@@ -125,6 +125,7 @@ class BehaviourPlanner {
   BehaviourDecision step(double t, double d_line, double d_pass, double v_line, std::span<const OpponentFrenet> cars,
                          const RaceControl& rc, const PassRoom& road = {}) {
     const double room_ahead = road.room_ahead;
+    const bool may_move_back = road.lane_change_ok || road.move_back_anywhere;
     BehaviourDecision out;
     out.speed_cap = rc.speed_cap;
     const bool dwell_over = t - t_mode_ >= s_.min_dwell;
@@ -150,7 +151,7 @@ class BehaviourPlanner {
         yielding_ = true;
         go(BehaviourMode::Follow, t, "the pass would not end before the next corner: attack aborted");
       } else if (passed) {
-        if (dwell_over && (road.lane_change_ok || road.move_back_anywhere) && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
+        if (dwell_over && may_move_back && line_clear(cars, d_line) && no_sandwich(cars, d_line)) {
           passing_ = false;
           go(BehaviourMode::Follow, t, "pass complete, back on the racing line");
         }
@@ -167,7 +168,7 @@ class BehaviourPlanner {
         passing_ = true;
         yielding_ = false;
         go(BehaviourMode::Attack, t, "leader within attack gap, passing line clear, attack allowed");
-      } else if (passing_ && (road.lane_change_ok || road.move_back_anywhere) && (yielding_ ? slot_free(cars, d_line) : line_clear(cars, d_line)) &&
+      } else if (passing_ && may_move_back && (yielding_ ? slot_free(cars, d_line) : line_clear(cars, d_line)) &&
                  no_sandwich(cars, d_line)) {
         // An aborted attack returns to the racing line once it is free; one given up before a
         // corner as soon as no car is beside or just behind on it: behind the car it gave up
